@@ -1,0 +1,46 @@
+# The two commands of the README: `make demo` (main job on the simulated device) and
+# `make test` (lint + all tests). Both do the whole set-up: .venv/ from requirements.txt,
+# then a colcon build of ros_ws/ into ros_ws/install/. Both steps are skipped when up to date.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+VENV_STAMP := $(VENV)/.installed
+BUILD_STAMP := ros_ws/install/.built
+SOURCES := $(shell find ros_ws/src config -type f -not -path '*/__pycache__/*' \
+             -not -name '*.pyc' 2>/dev/null)
+# Environment of every run: the venv first, the workspace overlay on top, ament look-ups in
+# both (the ros-jazzy wheels keep their ament index inside the venv).
+RUN := source $(VENV)/bin/activate && source ros_ws/install/setup.bash && \
+       export AMENT_PREFIX_PATH=$$AMENT_PREFIX_PATH:$(CURDIR)/$(VENV) &&
+
+.PHONY: demo test lint bench analysis clean setup
+
+setup: $(BUILD_STAMP)
+
+$(VENV_STAMP): requirements.txt
+	$(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/pip install --quiet --upgrade 'pip>=23'
+	$(VENV)/bin/pip install --quiet -r requirements.txt
+	touch $@
+
+$(BUILD_STAMP): $(VENV_STAMP) $(SOURCES)
+	source $(VENV)/bin/activate && cd ros_ws && \
+	  colcon --log-base log build --build-base build --install-base install \
+	    --event-handlers console_direct- 
+	touch $@
+
+demo: $(BUILD_STAMP)
+	$(RUN) python -m haptic_model.analysis --out results/analysis
+
+test: lint $(BUILD_STAMP)
+	$(RUN) python -m pytest
+
+lint: $(VENV_STAMP)
+	$(VENV)/bin/ruff check .
+
+bench: $(BUILD_STAMP)
+	$(RUN) python -m pytest benchmarks --benchmark-only -q
+
+clean:
+	rm -rf ros_ws/build ros_ws/install ros_ws/log

@@ -1,0 +1,27 @@
+from setuptools import find_packages, setup
+
+package_name = 'virtual_env'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='Haptic stack maintainers',
+    maintainer_email='haptics@example.com',
+    description=(
+        'Virtual environment node: FCL collision of a dental drill with meshes, publishes '
+        'the reference wrench.'
+    ),
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'virtual_env_node = virtual_env.virtual_env_node:main',
+        ],
+    },
+)
