@@ -30,7 +30,8 @@ simplified_model:
   # Eq. (15): link mass lumped into the actuators, Coriolis/centrifugal terms dropped. Fraction of
   # each link's mass added to its actuator; the rest rides on the platform. 0.5 splits the link
   # at its centre of mass; tuned by the dynamics analysis (python -m haptic_model.analysis).
-  link_mass_fraction_to_actuator: 0.5
+  link_mass_fraction_to_actuator: 0.5  # 0.5 keeps gravity exact; the analysis' least-squares fit
+                                       # (0.56) changes the simplified-model error by < 0.1 %
 motor:
   # Maxon RE 40 (24 V, 148866) values: its rotor inertia 142 g cm^2 through the pulley radius
   # below reflects to 1.42e-5 / 0.00607^2 = 0.385 kg, the motor share of Table I's actuator mass.

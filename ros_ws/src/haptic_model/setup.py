@@ -9,7 +9,11 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', ['../../../config/device.yaml']),
+        ('share/' + package_name + '/config', [
+            '../../../config/device.yaml',
+            '../../../config/user.yaml',
+            '../../../config/user_session.yaml',
+        ]),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -193,6 +193,7 @@ def forward_kinematics(legs, guess, base, platform, link_length, tolerance, max_
     err = np.empty(6)
     step = np.empty(6)
     work = np.empty((6, 7))
+    saved = np.empty((4, 4))
     for i in range(4):
         for j in range(4):
             pose[i, j] = guess[i, j]
@@ -213,10 +214,23 @@ def forward_kinematics(legs, guess, base, platform, link_length, tolerance, max_
         jacobian_from_links(a, r, jac)
         if not solve6(jac, err, step, work):
             return iteration, residual, 2
-        pose[0, 3] += step[0]
-        pose[1, 3] += step[1]
-        pose[2, 3] += step[2]
-        rotate_by_vector(pose, step[3], step[4], step[5])
+        # Backtracking: far from the solution (a cold start) a full Newton step can leave the
+        # reachable set; halve it until the iterate is reachable again.
+        for i in range(4):
+            for j in range(4):
+                saved[i, j] = pose[i, j]
+        scale = 1.0
+        for _ in range(12):
+            pose[0, 3] += scale * step[0]
+            pose[1, 3] += scale * step[1]
+            pose[2, 3] += scale * step[2]
+            rotate_by_vector(pose, scale * step[3], scale * step[4], scale * step[5])
+            if legs_and_links(pose, base, platform, link_length, q, a, r) < 0:
+                break
+            for i in range(4):
+                for j in range(4):
+                    pose[i, j] = saved[i, j]
+            scale *= 0.5
     return max_iterations, residual, 3
 
 

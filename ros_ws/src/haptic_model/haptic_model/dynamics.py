@@ -200,6 +200,25 @@ def joint_terms(
     return DynamicsTerms(inertia, velocity_product, jac_inv.T @ terms.gravity)
 
 
+def forward_dynamics(
+    device: DeviceModel,
+    pose: np.ndarray,
+    twist: np.ndarray,
+    actuator_forces: np.ndarray,
+    external_wrench: np.ndarray | None = None,
+) -> np.ndarray:
+    """Platform acceleration X_dd (6,) of the full model: M X_dd = J^T tau + W_ext - V - G.
+
+    ``external_wrench`` acts at the platform origin (force, torque about it), base frame.
+    """
+    terms = cartesian_terms(device, pose, twist, 'full')
+    jac = jacobian(device, pose)
+    rhs = jac.T @ as_vector(actuator_forces, 6, 'actuator_forces')
+    if external_wrench is not None:
+        rhs = rhs + as_vector(external_wrench, 6, 'external_wrench')
+    return np.linalg.solve(terms.inertia, rhs - terms.velocity_product - terms.gravity)
+
+
 def kinetic_energy(device: DeviceModel, pose: np.ndarray, twist: np.ndarray) -> float:
     """Kinetic energy [J] of the whole mechanism, 0.5 X_d^T M(X) X_d (full model)."""
     terms = cartesian_terms(device, pose, twist, 'full')
@@ -270,6 +289,7 @@ __all__ = [
     'back_emf_damping',
     'cartesian_force',
     'cartesian_terms',
+    'forward_dynamics',
     'gravity_free',
     'inverse_dynamics',
     'joint_terms',

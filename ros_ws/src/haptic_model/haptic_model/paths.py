@@ -21,7 +21,7 @@ def default_config_path(name: str, package: str = 'haptic_model') -> Path:
             candidate = Path(get_package_share_directory(package)) / 'config' / name
             if candidate.is_file():
                 return candidate
-        except PackageNotFoundError:
+        except (PackageNotFoundError, OSError):  # OSError: AMENT_PREFIX_PATH unset
             pass
     except ImportError:  # plain Python without ament: the source tree is all there is
         pass
