@@ -1,3 +1,5 @@
+from glob import glob
+
 from setuptools import find_packages, setup
 
 package_name = 'virtual_env'
@@ -9,8 +11,11 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/scenes', glob('scenes/*.yaml')),
+        ('share/' + package_name + '/meshes', glob('meshes/*.stl')),
     ],
     install_requires=['setuptools'],
+    tests_require=['pytest'],
     zip_safe=True,
     maintainer='Haptic stack maintainers',
     maintainer_email='haptics@example.com',

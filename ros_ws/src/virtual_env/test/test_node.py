@@ -1,0 +1,118 @@
+"""The node in-process, with its own rclpy Context: pose in, wrench out, parameters, markers."""
+
+import math
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile
+from visualization_msgs.msg import MarkerArray
+
+from virtual_env.virtual_env_node import VirtualEnvNode
+
+HOME_Z = 0.20881468525362276
+WALL_Z = 0.19881468525362276
+
+
+@pytest.fixture
+def ros():
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=150 + (int(time.time() * 1000) % 50))
+    node = VirtualEnvNode(context=ctx)
+    peer = rclpy.create_node('peer', context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    ex.add_node(peer)
+    yield ctx, node, peer, ex
+    ex.shutdown()
+    peer.destroy_node()
+    node.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+
+
+def spin_until(ex, cond, timeout=10.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and not cond():
+        ex.spin_once(timeout_sec=0.02)
+    return cond()
+
+
+def pose(z, x=0.0, sec=1, nanosec=0):
+    m = PoseStamped()
+    m.header.frame_id = 'base'
+    m.header.stamp.sec, m.header.stamp.nanosec = sec, nanosec
+    m.pose.position.x, m.pose.position.z = x, z
+    m.pose.orientation.w = 1.0
+    return m
+
+
+def test_pose_in_wrench_out(ros):
+    ctx, node, peer, ex = ros
+    got = []
+    peer.create_subscription(WrenchStamped, 'servo_cf', got.append, 10)
+    pub = peer.create_publisher(PoseStamped, 'measured_cp', 10)
+    assert spin_until(ex, lambda: pub.get_subscription_count() > 0)
+    rb = node.renderer.tool.burr_radius
+    zs = [HOME_Z - 0.001 * k for k in range(10)] + [WALL_Z + rb - 0.001] * 3
+    for i, z in enumerate(zs):
+        pub.publish(pose(z, nanosec=i * 1000000))
+        assert spin_until(ex, lambda n=i: len(got) > n)
+    assert len(got) == len(zs)  # one wrench per pose
+    last = got[-1]
+    assert last.header.frame_id == 'base'
+    assert last.header.stamp.nanosec == (len(zs) - 1) * 1000000
+    assert last.wrench.force.z == pytest.approx(50.0, abs=0.05)
+    assert got[0].wrench.force.z == 0.0
+    # non-finite poses are ignored (no output) and counted
+    pub.publish(pose(math.nan))
+    spin_until(ex, lambda: node.rejected > 0, timeout=2.0)
+    assert node.rejected == 1
+    pub.publish(pose(float('inf')))
+    pub.publish(pose(WALL_Z + rb - 0.001, nanosec=len(zs) * 1000000))
+    assert spin_until(ex, lambda: len(got) > len(zs))
+    assert node.rejected == 2
+    assert all(math.isfinite(w.wrench.force.z) for w in got)
+    assert got[-1].wrench.force.z == pytest.approx(50.0, abs=0.05)
+
+
+def test_scene_markers_latched_and_diagnostics(ros):
+    ctx, node, peer, ex = ros
+    scenes, diags = [], []
+    qos = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    peer.create_subscription(MarkerArray, 'scene_markers', scenes.append, qos)  # late joiner
+    peer.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 10)
+    assert spin_until(ex, lambda: scenes and diags, timeout=5.0)
+    assert any(m.ns == 'wall' for m in scenes[0].markers)
+    keys = {kv.key for kv in diags[0].status[0].values}
+    assert {'query_time_mean_us', 'contacts', 'penetration_depth_m', 'rejected_inputs'} <= keys
+
+
+def test_bad_scene_at_run_time_is_refused(ros, tmp_path):
+    ctx, node, peer, ex = ros
+    res = node.set_parameters([Parameter('scene', value='no_such_scene')])[0]
+    assert not res.successful and 'unknown scene' in res.reason
+    assert node.renderer.scene.name == 'wall'
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('objects: [{type: mesh, file: missing.stl, stiffness: 1, damping: 0}]')
+    res = node.set_parameters([Parameter('scene', value=str(bad))])[0]
+    assert not res.successful and 'missing.stl' in res.reason
+    assert node.renderer.scene.name == 'wall'
+    res = node.set_parameters([Parameter('scene', value='tooth')])[0]
+    assert res.successful and node.renderer.scene.name == 'tooth'
+    res = node.set_parameters([Parameter('burr_radius', value=0.0004)])[0]
+    assert not res.successful  # below the shaft radius
+    res = node.set_parameters([Parameter('burr_radius', value=0.0015)])[0]
+    assert res.successful and node.renderer.tool.burr_radius == 0.0015
+    assert node.renderer.scene.name == 'tooth'
+
+
+def test_parameters_have_descriptions_and_ranges(ros):
+    ctx, node, peer, ex = ros
+    desc = node.describe_parameters(['burr_radius', 'scene', 'max_force'])
+    assert all(d.description for d in desc)
+    assert desc[0].floating_point_range[0].from_value == pytest.approx(1e-4)

@@ -1,0 +1,449 @@
+"""ROS 2 node: measured TCP pose/twist in, reference wrench (servo_cf) out.
+
+Thin layer over :class:`virtual_env.renderer.Renderer`: it translates messages, parameters and
+timing; all geometry and force computation is ROS-free.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point, PoseStamped, TwistStamped, WrenchStamped
+import numpy as np
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from visualization_msgs.msg import Marker, MarkerArray
+
+from .renderer import Renderer, RenderSettings, Tool
+from .scene import (
+    Box,
+    HalfSpace,
+    Mesh,
+    Scene,
+    SceneError,
+    Sphere,
+    quaternion_to_matrix,
+    resolve_scene,
+)
+
+TOOL_PARAMS = ('burr_radius', 'shaft_radius', 'shaft_length')
+SETTING_PARAMS = ('max_force', 'max_torque', 'passivity', 'max_passivity_damping')
+
+
+def _float_range(low: float, high: float) -> list[FloatingPointRange]:
+    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+
+
+class VirtualEnvNode(Node):
+    """Renders the contact wrench of the dental drill against the selected scene."""
+
+    def __init__(self, **kwargs):
+        super().__init__('virtual_env', **kwargs)
+        self._declare()
+        self.frame_id = self.get_parameter('frame_id').value
+        self.twist_timeout = float(self.get_parameter('twist_timeout').value)
+        self.renderer = self._make_renderer(
+            self.get_parameter('scene').value, self._param_values()
+        )
+        qos = QoSProfile(depth=10)
+        latched = QoSProfile(
+            depth=1,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+            reliability=ReliabilityPolicy.RELIABLE,
+        )
+        self.pub_wrench = self.create_publisher(WrenchStamped, 'servo_cf', qos)
+        self.pub_scene = self.create_publisher(MarkerArray, 'scene_markers', latched)
+        self.pub_contacts = self.create_publisher(MarkerArray, 'contact_markers', qos)
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', qos)
+        self.create_subscription(PoseStamped, 'measured_cp', self._on_pose, qos)
+        self.create_subscription(TwistStamped, 'measured_cv', self._on_twist, qos)
+        self._velocity = np.zeros(3)
+        self._twist_time = -math.inf
+        self._last_pos = None
+        self._last_stamp = None
+        self._position = np.zeros(3)
+        self._rotation = np.eye(3)
+        self._msg = WrenchStamped()
+        self._msg.header.frame_id = self.frame_id
+        self.cycles = 0
+        self.rejected = 0
+        self._reset_window()
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.create_timer(1.0 / self.get_parameter('diagnostics_rate').value, self._diagnostics)
+        self.create_timer(1.0 / self.get_parameter('marker_rate').value, self._contact_markers)
+        self._publish_scene()
+        self.get_logger().info(
+            f'scene {self.renderer.scene.name!r} '
+            f'({self.renderer.scene.source}), '
+            f'{len(self.renderer.scene.objects)} objects'
+        )
+
+    # ------------------------------------------------------------------ parameters
+    def _declare(self) -> None:
+        d = Tool()
+        s = RenderSettings()
+        specs = [
+            (
+                'scene',
+                'wall',
+                'Scene: a YAML file path or a shipped scene name (wall, tooth). '
+                'A bad scene set at run time is refused and the old one kept.',
+                None,
+            ),
+            (
+                'frame_id',
+                'base',
+                'Frame of the input poses and of servo_cf (read at start).',
+                None,
+            ),
+            (
+                'burr_radius',
+                d.burr_radius,
+                'Radius of the spherical burr [m]; its centre is the TCP.',
+                _float_range(1e-4, 5e-3),
+            ),
+            (
+                'shaft_radius',
+                d.shaft_radius,
+                'Radius of the shaft above the burr [m] (< burr_radius).',
+                _float_range(5e-5, 4e-3),
+            ),
+            (
+                'shaft_length',
+                d.shaft_length,
+                'Shaft length from the burr centre along tool +z [m].',
+                _float_range(1e-3, 0.1),
+            ),
+            (
+                'max_force',
+                s.max_force,
+                'Clamp of the output force magnitude [N].',
+                _float_range(0.0, 500.0),
+            ),
+            (
+                'max_torque',
+                s.max_torque,
+                'Clamp of the output torque magnitude [N m].',
+                _float_range(0.0, 20.0),
+            ),
+            (
+                'passivity',
+                s.passivity,
+                'Enable the time-domain passivity observer/controller.',
+                None,
+            ),
+            (
+                'max_passivity_damping',
+                s.max_passivity_damping,
+                'Cap of the passivity controller damping [N s/m].',
+                _float_range(0.0, 5000.0),
+            ),
+            (
+                'twist_timeout',
+                0.05,
+                'Use measured_cv if younger than this [s], else a finite difference of the poses.',
+                _float_range(0.0, 1.0),
+            ),
+            (
+                'diagnostics_rate',
+                1.0,
+                'Rate of /diagnostics [Hz] (read at start).',
+                _float_range(0.1, 50.0),
+            ),
+            (
+                'marker_rate',
+                30.0,
+                'Rate of contact_markers [Hz] (read at start).',
+                _float_range(0.1, 200.0),
+            ),
+        ]
+        for name, default, text, fr in specs:
+            desc = ParameterDescriptor(description=text)
+            if fr is not None:
+                desc.floating_point_range = fr
+            if name in ('frame_id', 'diagnostics_rate', 'marker_rate'):
+                desc.read_only = True
+            self.declare_parameter(name, default, desc)
+
+    def _param_values(self, overrides: dict | None = None) -> dict:
+        values = {n: self.get_parameter(n).value for n in TOOL_PARAMS + SETTING_PARAMS}
+        values.update(overrides or {})
+        return values
+
+    @staticmethod
+    def _make_renderer(scene_name: str, values: dict, scene: Scene | None = None) -> Renderer:
+        tool = Tool(**{k: float(values[k]) for k in TOOL_PARAMS})
+        settings = RenderSettings(
+            max_force=float(values['max_force']),
+            max_torque=float(values['max_torque']),
+            passivity=bool(values['passivity']),
+            max_passivity_damping=float(values['max_passivity_damping']),
+        )
+        return Renderer(scene if scene is not None else resolve_scene(scene_name), tool, settings)
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        changed = {p.name: p.value for p in params}
+        if 'twist_timeout' in changed:
+            self.twist_timeout = float(changed['twist_timeout'])
+        if not set(changed) & ({'scene'} | set(TOOL_PARAMS) | set(SETTING_PARAMS)):
+            return SetParametersResult(successful=True)
+        scene_name = changed.get('scene', self.get_parameter('scene').value)
+        keep = None if 'scene' in changed else self.renderer.scene
+        try:
+            renderer = self._make_renderer(scene_name, self._param_values(changed), keep)
+        except (SceneError, ValueError) as exc:
+            self.get_logger().error(
+                f'parameter change refused, keeping scene {self.renderer.scene.name!r}: {exc}'
+            )
+            return SetParametersResult(successful=False, reason=str(exc))
+        self.renderer = renderer
+        self._publish_scene()
+        self.get_logger().info(f'scene {renderer.scene.name!r} loaded')
+        return SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------------ hot path
+    def _on_twist(self, msg: TwistStamped) -> None:
+        v = msg.twist.linear
+        if math.isfinite(v.x) and math.isfinite(v.y) and math.isfinite(v.z):
+            self._velocity[0], self._velocity[1], self._velocity[2] = v.x, v.y, v.z
+            self._twist_time = time.monotonic()
+        else:
+            self.rejected += 1
+
+    def _on_pose(self, msg: PoseStamped) -> None:
+        p = msg.pose.position
+        q = msg.pose.orientation
+        vals = (p.x, p.y, p.z, q.x, q.y, q.z, q.w)
+        if (
+            not all(math.isfinite(v) for v in vals)
+            or q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w < 1e-12
+        ):
+            self.rejected += 1
+            return
+        t0 = time.perf_counter()
+        pos = self._position
+        pos[0], pos[1], pos[2] = p.x, p.y, p.z
+        rot = quaternion_to_matrix(q.x, q.y, q.z, q.w)
+        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        dt = 0.001
+        if self._last_stamp is not None and 0.0 < stamp - self._last_stamp < 0.1:
+            dt = stamp - self._last_stamp
+        if time.monotonic() - self._twist_time <= self.twist_timeout:
+            vel = self._velocity
+        elif self._last_pos is not None:
+            vel = (pos - self._last_pos) / dt
+        else:
+            vel = np.zeros(3)
+        self._last_pos = pos.copy()
+        self._last_stamp = stamp
+        r = self.renderer
+        w = r.render(pos, rot, vel, dt)
+        if w is None:
+            self.rejected += 1
+            return
+        m = self._msg
+        m.header.stamp = msg.header.stamp
+        f = m.wrench.force
+        t = m.wrench.torque
+        f.x, f.y, f.z = float(w[0]), float(w[1]), float(w[2])
+        t.x, t.y, t.z = float(w[3]), float(w[4]), float(w[5])
+        self.pub_wrench.publish(m)
+        dt_us = (time.perf_counter() - t0) * 1e6
+        self.cycles += 1
+        self._win_n += 1
+        self._win_sum += dt_us
+        if dt_us > self._win_max:
+            self._win_max = dt_us
+        if r.penetration_depth > self._win_depth:
+            self._win_depth = r.penetration_depth
+        if r.n_contacts > self._win_contacts:
+            self._win_contacts = r.n_contacts
+
+    # ------------------------------------------------------------------ periodic output
+    def _reset_window(self) -> None:
+        self._win_n = 0
+        self._win_sum = 0.0
+        self._win_max = 0.0
+        self._win_depth = 0.0
+        self._win_contacts = 0
+
+    def _diagnostics(self) -> None:
+        r = self.renderer
+        st = DiagnosticStatus(name='virtual_env: renderer', hardware_id='virtual_env')
+        mean = self._win_sum / self._win_n if self._win_n else 0.0
+        if r.waiting_free:
+            st.level = DiagnosticStatus.WARN
+            st.message = 'tool started inside an object: no force until it is free'
+        elif self.rejected:
+            st.level = DiagnosticStatus.WARN
+            st.message = f'{self.rejected} non-finite inputs rejected'
+        else:
+            st.level = DiagnosticStatus.OK
+            st.message = 'in contact' if r.in_contact else 'free'
+        values = {
+            'scene': r.scene.name,
+            'cycles': str(self.cycles),
+            'cycles_in_window': str(self._win_n),
+            'query_time_mean_us': f'{mean:.1f}',
+            'query_time_max_us': f'{self._win_max:.1f}',
+            'contacts': str(r.n_contacts),
+            'contacts_max_in_window': str(self._win_contacts),
+            'penetration_depth_m': f'{r.penetration_depth:.6g}',
+            'penetration_depth_max_in_window_m': f'{self._win_depth:.6g}',
+            'rejected_inputs': str(self.rejected),
+            'passivity_damping': f'{r.passivity_damping:.3g}',
+        }
+        st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        msg = DiagnosticArray(status=[st])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.pub_diag.publish(msg)
+        self._reset_window()
+
+    def _contact_markers(self) -> None:
+        r = self.renderer
+        stamp = self.get_clock().now().to_msg()
+        markers = [Marker(action=Marker.DELETEALL)]
+        proxy = Marker(ns='proxy', id=0, type=Marker.SPHERE, action=Marker.ADD)
+        proxy.header.frame_id = self.frame_id
+        proxy.header.stamp = stamp
+        proxy.pose.position = Point(x=float(r.proxy[0]), y=float(r.proxy[1]), z=float(r.proxy[2]))
+        proxy.pose.orientation.w = 1.0
+        d = 2.0 * r.tool.burr_radius
+        proxy.scale.x = proxy.scale.y = proxy.scale.z = d
+        proxy.color.r, proxy.color.g, proxy.color.b, proxy.color.a = 0.2, 0.8, 0.2, 0.6
+        markers.append(proxy)
+        for i in range(r.n_contacts):
+            c = r.contact_points[i]
+            n = r.contact_normals[i]
+            depth = float(r.contact_depths[i])
+            length = 0.005 + 5.0 * depth
+            arrow = Marker(ns='normals', id=i, type=Marker.ARROW, action=Marker.ADD)
+            arrow.header.frame_id = self.frame_id
+            arrow.header.stamp = stamp
+            start = Point(x=float(c[0]), y=float(c[1]), z=float(c[2]))
+            end = Point(
+                x=float(c[0] + length * n[0]),
+                y=float(c[1] + length * n[1]),
+                z=float(c[2] + length * n[2]),
+            )
+            arrow.points = [start, end]
+            arrow.scale.x, arrow.scale.y, arrow.scale.z = 0.0004, 0.0008, 0.001
+            arrow.color.r, arrow.color.a = 1.0, 1.0
+            arrow.pose.orientation.w = 1.0
+            pt = Marker(ns='points', id=i, type=Marker.SPHERE, action=Marker.ADD)
+            pt.header = arrow.header
+            pt.pose.position = start
+            pt.pose.orientation.w = 1.0
+            pt.scale.x = pt.scale.y = pt.scale.z = 0.0006
+            pt.color.r, pt.color.g, pt.color.a = 1.0, 0.6, 1.0
+            text = Marker(ns='depth', id=i, type=Marker.TEXT_VIEW_FACING, action=Marker.ADD)
+            text.header = arrow.header
+            text.pose.position = end
+            text.pose.orientation.w = 1.0
+            text.scale.z = 0.002
+            text.color.r = text.color.g = text.color.b = text.color.a = 1.0
+            text.text = f'{depth * 1e3:.2f} mm'
+            markers += [arrow, pt, text]
+        self.pub_contacts.publish(MarkerArray(markers=markers))
+
+    def _publish_scene(self) -> None:
+        self.pub_scene.publish(
+            scene_markers(self.renderer.scene, self.frame_id, self.get_clock().now().to_msg())
+        )
+
+
+def scene_markers(scene: Scene, frame_id: str, stamp) -> MarkerArray:
+    """Markers of the scene objects (meshes as triangle lists)."""
+    markers = [Marker(action=Marker.DELETEALL)]
+    for i, o in enumerate(scene.objects):
+        m = Marker(ns=o.name, id=i, action=Marker.ADD)
+        m.header.frame_id = frame_id
+        m.header.stamp = stamp
+        m.color.r, m.color.g, m.color.b, m.color.a = o.color
+        m.pose.orientation.w = 1.0
+        if isinstance(o, HalfSpace):
+            m.type = Marker.CUBE
+            # a 0.3 m square slab, 2 mm thick, its top face on the surface
+            p = o.normal * (o.offset - 0.001)
+            m.pose.position = Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+            _set_orientation_z_to(m, o.normal)
+            m.scale.x, m.scale.y, m.scale.z = 0.3, 0.3, 0.002
+        elif isinstance(o, Box):
+            m.type = Marker.CUBE
+            p = o.pose.position
+            m.pose.position = Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+            _set_orientation(m, o.pose.rotation)
+            m.scale.x, m.scale.y, m.scale.z = (float(v) for v in o.size)
+        elif isinstance(o, Sphere):
+            m.type = Marker.SPHERE
+            p = o.center
+            m.pose.position = Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+            m.scale.x = m.scale.y = m.scale.z = 2.0 * o.radius
+        elif isinstance(o, Mesh):
+            m.type = Marker.TRIANGLE_LIST
+            m.scale.x = m.scale.y = m.scale.z = 1.0
+            v = o.vertices[o.faces].reshape(-1, 3).tolist()
+            m.points = [Point(x=a, y=b, z=c) for a, b, c in v]
+        markers.append(m)
+    return MarkerArray(markers=markers)
+
+
+def _set_orientation(m: Marker, R: np.ndarray) -> None:
+    w = math.sqrt(max(0.0, 1.0 + R[0, 0] + R[1, 1] + R[2, 2])) / 2.0
+    x = math.copysign(
+        math.sqrt(max(0.0, 1.0 + R[0, 0] - R[1, 1] - R[2, 2])) / 2.0, R[2, 1] - R[1, 2]
+    )
+    y = math.copysign(
+        math.sqrt(max(0.0, 1.0 - R[0, 0] + R[1, 1] - R[2, 2])) / 2.0, R[0, 2] - R[2, 0]
+    )
+    z = math.copysign(
+        math.sqrt(max(0.0, 1.0 - R[0, 0] - R[1, 1] + R[2, 2])) / 2.0, R[1, 0] - R[0, 1]
+    )
+    m.pose.orientation.x, m.pose.orientation.y = float(x), float(y)
+    m.pose.orientation.z, m.pose.orientation.w = float(z), float(w)
+
+
+def _set_orientation_z_to(m: Marker, n: np.ndarray) -> None:
+    """Orientation whose z axis is ``n`` (shortest rotation from +z)."""
+    z = np.array([0.0, 0.0, 1.0])
+    axis = np.cross(z, n)
+    s = float(np.linalg.norm(axis))
+    c = float(np.dot(z, n))
+    if s < 1e-12:
+        m.pose.orientation.w = 1.0 if c > 0 else 0.0
+        m.pose.orientation.x = 0.0 if c > 0 else 1.0
+        return
+    angle = math.atan2(s, c)
+    axis /= s
+    m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z = (
+        float(v) * math.sin(angle / 2) for v in axis
+    )
+    m.pose.orientation.w = math.cos(angle / 2)
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    try:
+        node = VirtualEnvNode()
+    except (SceneError, ValueError) as exc:
+        rclpy.logging.get_logger('virtual_env').fatal(f'cannot start: {exc}')
+        rclpy.try_shutdown()
+        sys.exit(1)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
