@@ -12,15 +12,26 @@ Bodies (all generated from ``config/device.yaml`` through the :class:`DeviceMode
   ``actuator_mass`` (slider + reflected motor inertia) as a point mass; its rotational inertia
   is irrelevant because the body cannot turn (1e-9 kg m^2, MuJoCo needs a positive value).
   Optional ``damping`` and ``frictionloss`` (viscous and Coulomb friction of the actuator).
-* ``link_i``: child of the slider, a ball joint ``ball_i`` at the slider's spherical joint. Mass
+* ``link_i``: child of the slider, jointed at the slider's spherical-joint point. Mass
   ``link_mass`` at ``link_com_distance`` from the platform joint; slender-rod inertia:
   ``link_inertia_transverse`` perpendicular to the link and ``LINK_AXIAL_INERTIA`` = 1e-9 kg m^2
-  about it. The paper's universal joint at the platform stops the link spinning about its own
-  axis; here the platform end is a ``connect`` (point) constraint, so the spin is a free degree
-  of freedom instead. For an axisymmetric rod it decouples exactly (Euler's equation for the
-  axial component has no driving term and connect forces pass through the ball centre), so with
-  zero initial spin it stays zero and the tiny axial inertia only keeps the mass matrix positive
-  definite: the dynamics equal the universal-joint mechanism's.
+  about it (MuJoCo needs a positive definite inertia; a rod's axial inertia is negligible).
+  The platform end is a ``connect`` (point) constraint, so the joint at the slider decides
+  whether the link can spin about its own axis:
+
+  - ``link_joint='universal'`` (default): two hinges ``ux_i``, ``uy_i`` (axes perpendicular to
+    the home link direction) -- the paper's mechanism with the universal joint moved to the
+    other end of the link, which is kinematically the same (a link with a spherical joint at
+    one end and a universal joint at the other cannot spin). The link's angular velocity then
+    has a small axial component set by the joint geometry, which only the 1e-9 kg m^2 axial
+    inertia sees (relative effect ~1e-9). 24 degrees of freedom, the cheaper model
+    (mj_step ~15 % faster), used by the simulated device.
+  - ``link_joint='ball'``: a ball joint ``ball_i``; the spin is a free degree of freedom, which
+    for an axisymmetric rod decouples exactly (Euler's equation for the axial component has no
+    driving term and connect forces pass through the ball centre): with zero initial spin it
+    stays zero and the dynamics equal the universal-joint mechanism's with the link's angular
+    velocity perpendicular to it, exactly as the paper's model has it. 30 degrees of freedom.
+
 * ``platform``: a free body (freejoint) at the home pose, mass/inertia/CoM of the device, sites
   ``platform_joint_i`` at ``platform_points[i]`` and ``tcp`` at ``tcp_offset``. With
   ``extra_tool_mass > 0`` a welded child ``tool_load`` at the TCP carries extra mass and an
@@ -28,7 +39,7 @@ Bodies (all generated from ``config/device.yaml`` through the :class:`DeviceMode
   hand's weight, see haptic_model.user) unless ``extra_tool_gravity`` is true.
 * six ``connect`` equalities between ``link_end_i`` (link body) and ``platform_joint_i``, stiff
   (``solref`` time constant 2 timesteps, the smallest MuJoCo allows without overrides,
-  impedance 0.9999): position errors stay around 1e-6 m for accelerations of a few m/s^2.
+  impedance 0.9999): closure errors stay around 1e-8 m for accelerations of a few m/s^2.
 * six ``motor`` actuators ``motor_i`` with gear 1 on the slide joints: ``ctrl`` = actuator
   force [N] along +z (unlimited).
 
@@ -56,6 +67,7 @@ if TYPE_CHECKING:  # pragma: no cover
 LINK_AXIAL_INERTIA = 1e-9  # kg m^2, about the link axis (see the module docstring)
 SLIDER_ROTATIONAL_INERTIA = 1e-9  # kg m^2, irrelevant: the slider only translates
 INTEGRATORS = ('implicitfast', 'RK4', 'Euler', 'implicit')
+LINK_JOINTS = ('universal', 'ball')
 
 
 def _fmt(values) -> str:
@@ -85,6 +97,7 @@ def build_mjcf(
     *,
     timestep: float = 1e-4,
     integrator: str = 'implicitfast',
+    link_joint: str = 'universal',
     extra_tool_mass: float = 0.0,
     extra_tool_inertia: float = 0.0,
     extra_tool_gravity: bool = False,
@@ -92,6 +105,7 @@ def build_mjcf(
     slider_frictionloss: float = 0.0,
     constraint_timeconst: float | None = None,
     constraint_impedance: float = 0.9999,
+    limit_timeconst: float = 0.002,
     solver_iterations: int = 50,
     solver_tolerance: float = 1e-10,
 ) -> str:
@@ -99,10 +113,13 @@ def build_mjcf(
 
     ``constraint_timeconst`` defaults to two timesteps (MuJoCo's stability floor).
     ``extra_tool_mass`` [kg] and ``extra_tool_inertia`` [kg m^2] are welded at the TCP.
-    ``slider_damping`` [N s/m] and ``slider_frictionloss`` [N] are per slide joint.
+    ``slider_damping`` [N s/m] and ``slider_frictionloss`` [N] are per slide joint;
+    ``limit_timeconst`` [s] is the stiffness of the stroke-end stops (MuJoCo solreflimit).
     """
     if integrator not in INTEGRATORS:
         raise ValueError(f'integrator must be one of {INTEGRATORS}, got {integrator!r}')
+    if link_joint not in LINK_JOINTS:
+        raise ValueError(f'link_joint must be one of {LINK_JOINTS}, got {link_joint!r}')
     if not timestep > 0.0:
         raise ValueError(f'timestep must be > 0, got {timestep}')
     for name, value in (
@@ -136,26 +153,43 @@ def build_mjcf(
         slider_pos = device.base_points[i] + np.array([0.0, 0.0, q0])
         a = links[i]
         u = a / np.linalg.norm(a)
-        # Rod inertia in the (world-aligned) link body frame: I_t (1 - u u^T) + I_a u u^T.
-        inertia = it * (np.eye(3) - np.outer(u, u)) + ia * np.outer(u, u)
-        full = (inertia[0, 0], inertia[1, 1], inertia[2, 2],
-                inertia[0, 1], inertia[0, 2], inertia[1, 2])
         si = SLIDER_ROTATIONAL_INERTIA
         lines += [
             f'    <body name="slider_{i}" pos="{_fmt(slider_pos)}">',
             f'      <joint name="slide_{i}" type="slide" axis="0 0 1" ref="{q0!r}" '
             f'range="{low!r} {high!r}" damping="{slider_damping!r}" '
-            f'frictionloss="{slider_frictionloss!r}"/>',
+            f'frictionloss="{slider_frictionloss!r}" solreflimit="{limit_timeconst!r} 1"/>',
             f'      <inertial pos="0 0 0" mass="{device.actuator_mass!r}" '
             f'diaginertia="{si!r} {si!r} {si!r}"/>',
             f'      <geom type="box" size="0.008 0.008 0.008" {no_contact} group="1"/>',
-            f'      <body name="link_{i}" pos="0 0 0">',
-            f'        <joint name="ball_{i}" type="ball" pos="0 0 0"/>',
-            f'        <inertial pos="{_fmt((1.0 - lam) * a)}" mass="{device.link_mass!r}" '
-            f'fullinertia="{_fmt(full)}"/>',
-            f'        <geom type="capsule" fromto="0 0 0 {_fmt(a)}" size="0.003" '
+        ]
+        if link_joint == 'ball':
+            # World-aligned link frame; rod inertia I_t (1 - u u^T) + I_a u u^T in it.
+            inertia = it * (np.eye(3) - np.outer(u, u)) + ia * np.outer(u, u)
+            full = (inertia[0, 0], inertia[1, 1], inertia[2, 2],
+                    inertia[0, 1], inertia[0, 2], inertia[1, 2])
+            end = a
+            lines += [
+                f'      <body name="link_{i}" pos="0 0 0">',
+                f'        <joint name="ball_{i}" type="ball" pos="0 0 0"/>',
+                f'        <inertial pos="{_fmt((1.0 - lam) * a)}" mass="{device.link_mass!r}" '
+                f'fullinertia="{_fmt(full)}"/>',
+            ]
+        else:
+            # Link frame z along the home link; hinges about its x, then the turned y axis.
+            end = np.array([0.0, 0.0, device.link_length])
+            quat = _quat_from_matrix(_minimal_rotation(np.array([0.0, 0.0, 1.0]), u))
+            lines += [
+                f'      <body name="link_{i}" pos="0 0 0" quat="{_fmt(quat)}">',
+                f'        <joint name="ux_{i}" type="hinge" axis="1 0 0" pos="0 0 0"/>',
+                f'        <joint name="uy_{i}" type="hinge" axis="0 1 0" pos="0 0 0"/>',
+                f'        <inertial pos="{_fmt((1.0 - lam) * end)}" '
+                f'mass="{device.link_mass!r}" diaginertia="{it!r} {it!r} {ia!r}"/>',
+            ]
+        lines += [
+            f'        <geom type="capsule" fromto="0 0 0 {_fmt(end)}" size="0.003" '
             f'{no_contact} group="1"/>',
-            f'        <site name="link_end_{i}" pos="{_fmt(a)}" size="0.002"/>',
+            f'        <site name="link_end_{i}" pos="{_fmt(end)}" size="0.002"/>',
             '      </body>',
             '    </body>',
         ]
@@ -224,8 +258,9 @@ class ModelIndex:
 
     slide_qpos: np.ndarray  # (6,) int
     slide_dof: np.ndarray  # (6,) int
-    ball_qpos: np.ndarray  # (6,) int, first of 4 quaternion entries
-    ball_dof: np.ndarray  # (6,) int, first of 3 angular-velocity entries
+    link_joint: str  # 'universal' or 'ball'
+    link_qpos: np.ndarray  # (6,) int, first qpos entry of the link joint(s) (2 or 4 entries)
+    link_dof: np.ndarray  # (6,) int, first dof of the link joint(s) (2 or 3 entries)
     free_qpos: int  # first of 7 (position, quaternion)
     free_dof: int  # first of 6 (linear velocity world, angular velocity local)
     platform_body: int
@@ -250,13 +285,16 @@ def model_index(model: mujoco.MjModel) -> ModelIndex:
         return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, name)
 
     slides = [jid(f'slide_{i}') for i in range(LEG_COUNT)]
-    balls = [jid(f'ball_{i}') for i in range(LEG_COUNT)]
+    kind = 'ball' if jid('ball_0') >= 0 else 'universal'
+    first = 'ball' if kind == 'ball' else 'ux'
+    balls = [jid(f'{first}_{i}') for i in range(LEG_COUNT)]
     free = jid('platform_free')
     return ModelIndex(
         slide_qpos=np.array([model.jnt_qposadr[j] for j in slides]),
         slide_dof=np.array([model.jnt_dofadr[j] for j in slides]),
-        ball_qpos=np.array([model.jnt_qposadr[j] for j in balls]),
-        ball_dof=np.array([model.jnt_dofadr[j] for j in balls]),
+        link_joint=kind,
+        link_qpos=np.array([model.jnt_qposadr[j] for j in balls]),
+        link_dof=np.array([model.jnt_dofadr[j] for j in balls]),
         free_qpos=int(model.jnt_qposadr[free]),
         free_dof=int(model.jnt_dofadr[free]),
         platform_body=bid('platform'),
@@ -303,10 +341,11 @@ def mechanism_state(
 ) -> MechanismState:
     """Consistent qpos/qvel(/qacc) of every joint for a platform motion, links without spin.
 
-    Sliders from inverse kinematics and ``J @ twist``; each link's ball joint turns the home
-    link direction onto ``a = P - s`` by the smallest rotation, with angular velocity
-    ``a x a_dot / L^2`` (perpendicular to the link, as the universal joint imposes) and
-    acceleration ``a x a_ddot / L^2``; the free joint from the pose and twist.
+    Sliders from inverse kinematics and ``J @ twist``. Universal link joints: the two hinge
+    angles that point the link along ``a = P - s`` and their first and second derivatives.
+    Ball link joints: the smallest rotation from the home link direction onto ``a``, angular
+    velocity ``a x a_dot / L^2`` (perpendicular to the link, no spin) and acceleration
+    ``a x a_ddot / L^2``. The free joint from the pose and twist.
     """
     index = model_index(model) if index is None else index
     pose = as_pose(pose)
@@ -325,24 +364,49 @@ def mechanism_state(
         twist_dot = as_vector(twist_dot, 6, 'twist_dot')
         dv, dw = twist_dot[:3], twist_dot[3:]
         qdd = jacobian(device, pose) @ twist_dot + leg_acceleration_bias(device, pose, twist)
-    L2 = device.link_length**2
+    L = device.link_length
+    L2 = L * L
+    ez = np.array([0.0, 0.0, 1.0])
     for i in range(LEG_COUNT):
         qpos[index.slide_qpos[i]] = legs[i]
         qvel[index.slide_dof[i]] = qd[i]
         a = links[i]
-        Rl = _minimal_rotation(home_links[i] / np.linalg.norm(home_links[i]),
-                               a / np.linalg.norm(a))
-        qpos[index.ball_qpos[i]:index.ball_qpos[i] + 4] = _quat_from_matrix(Rl)
         r = R @ device.platform_points[i]
         joint_velocity = v + np.cross(w, r)
         a_dot = joint_velocity - np.array([0.0, 0.0, qd[i]])
-        omega = np.cross(a, a_dot) / L2
-        qvel[index.ball_dof[i]:index.ball_dof[i] + 3] = Rl.T @ omega
         if twist_dot is not None:
             qacc[index.slide_dof[i]] = qdd[i]
             joint_acc = dv + np.cross(dw, r) + np.cross(w, np.cross(w, r))
             a_ddot = joint_acc - np.array([0.0, 0.0, qdd[i]])
-            qacc[index.ball_dof[i]:index.ball_dof[i] + 3] = Rl.T @ (np.cross(a, a_ddot) / L2)
+        u_home = home_links[i] / np.linalg.norm(home_links[i])
+        qa, da = index.link_qpos[i], index.link_dof[i]
+        if index.link_joint == 'ball':
+            Rl = _minimal_rotation(u_home, a / np.linalg.norm(a))
+            qpos[qa:qa + 4] = _quat_from_matrix(Rl)
+            qvel[da:da + 3] = Rl.T @ (np.cross(a, a_dot) / L2)
+            if twist_dot is not None:
+                qacc[da:da + 3] = Rl.T @ (np.cross(a, a_ddot) / L2)
+            continue
+        # Universal joint: link direction in the link's home frame is
+        # Rx(t1) Ry(t2) e_z = [sin t2, -sin t1 cos t2, cos t1 cos t2].
+        R0 = _minimal_rotation(ez, u_home)
+        n = R0.T @ (a / L)
+        nd = R0.T @ (a_dot / L)
+        t2 = math.asin(max(-1.0, min(1.0, n[0])))
+        t1 = math.atan2(-n[1], n[2])
+        c2, s2 = math.cos(t2), math.sin(t2)
+        den = n[1] ** 2 + n[2] ** 2
+        num = n[1] * nd[2] - n[2] * nd[1]
+        t2d = nd[0] / c2
+        t1d = num / den
+        qpos[qa], qpos[qa + 1] = t1, t2
+        qvel[da], qvel[da + 1] = t1d, t2d
+        if twist_dot is not None:
+            ndd = R0.T @ (a_ddot / L)
+            num_d = n[1] * ndd[2] - n[2] * ndd[1]
+            den_d = 2.0 * (n[1] * nd[1] + n[2] * nd[2])
+            qacc[da] = (num_d * den - num * den_d) / den**2
+            qacc[da + 1] = (ndd[0] + s2 * t2d**2) / c2
     f = index.free_qpos
     qpos[f:f + 3] = pose[:3, 3]
     qpos[f + 3:f + 7] = _quat_from_matrix(R)

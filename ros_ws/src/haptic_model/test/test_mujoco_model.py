@@ -8,8 +8,9 @@ What is compared:
 1. Inverse dynamics (exact check): on the consistent joint state of a motion (pose, twist,
    twist_dot) MuJoCo's ``mj_inverse`` on the open tree gives the joint forces; the actuator
    forces follow by least squares through the closure constraints
-   (:func:`actuator_forces_from_tree_inverse`). Must equal ``inverse_dynamics(model='full')`` to
-   1e-9 relative (observed ~1e-15: the two are the same mechanics computed independently).
+   (:func:`actuator_forces_from_tree_inverse`). Must equal ``inverse_dynamics(model='full')``:
+   observed 1.2e-15 relative with ball link joints (the same mechanics computed independently)
+   and 1e-9 with universal joints (the links' 1e-9 kg m^2 axial inertia).
 2. Forward dynamics: MuJoCo's accelerations under the computed forces at a consistent state
    (soft closure constraints, impedance 0.9999, so ~2e-3 relative of the acceleration scale),
    and an open-loop simulation (RK4, 1e-4 s) driven by the computed forces tracking the
@@ -50,15 +51,21 @@ def trajectory(device, t, frequency=2.0):
     return pose, np.r_[velocity, AXIS * rate], np.r_[acceleration, AXIS * angular_acceleration]
 
 
-@pytest.fixture(scope='module')
-def compiled(device):
-    model, data = mm.load_model(device)
+# Exact agreement expected: ball joints (link angular velocity perpendicular to the link, as
+# in the paper's model) to rounding; universal joints to the 1e-9 kg m^2 axial inertia's share.
+TOLERANCE = {'ball': 1e-12, 'universal': 1e-7}
+
+
+@pytest.fixture(scope='module', params=['universal', 'ball'])
+def compiled(device, request):
+    model, data = mm.load_model(device, link_joint=request.param)
     return model, data, mm.model_index(model)
 
 
 def test_model_matches_device_at_home(device, compiled):
     model, data, index = compiled
     assert model.nu == 6 and model.neq == 6
+    assert model.nv == {'universal': 24, 'ball': 30}[index.link_joint]
     assert model.opt.timestep == 1e-4
     np.testing.assert_allclose(model.opt.gravity, [0.0, 0.0, -device.gravity])
     # Joint values at qpos0 are the actuator coordinates of the home pose.
@@ -125,7 +132,8 @@ def test_inverse_dynamics_matches_mujoco_along_trajectory(device, compiled, grav
                                    np.max(np.abs(simplified - theirs)) / scale)
     finally:
         model.opt.gravity[:] = saved
-    assert worst < 1e-9  # observed ~1e-15
+    # observed ~1e-15 (ball) and ~1e-9 (universal)
+    assert worst < TOLERANCE[index.link_joint]
     assert worst_residual < 1e-9  # the motion is consistent with the closed chain
     # The check has teeth: the simplified model of eq. (15) is visibly different.
     assert worst_simplified > 1e-3
@@ -171,9 +179,10 @@ def test_forward_accelerations_under_computed_forces(device, compiled):
     assert worst < 5e-3
 
 
-def test_open_loop_tracking_with_full_model_forces(device):
+@pytest.mark.parametrize('link_joint', mm.LINK_JOINTS)
+def test_open_loop_tracking_with_full_model_forces(device, link_joint):
     """Feed-forward forces of the full model make MuJoCo follow the trajectory (RK4)."""
-    model, data = mm.load_model(device, integrator='RK4')
+    model, data = mm.load_model(device, integrator='RK4', link_joint=link_joint)
     index = mm.model_index(model)
     pose, twist, _ = trajectory(device, 0.0)
     mm.set_state(device, model, data, pose, twist, index)
@@ -193,8 +202,9 @@ def test_open_loop_tracking_with_full_model_forces(device):
     assert mm.closure_error(data, index) < 1e-8
 
 
-def test_unactuated_motion_conserves_kinetic_energy(device):
-    model, data = mm.load_model(device, integrator='RK4')
+@pytest.mark.parametrize('link_joint', mm.LINK_JOINTS)
+def test_unactuated_motion_conserves_kinetic_energy(device, link_joint):
+    model, data = mm.load_model(device, integrator='RK4', link_joint=link_joint)
     index = mm.model_index(model)
     model.opt.gravity[:] = 0.0
     model.opt.enableflags |= int(mujoco.mjtEnableBit.mjENBL_ENERGY)
@@ -222,3 +232,5 @@ def test_build_mjcf_rejects_bad_arguments(device):
         mm.build_mjcf(device, timestep=0.0)
     with pytest.raises(ValueError):
         mm.build_mjcf(device, slider_damping=-1.0)
+    with pytest.raises(ValueError):
+        mm.build_mjcf(device, link_joint='hinge')

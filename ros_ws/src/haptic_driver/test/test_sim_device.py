@@ -1,0 +1,451 @@
+"""The simulated device plant: amplifier, motors, friction, sensors, gravity, hand, determinism."""
+
+from dataclasses import replace
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+pytest.importorskip('mujoco')
+
+from haptic_driver import _sim_kernels as kern  # noqa: E402
+from haptic_driver.backend import (  # noqa: E402
+    BackendConfigError,
+    BackendStateError,
+    InvalidSetpointError,
+)
+from haptic_driver.sim_backend import SimBackend  # noqa: E402
+from haptic_driver.sim_device import (  # noqa: E402
+    PlantParameters,
+    SimConfig,
+    SimConfigError,
+    SimulatedDevice,
+)
+from haptic_model import DeviceModel  # noqa: E402
+from haptic_model.dynamics import inverse_dynamics  # noqa: E402
+from haptic_model.user import HandParameters, IntendedMotion, hand_wrench  # noqa: E402
+
+CONFIG_DIR = Path(__file__).resolve().parents[4] / 'config'
+PERIOD = 1e-3
+
+
+@pytest.fixture(scope='module')
+def device():
+    return DeviceModel.from_yaml(CONFIG_DIR / 'device.yaml')
+
+
+@pytest.fixture(scope='module')
+def plant(device):
+    return PlantParameters.from_device(device, SimConfig())
+
+
+def gravity_currents(device, plant, pose=None):
+    """Set-points whose steady current carries the mechanism's weight (static gain divided)."""
+    pose = device.home_pose if pose is None else pose
+    force = inverse_dynamics(device, pose, np.zeros(6), np.zeros(6))
+    return force / plant.force_constant / plant.static_current_gain
+
+
+def ode_reference(i0, setpoint, omega, plant, h, steps=20000):
+    """RK4 on L di/dt = clip(gain (i_set - i)) - R i - Ke w with a fine step."""
+    p = plant
+
+    def f(i):
+        v = min(max(p.amplifier_gain * (setpoint - i), -p.supply_voltage), p.supply_voltage)
+        return (v - p.winding_resistance * i - p.back_emf_constant * omega) / p.winding_inductance
+
+    dt = h / steps
+    i, integral = i0, 0.0
+    for _ in range(steps):
+        k1 = f(i)
+        k2 = f(i + 0.5 * dt * k1)
+        k3 = f(i + 0.5 * dt * k2)
+        k4 = f(i + dt * k3)
+        new = i + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        integral += 0.5 * (i + new) * dt
+        i = new
+    return i, integral / h
+
+
+# -- amplifier and motor -------------------------------------------------------------------
+
+
+def test_amplifier_step_response_and_bandwidth(plant):
+    p = plant.vector()
+    gain, res, ind = plant.amplifier_gain, plant.winding_resistance, plant.winding_inductance
+    tau = ind / (gain + res)
+    assert 1.0 / tau == pytest.approx(6.3e4, rel=0.01)  # 10 kHz closed-loop bandwidth
+    final = gain / (gain + res)  # static gain 0.94: the current falls short of the set-point
+    assert final == pytest.approx(0.94, abs=0.005)
+    i_tau, _ = kern.amplifier_current(0.0, 1.0, 0.0, p, tau)
+    assert i_tau == pytest.approx(final * (1.0 - math.exp(-1.0)), rel=1e-12)
+    i_end, mean = kern.amplifier_current(0.0, 1.0, 0.0, p, 1e-4)
+    assert i_end == pytest.approx(final * (1.0 - math.exp(-1e-4 / tau)), rel=1e-12)
+    settled, _ = kern.amplifier_current(0.0, 1.0, 0.0, p, 1e-3)
+    assert settled == pytest.approx(final, rel=1e-12)
+    assert mean == pytest.approx(final * (1.0 - tau / 1e-4 * (1 - math.exp(-1e-4 / tau))))
+
+
+@pytest.mark.parametrize('i0, setpoint, omega', [
+    (0.0, 8.0, 0.0),  # saturated (+24 V) at first, then linear
+    (7.5, -8.0, 0.0),  # saturated the other way
+    (0.0, 6.0, 400.0),  # back-EMF at 2.4 m/s on the slider
+    (-2.0, 8.0, -300.0),
+    (1.0, 1.2, 50.0),  # linear throughout
+])
+def test_amplifier_solution_is_exact(plant, i0, setpoint, omega):
+    h = 1e-4
+    exact, mean = kern.amplifier_current(i0, setpoint, omega, plant.vector(), h)
+    reference, reference_mean = ode_reference(i0, setpoint, omega, plant, h)
+    assert exact == pytest.approx(reference, abs=1e-9)
+    assert mean == pytest.approx(reference_mean, abs=1e-7)
+
+
+def test_voltage_limit_bounds_the_current_slew(plant):
+    p = plant.vector()
+    dt = 1e-6
+    i, _ = kern.amplifier_current(0.0, 8.0, 0.0, p, dt)
+    # Unsaturated the amplifier would drive 4.85 * 8 = 38.8 V; the supply gives 24 V.
+    assert i == pytest.approx(plant.supply_voltage / plant.winding_inductance * dt, rel=0.01)
+    # Fast enough that the back-EMF keeps the amplifier saturated in the steady state: the
+    # current settles on the supply limit (Vs - Ke w) / R instead of the linear equilibrium.
+    omega = 800.0  # rad/s (4.9 m/s on the slider)
+    i_fast, _ = kern.amplifier_current(0.0, 8.0, omega, p, 5e-3)
+    limit = (plant.supply_voltage - plant.back_emf_constant * omega) / plant.winding_resistance
+    linear = (plant.amplifier_gain * 8.0 - plant.back_emf_constant * omega) / (
+        plant.amplifier_gain + plant.winding_resistance)
+    assert i_fast == pytest.approx(limit, rel=1e-6)
+    assert i_fast < linear - 1.0
+
+
+def test_back_emf_reduces_current_at_speed(device, plant):
+    p = plant.vector()
+    still, _ = kern.amplifier_current(0.0, 2.0, 0.0, p, 1e-3)
+    omega = 0.1 / plant.pulley_radius  # slider at 0.1 m/s
+    moving, _ = kern.amplifier_current(0.0, 2.0, omega, p, 1e-3)
+    drop = plant.back_emf_constant * omega / (plant.amplifier_gain + plant.winding_resistance)
+    assert still - moving == pytest.approx(drop, rel=1e-9)
+    # In the plant: legs moving up at speed carry less current for the same set-point.
+    sim = SimulatedDevice(device, SimConfig(current_noise_std_a=0.0), None, None, seed=0)
+    sim.reset(twist=np.array([0.0, 0.0, 0.2, 0.0, 0.0, 0.0]))
+    fast = sim.step(np.full(6, 2.0), PERIOD).true_currents_a
+    sim.reset()
+    slow = sim.step(np.full(6, 2.0), PERIOD).true_currents_a
+    assert np.all(fast < slow - 0.01)
+
+
+def test_measured_current_has_offset_and_noise(device):
+    config = SimConfig(current_noise_std_a=0.01)
+    sim = SimulatedDevice(device, config, None, None, seed=3)
+    errors = np.array([s.currents_a - s.true_currents_a
+                       for s in (sim.step(np.full(6, 1.0), PERIOD) for _ in range(300))])
+    np.testing.assert_allclose(errors.mean(axis=0), config.current_offset_a, atol=0.003)
+    np.testing.assert_allclose(errors.std(axis=0), 0.01, rtol=0.2)
+
+
+# -- mechanics ------------------------------------------------------------------------------
+
+
+def test_zero_current_falls_and_gravity_currents_hold(device, plant):
+    sim = SimulatedDevice(device, SimConfig(), None, None, seed=0)
+    for _ in range(50):
+        sample = sim.step(np.zeros(6), PERIOD)
+    assert np.all(sample.true_positions_m < device.home_legs - 0.004)
+    sim = SimulatedDevice(device, SimConfig(), None, None, seed=0)
+    currents = gravity_currents(device, plant)
+    for _ in range(500):
+        sample = sim.step(currents, PERIOD)
+    np.testing.assert_allclose(sample.true_positions_m, device.home_legs, atol=1e-5)
+    np.testing.assert_allclose(sample.tcp_pose[:3, 3], device.home_tcp_position, atol=1e-5)
+    assert sample.closure_error_m < 1e-6
+
+
+def test_stroke_end_stops_the_fall(device):
+    sim = SimulatedDevice(device, SimConfig(), None, None, seed=0)
+    for _ in range(400):
+        sample = sim.step(np.zeros(6), PERIOD)
+    assert np.all(sample.true_positions_m > device.stroke[0] - 2e-5)
+    assert np.all(np.abs(sample.true_velocities_m_s) < 1e-3)
+
+
+def coast(device, plant, config, periods=150):
+    sim = SimulatedDevice(device, config, None, None, seed=0)
+    sim.reset(twist=np.array([0.0, 0.0, 0.05, 0.0, 0.0, 0.0]))
+    currents = gravity_currents(device, plant)
+    return [sim.step(currents, PERIOD) for _ in range(periods)]
+
+
+def test_friction_opposes_motion(device, plant):
+    rubbing = coast(device, plant, SimConfig())
+    free = coast(device, plant, SimConfig(coulomb_friction_scale=1e-9,
+                                          viscous_friction_scale=1e-9))
+    # With friction the upward coast decelerates and stops for good (stiction) ...
+    v = np.array([s.true_velocities_m_s.mean() for s in rubbing])
+    assert v[0] > 0.0 and np.all(np.diff(v) <= 1e-9) and abs(v[-1]) < 1e-6
+    # ... much sooner than with the back-EMF braking alone.
+    rise = rubbing[-1].true_positions_m.mean() - device.home_legs.mean()
+    rise_free = free[-1].true_positions_m.mean() - device.home_legs.mean()
+    assert 0.0 < rise < 0.6 * rise_free
+
+
+def test_coulomb_friction_holds_below_breakaway(device, plant):
+    gravity = gravity_currents(device, plant)
+    per_newton = 1.0 / plant.force_constant / plant.static_current_gain
+    moved = []
+    for extra in (0.6 * plant.coulomb_friction, 3.0 * plant.coulomb_friction):
+        sim = SimulatedDevice(device, SimConfig(), None, None, seed=0)
+        for _ in range(200):
+            sample = sim.step(gravity + extra * per_newton, PERIOD)
+        moved.append(float(np.max(np.abs(sample.true_positions_m - device.home_legs))))
+    assert moved[0] < 2e-6  # stiction: 60 % of the Coulomb force does not move it
+    assert moved[1] > 1e-3
+
+
+def test_encoder_quantisation(device, plant):
+    sim = SimulatedDevice(device, SimConfig(), None, None, seed=0)
+    samples = [sim.step(gravity_currents(device, plant) * 0.9, PERIOD) for _ in range(60)]
+    previous = None
+    for s in samples:
+        counts = s.positions_m / 1e-5
+        np.testing.assert_allclose(counts, np.round(counts), atol=1e-6)
+        assert np.all(np.abs(s.positions_m - s.true_positions_m) <= 0.5e-5 + 1e-12)
+        if previous is not None:
+            np.testing.assert_allclose(s.velocities_m_s, (s.positions_m - previous) / PERIOD,
+                                       atol=1e-9)
+        previous = s.positions_m
+    assert len({float(s.positions_m[0]) for s in samples}) > 10  # it moved over many counts
+    truth = SimulatedDevice(device, SimConfig(velocity_source='true'), None, None, seed=0)
+    sample = truth.step(np.zeros(6), PERIOD)
+    np.testing.assert_array_equal(sample.velocities_m_s, sample.true_velocities_m_s)
+
+
+# -- hand -----------------------------------------------------------------------------------
+
+
+def test_hand_holds_the_tool_at_home(device, plant):
+    hand = HandParameters()
+    sim = SimulatedDevice(device, SimConfig(), hand, None, seed=0)
+    for _ in range(300):
+        sample = sim.step(gravity_currents(device, plant), PERIOD)
+    np.testing.assert_allclose(sample.tcp_pose[:3, 3], device.home_tcp_position, atol=2e-6)
+    np.testing.assert_allclose(sample.tcp_pose[:3, :3], np.eye(3), atol=1e-4)
+    assert np.max(np.abs(sample.felt_wrench)) < 0.05
+    # Unpowered, the hand carries the weight: it sags by (weight - friction share) / kh.
+    sim = SimulatedDevice(device, SimConfig(), hand, None, seed=0)
+    for _ in range(1000):  # 9 time constants dh / kh
+        sample = sim.step(np.zeros(6), PERIOD)
+    sag = device.home_tcp_position[2] - sample.tcp_pose[2, 3]
+    weight = 9.81 * (device.platform_mass + 6 * (device.actuator_mass + device.link_mass))
+    friction = 6 * plant.coulomb_friction
+    assert (weight - friction) / hand.stiffness * 0.98 < sag < weight / hand.stiffness * 1.02
+    # The tool pushes the hand down with the force the hand's spring holds.
+    assert sample.felt_wrench[2] == pytest.approx(-hand.stiffness * sag, rel=0.01)
+    assert abs(sample.felt_wrench[0]) < 1e-3 and abs(sample.felt_wrench[1]) < 1e-3
+
+
+def scripted_motion(device):
+    return IntendedMotion.from_dict(
+        {'reference': 'home', 'waypoints': [
+            {'time': 0.02, 'position': [0.0, 0.0, 0.0]},
+            {'time': 0.12, 'position': [0.010, -0.005, 0.004], 'rpy': [0.1, 0.0, -0.1]},
+            {'time': 0.15, 'active_force': [0.0, 0.0, -2.0]},
+        ]},
+        device.home_tcp_position, device.home_pose[:3, :3])
+
+
+def run_hand(device, plant, timestep, periods=200):
+    config = SimConfig(timestep_s=timestep, current_noise_std_a=0.0)
+    sim = SimulatedDevice(device, config, HandParameters(), scripted_motion(device), seed=0)
+    currents = gravity_currents(device, plant)
+    return [sim.step(currents, PERIOD) for _ in range(periods)]
+
+
+def test_hand_coupling_matches_a_ten_times_finer_step(device, plant):
+    coarse = run_hand(device, plant, 1e-4)
+    fine = run_hand(device, plant, 1e-5)
+    p_c = np.array([s.tcp_pose[:3, 3] for s in coarse])
+    p_f = np.array([s.tcp_pose[:3, 3] for s in fine])
+    travel = np.max(np.abs(p_f - p_f[0]))
+    assert travel > 0.008  # the hand moved the tool ~11 mm
+    assert np.max(np.abs(p_c - p_f)) < 1e-3 * travel
+    w_c = np.array([s.felt_wrench for s in coarse])
+    w_f = np.array([s.felt_wrench for s in fine])
+    scale = np.max(np.abs(w_f[:, :3]))
+    assert scale > 1.0
+    assert np.max(np.abs(w_c[:, :3] - w_f[:, :3])) < 0.01 * scale
+    torque = np.max(np.abs(w_f[:, 3:]))
+    assert np.max(np.abs(w_c[:, 3:] - w_f[:, 3:])) < 0.02 * torque
+
+
+def test_hand_coupling_is_passive(device):
+    """Gravity off, amplifiers off, frictionless: only the hand's damper acts on the energy."""
+    config = SimConfig(coulomb_friction_scale=1e-9, viscous_friction_scale=1e-9)
+    sim = SimulatedDevice(device, config, HandParameters(), None, seed=0)
+    sim.model.opt.gravity[:] = 0.0
+    start = device.home_pose.copy()
+    start[:3, 3] += [0.002, -0.001, 0.003]  # tool 3.7 mm off the held pose, spring loaded
+    sim.reset(start, np.array([0.05, 0.0, -0.05, 0.5, 0.0, 0.0]))
+    energies = [sim.mechanical_energy()]
+    for _ in range(100):
+        sim.step(np.zeros(6), PERIOD, enabled=False)
+        energies.append(sim.mechanical_energy())
+    energies = np.array(energies)
+    assert energies[0] > 0.05
+    assert np.all(np.diff(energies) <= 1e-9 * energies[0])
+    assert energies[-1] < 0.3 * energies[0]  # the slow mode decays with kh / dh = 9.3 /s
+
+
+def test_hand_wrench_acts_at_the_tcp(device):
+    """xfrc_applied (force at the body CoM + torque) equals the hand wrench at the TCP."""
+    import mujoco
+
+    sim = SimulatedDevice(device, replace(SimConfig(), native_loop=False), HandParameters(),
+                          None, seed=0)
+    pose = device.home_pose.copy()
+    pose[:3, 3] += [0.003, -0.002, 0.001]
+    pose[:3, :3] = Rotation.from_rotvec([0.1, -0.05, 0.2]).as_matrix()
+    sim.reset(pose, np.array([0.01, 0.02, -0.01, 0.3, -0.2, 0.1]))
+    sim.step(np.zeros(6), PERIOD)  # sets up the intended state; now one substep by hand
+    model, data = sim.model, sim.data
+    sim._work[kern.W_WRENCH_SUM:kern.W_WRENCH_SUM + 6] = 0.0
+    sim._work[kern.W_FRACTION] = 0.0
+    kern.substep(data.qpos, data.qvel, data.ctrl, data.xfrc_applied, sim._work, sim._ints)
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_comPos(model, data)
+    wrench = sim._work[kern.W_WRENCH_SUM:kern.W_WRENCH_SUM + 6].copy()
+    assert np.linalg.norm(wrench[:3]) > 1.0 and np.linalg.norm(wrench[3:]) > 1e-3
+    # The compiled hand law is haptic_model.user.hand_wrench.
+    tcp = np.empty(18)
+    kern.tcp_state(data.qpos, data.qvel, sim.index.free_qpos, sim.index.free_dof,
+                   np.array(device.tcp_offset), tcp)
+    expected = hand_wrench(HandParameters(), sim.motion.intended_state(0.0), tcp[:3],
+                           tcp[9:].reshape(3, 3), tcp[3:6], tcp[6:9])
+    np.testing.assert_allclose(wrench, expected, rtol=1e-12, atol=1e-12)
+    body = sim.index.platform_body
+    ours, reference = np.zeros(model.nv), np.zeros(model.nv)
+    xfrc = data.xfrc_applied[body]
+    mujoco.mj_applyFT(model, data, xfrc[:3].copy(), xfrc[3:].copy(), data.xipos[body].copy(),
+                      body, ours)
+    mujoco.mj_applyFT(model, data, wrench[:3], wrench[3:],
+                      data.site_xpos[sim.index.tcp_site].copy(), body, reference)
+    np.testing.assert_allclose(ours, reference, rtol=1e-12, atol=1e-12)
+
+
+def test_intended_state_interpolation_within_a_period(device):
+    """Within a period the hand's target follows the script (cubic Hermite in position)."""
+    motion = scripted_motion(device)
+    sim = SimulatedDevice(device, SimConfig(native_loop=False), HandParameters(), motion,
+                          seed=0)
+    for _ in range(70):  # mid-move: 70 ms into the 20..120 ms segment
+        sim.step(np.zeros(6), PERIOD)
+    t0 = sim.time_s
+    sim._intent[:] = 0.0
+    start, end = motion.intended_state(t0), motion.intended_state(t0 + PERIOD)
+    from haptic_driver.sim_device import _intent_vector
+
+    _intent_vector(start, end, sim._intent)
+    data = sim.data
+    tcp = np.empty(18)
+    kern.tcp_state(data.qpos, data.qvel, sim.index.free_qpos, sim.index.free_dof,
+                   np.array(device.tcp_offset), tcp)
+    for fraction in (0.0, 0.3, 0.7):
+        sim._work[kern.W_WRENCH_SUM:kern.W_WRENCH_SUM + 6] = 0.0
+        sim._work[kern.W_FRACTION] = fraction
+        kern.substep(data.qpos, data.qvel, data.ctrl, data.xfrc_applied, sim._work, sim._ints)
+        ours = sim._work[kern.W_WRENCH_SUM:kern.W_WRENCH_SUM + 6]
+        exact = hand_wrench(HandParameters(), motion.intended_state(t0 + fraction * PERIOD),
+                            tcp[:3], tcp[9:].reshape(3, 3), tcp[3:6], tcp[6:9])
+        # Observed ~1e-6 N of ~40 N (linear interpolation would be off by 0.05 N) and
+        # ~7e-6 N m (orientation along the geodesic, angular velocity linear).
+        np.testing.assert_allclose(ours[:3], exact[:3], atol=1e-4)
+        np.testing.assert_allclose(ours[3:], exact[3:], atol=2e-5)
+    assert np.linalg.norm(start.velocity) > 0.05  # it is a moving segment
+
+
+def test_releasing_the_tool_removes_the_hand(device, plant):
+    motion = IntendedMotion.from_dict(
+        {'reference': 'home', 'waypoints': [{'time': 0.01, 'grip': 1.0},
+                                            {'time': 0.05, 'grip': 0.0}]},
+        device.home_tcp_position, device.home_pose[:3, :3])
+    sim = SimulatedDevice(device, SimConfig(), HandParameters(), motion, seed=0)
+    samples = [sim.step(np.zeros(6), PERIOD) for _ in range(120)]
+    assert abs(samples[5].felt_wrench[2]) > 1.0  # holding: the tool rests on the hand
+    np.testing.assert_array_equal(samples[-1].felt_wrench, np.zeros(6))
+    np.testing.assert_array_equal(samples[-1].hand_wrench, np.zeros(6))
+    assert sim.model.body_mass[sim.index.tool_load_body] == 0.0
+    # Released and unpowered, the device falls to its stroke end.
+    assert np.all(samples[-1].true_positions_m < device.home_legs - 0.02)
+
+
+# -- determinism and configuration ------------------------------------------------------------
+
+
+def test_same_seed_same_commands_bit_identical(device, plant):
+    """Also across the compiled (native) and the Python substep loop."""
+    rng = np.random.default_rng(7)
+    commands = gravity_currents(device, plant) + rng.normal(0.0, 0.3, (150, 6))
+
+    def run(seed, native=True):
+        sim = SimulatedDevice(device, SimConfig(native_loop=native), HandParameters(),
+                              scripted_motion(device), seed=seed)
+        return [sim.step(c, PERIOD) for c in commands]
+
+    a, b, other = run(11), run(11, native=False), run(12)
+    for x, y in zip(a, b, strict=True):
+        for name in ('positions_m', 'velocities_m_s', 'currents_a', 'tcp_pose', 'felt_wrench'):
+            assert np.array_equal(getattr(x, name), getattr(y, name))
+        assert x.time_s == y.time_s
+    assert not np.array_equal(a[-1].currents_a, other[-1].currents_a)
+    np.testing.assert_array_equal(a[-1].true_positions_m, other[-1].true_positions_m)
+
+
+def test_config_file_and_validation(device):
+    config = SimConfig.from_yaml(CONFIG_DIR / 'driver.yaml')
+    assert config.timestep_s == 1e-4 and config.encoder_resolution_m == 1e-5
+    with pytest.raises(SimConfigError):
+        SimConfig.from_dict({'timestep': 1e-4})
+    with pytest.raises(SimConfigError):
+        SimConfig(coulomb_friction_scale=-1.0)
+    with pytest.raises(SimConfigError):
+        SimConfig(current_offset_a=(0.0, 0.0))
+    with pytest.raises(SimConfigError):
+        SimConfig(velocity_source='filtered')
+    scaled = PlantParameters.from_device(device, replace(config, winding_resistance_scale=1.3))
+    assert scaled.winding_resistance == pytest.approx(1.3 * device.motor.winding_resistance)
+
+
+def test_set_points_are_clipped_and_checked(device, plant):
+    sim = SimulatedDevice(device, SimConfig(current_noise_std_a=0.0), None, None, seed=0)
+    sample = sim.step(np.full(6, 50.0), PERIOD)
+    assert np.all(sample.true_currents_a <= plant.max_current * plant.static_current_gain + 1e-9)
+    with pytest.raises(ValueError):
+        sim.step(np.array([0.0, 0.0, np.nan, 0.0, 0.0, 0.0]), PERIOD)
+    with pytest.raises(ValueError):
+        sim.step(np.zeros(6), 1.5e-4)
+
+
+def test_sim_backend_lifecycle(device, plant):
+    backend = SimBackend.from_config_files(device, CONFIG_DIR / 'driver.yaml')
+    with pytest.raises(BackendStateError):
+        backend.exchange(np.zeros(6), True)
+    with backend:
+        first = backend.exchange(gravity_currents(device, plant), True)
+        second = backend.exchange(gravity_currents(device, plant), True)
+        assert second.stamp_s - first.stamp_s == pytest.approx(backend.period_s)
+        assert second.sequence == first.sequence + 1
+        truth = backend.last_truth
+        assert truth.stamp_s == second.stamp_s and truth.tcp_pose.shape == (4, 4)
+        assert truth.felt_wrench.shape == (6,)
+        with pytest.raises(InvalidSetpointError):
+            backend.exchange(np.full(6, np.inf), True)
+        disabled = backend.exchange(np.full(6, 3.0), False)
+        assert np.all(backend.last_truth.true_currents_a == 0.0)
+        assert disabled.sequence == second.sequence + 2
+        stats = backend.statistics()
+        assert stats['periods'] == 4 and stats['invalid_setpoints'] == 1
+    with pytest.raises(BackendStateError):
+        backend.exchange(np.zeros(6), True)
+    with pytest.raises(BackendConfigError):
+        SimBackend(device, SimConfig(), period_s=1.5e-4)
