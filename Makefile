@@ -14,7 +14,7 @@ SOURCES := $(shell find ros_ws/src config -type f -not -path '*/__pycache__/*' \
 RUN := source $(VENV)/bin/activate && source ros_ws/install/setup.bash && \
        export AMENT_PREFIX_PATH=$$AMENT_PREFIX_PATH:$(CURDIR)/$(VENV) &&
 
-.PHONY: demo test lint bench analysis clean setup
+.PHONY: demo test lint bench analysis identify clean setup
 
 setup: $(BUILD_STAMP)
 
@@ -32,6 +32,13 @@ $(BUILD_STAMP): $(VENV_STAMP) $(SOURCES)
 
 demo: $(BUILD_STAMP)
 	$(RUN) python -m haptic_model.analysis --out results/analysis
+	$(RUN) python -m haptic_bringup.session --out results
+
+analysis: $(BUILD_STAMP)
+	$(RUN) python -m haptic_model.analysis --out results/analysis
+
+identify: $(BUILD_STAMP)
+	$(RUN) python -m haptic_driver.identification --out results/identification
 
 test: lint $(BUILD_STAMP)
 	$(RUN) python -m pytest
@@ -40,7 +47,7 @@ lint: $(VENV_STAMP)
 	$(VENV)/bin/ruff check .
 
 bench: $(BUILD_STAMP)
-	$(RUN) python -m pytest benchmarks --benchmark-only -q
+	$(RUN) python -m pytest benchmarks -o python_files='bench_*.py' --benchmark-enable -q
 
 clean:
 	rm -rf ros_ws/build ros_ws/install ros_ws/log

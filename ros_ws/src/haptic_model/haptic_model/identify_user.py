@@ -97,11 +97,16 @@ class UserModelFit:
 
 
 def fit_user_model(time: np.ndarray, force: np.ndarray, velocity: np.ndarray,
-                   device_mass: float = 0.0, *, window: float = 0.010) -> UserModelFit:
+                   device_mass: float = 0.0, *, window: float = 0.010,
+                   lowpass_hz: float = 0.0) -> UserModelFit:
     """Fit ``M a + d v + k x + c = F`` (M = device_mass + hand mass) to a 1-DoF record.
 
     ``time`` [s] strictly increasing, ``force`` [N], ``velocity`` [m/s], same length.
     ``window`` [s] is the boxcar width W; keep it <= 1 / (2 f_max) of the excitation.
+    ``lowpass_hz`` > 0 first filters force and velocity with the same zero-phase 4th-order
+    Butterworth low-pass: the equation is linear and time-invariant, so it still holds for the
+    filtered signals, while encoder-quantisation noise in a differenced velocity (an
+    errors-in-variables problem that biases M and k) is removed above the excitation band.
     Raises :class:`IdentificationError` on unusable data.
     """
     t = np.asarray(time, dtype=float).reshape(-1)
@@ -125,6 +130,13 @@ def fit_user_model(time: np.ndarray, force: np.ndarray, velocity: np.ndarray,
         i = int(np.flatnonzero(dt <= 0.0)[0]) + 1
         raise IdentificationError(f'time[{i}] = {t[i]} s is not after time[{i - 1}]')
     h = float(np.median(dt))
+    if lowpass_hz < 0.0 or not math.isfinite(lowpass_hz) or lowpass_hz >= 0.5 / h:
+        raise IdentificationError(f'lowpass must be in [0, {0.5 / h:g}) Hz, got {lowpass_hz}')
+    if lowpass_hz > 0.0:
+        from scipy.signal import butter, sosfiltfilt
+
+        sos = butter(4, lowpass_hz, fs=1.0 / h, output='sos')
+        F, v = sosfiltfilt(sos, F), sosfiltfilt(sos, v)
     L = max(2, round(window / h))
     if t.size < MIN_WINDOWS * L + 1:
         raise IdentificationError(f'{t.size} samples: need at least {MIN_WINDOWS * L + 1} for '
@@ -333,6 +345,9 @@ def main(argv: list[str] | None = None) -> int:
                         help='moving device mass along x to subtract [kg] (default 0)')
     parser.add_argument('--window', type=float, default=0.010, metavar='S',
                         help='integration window W [s] (default 0.010; keep <= 1/(2 f_max))')
+    parser.add_argument('--lowpass', type=float, default=0.0, metavar='HZ',
+                        help='zero-phase low-pass of force and velocity before the fit '
+                        '(0 = off; use ~2 f_max for velocities differenced from encoders)')
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse exits 2 on a usage error, 0 on --help
@@ -342,7 +357,8 @@ def main(argv: list[str] | None = None) -> int:
             raise IdentificationError(f'--device-mass must be >= 0 kg, got {args.device_mass}')
         t, F, v = read_csv(args.csv)
         try:
-            fit = fit_user_model(t, F, v, args.device_mass, window=args.window)
+            fit = fit_user_model(t, F, v, args.device_mass, window=args.window,
+                                 lowpass_hz=args.lowpass)
         except CsvFormatError:
             raise
         except IdentificationError as exc:

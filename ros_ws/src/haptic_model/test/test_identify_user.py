@@ -178,3 +178,22 @@ def test_cli_missing_file_and_bad_arguments(tmp_path, capsys):
     assert main([]) == 2
     assert main(['--csv', 'x.csv', '--device-mass', '-1']) == 2
     assert 'device-mass' in capsys.readouterr().err
+
+
+def test_lowpass_removes_quantisation_bias():
+    """Velocity differenced from 0.01 mm encoders: the same low-pass on F and v fixes M and k."""
+    t, F, v = simulate(0.9, 1500.0, 14000.0, amplitude=20.0)
+    x = np.round(np.cumsum(v) / FS / 1e-5) * 1e-5  # quantised position
+    v_encoder = np.r_[0.0, np.diff(x) * FS]
+    raw = fit_user_model(t, F, v_encoder)
+    filtered = fit_user_model(t, F, v_encoder, lowpass_hz=80.0)
+    assert abs(filtered.total_mass - 0.9) < abs(raw.total_mass - 0.9)
+    assert filtered.stiffness == pytest.approx(14000.0, rel=0.02)
+    assert filtered.damping == pytest.approx(1500.0, rel=0.02)
+
+
+@pytest.mark.parametrize('lowpass', [-1.0, 500.0, float('nan')])
+def test_bad_lowpass_is_rejected(lowpass):
+    t, F, v = simulate(0.6, 1500.0, 14000.0, duration=2.0)
+    with pytest.raises(IdentificationError, match='lowpass'):
+        fit_user_model(t, F, v, lowpass_hz=lowpass)
