@@ -1,3 +1,5 @@
+from glob import glob
+
 from setuptools import find_packages, setup
 
 package_name = 'haptic_driver'
@@ -9,6 +11,8 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        # config/driver.yaml (simulator) and config/driver_params.yaml (node parameters)
+        ('share/' + package_name + '/config', sorted(glob('../../../config/driver*.yaml'))),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

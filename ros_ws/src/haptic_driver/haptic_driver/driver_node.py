@@ -1,0 +1,887 @@
+"""ROS 2 driver node of the 6-PSU haptic device (``ros2 run haptic_driver driver_node``).
+
+A lifecycle node (``rclpy.lifecycle.Node``); with ``autostart`` (default) it configures and
+activates itself, so a plain ``ros2 run`` drives the device. All topic names are relative
+(``--ros-args -r __ns:=/haptic`` moves the device), except ``/clock`` and ``/diagnostics``.
+
+Topics (see docs/interfaces.md):
+
+* publishes ``leg_states`` (sensor_msgs/JointState, leg_1..leg_6): position [m], velocity
+  [m/s], effort = measured motor current [A], one stamp = sample time, every device cycle;
+* subscribes ``current_command`` (sensor_msgs/JointState): effort = current set-points [A],
+  header.stamp = stamp of the ``leg_states`` it answers;
+* publishes ``sim/interaction_wrench`` (WrenchStamped) and ``sim/true_pose`` (PoseStamped),
+  ground truth of the simulated device, every cycle (sim backend only);
+* publishes ``/clock`` (rosgraph_msgs/Clock) in lockstep mode;
+* publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) every ``diagnostics_period``.
+
+Life cycle: *configure* creates and starts the backend and the device loop; from then on the
+loop exchanges with the device every cycle and publishes ``leg_states``. Motor output is
+enabled only while *active*; otherwise zeros are sent with ``enabled=False``. Activation and
+deactivation reset the watchdog, so an old command is never applied after a re-activation.
+*cleanup*/*shutdown* stop the loop and close the backend (which leaves the device safe).
+
+Time:
+
+* ``mode: realtime``: a dedicated thread paces the loop on absolute wall-clock deadlines
+  (:class:`haptic_driver.timing.LoopPacer`: sleep to shortly before the deadline, busy-wait
+  the rest), optionally with SCHED_FIFO priority (``realtime_priority``). Stamps are the
+  system clock at the cycle start. An rclpy timer held only ~800 Hz on a loaded 2-core
+  machine; this thread holds 1 kHz (see benchmarks/bench_driver_rate.py).
+* ``mode: lockstep``: the device advances one period only when the ``current_command``
+  answering the newest ``leg_states`` (same stamp) has arrived -- valid or rejected, a
+  rejected one is simply not applied (the watchdog goes on counting in sim time). Stamps are
+  simulation time ``k / rate_hz`` (k = 1, 2, ...), also published on ``/clock``. Until an
+  answer arrives the current step (clock + samples) is re-published every
+  ``lockstep_republish_period`` seconds of wall time, so late-starting controllers get going.
+  The same scenario therefore gives bit-identical ``leg_states`` however loaded the machine
+  is (re-published duplicates aside, which carry the same stamp and content).
+
+``max_steps`` / ``duration`` (0 = unlimited) end the run: after the last sample (in
+lockstep: after its answer arrived, or 1 s) the node sets :attr:`DriverNode.finished` and
+``main`` exits with status 0.
+
+Safety (module :mod:`haptic_driver.safety`): commands are validated (length, names, finite,
+stamp not stale or from the future) and clamped to ``max_current``; a watchdog fades the
+currents linearly to zero over ``fade_time`` when no valid command arrived for
+``command_timeout``, so zero is reached ``command_timeout + fade_time`` after the last valid
+command's sample at the latest.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+import math
+import os
+from pathlib import Path
+import sys
+import threading
+import time
+from typing import Any
+
+from builtin_interfaces.msg import Time as TimeMsg
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+import numpy as np
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+import rclpy.lifecycle
+from rclpy.lifecycle import TransitionCallbackReturn
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+import yaml
+
+from .backend import N_LEGS, BackendError, BoardTimeoutError, DeviceBackend, LegSample
+from .safety import CommandGate
+from .timing import LoopPacer, PeriodMonitor
+
+LEG_NAMES = tuple(f'leg_{i + 1}' for i in range(N_LEGS))
+BACKENDS = ('sim', 'udp')
+MODES = ('realtime', 'lockstep')
+EXECUTORS = ('events', 'single_threaded')
+_NS_PER_S = 1_000_000_000
+_FALLBACK_MAX_CURRENT = 8.0
+
+BackendFactory = Callable[['DriverNode'], DeviceBackend]
+"""Makes the backend from the node's parameters (tests inject their own)."""
+
+
+class DriverConfigError(RuntimeError):
+    """A parameter or configuration file is unusable (the message names it)."""
+
+
+def _stamp(ns: int) -> TimeMsg:
+    return TimeMsg(sec=ns // _NS_PER_S, nanosec=ns % _NS_PER_S)
+
+
+def _stamp_ns(stamp: TimeMsg) -> int:
+    return stamp.sec * _NS_PER_S + stamp.nanosec
+
+
+def _float(lo: float, hi: float) -> list[FloatingPointRange]:
+    return [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+
+
+def _int(lo: int, hi: int) -> list[IntegerRange]:
+    return [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+
+
+def _default_path(name: str, package: str) -> str:
+    try:
+        from haptic_model import default_config_path
+    except ImportError:  # pragma: no cover - haptic_model is an exec_depend
+        return ''
+    try:
+        return str(default_config_path(name, package=package))
+    except FileNotFoundError:
+        return ''
+
+
+def _device_max_current(path: str) -> float:
+    """amplifier.max_current of a device.yaml, or the fallback when unreadable."""
+    try:
+        with open(path, encoding='utf-8') as stream:
+            value = float(yaml.safe_load(stream)['amplifier']['max_current'])
+    except (OSError, TypeError, KeyError, ValueError, yaml.YAMLError):
+        return _FALLBACK_MAX_CURRENT
+    return value if math.isfinite(value) and value > 0 else _FALLBACK_MAX_CURRENT
+
+
+# name -> (default, description, range or None). The defaults that depend on files are
+# filled in by DriverNode._declare_parameters.
+PARAMETERS: dict[str, tuple[Any, str, Any]] = {
+    'autostart': (True, 'configure and activate at start (so a plain ros2 run drives)', None),
+    'backend': ('sim', "device backend: 'sim' (simulated device) or 'udp' (real board)", None),
+    'mode': ('realtime', "'realtime' (wall clock, rate_hz) or 'lockstep' (sim time, /clock)",
+             None),
+    'rate_hz': (1000.0, 'device rate [Hz] (period of the loop and of the simulation)',
+                _float(1.0, 10000.0)),
+    'command_timeout': (0.010, 'watchdog: currents fade when no valid command for this [s]; '
+                        'commands older than this vs the newest sample are rejected',
+                        _float(0.0005, 1.0)),
+    'fade_time': (0.005, 'watchdog: linear ramp of the currents to zero [s]',
+                  _float(0.0, 1.0)),
+    'max_current': (_FALLBACK_MAX_CURRENT, 'set-points are clamped to +-this [A] (default: '
+                    'amplifier.max_current of device_config)', _float(0.0, 50.0)),
+    'device_config': ('', 'device.yaml path (empty: installed haptic_model config/device.yaml)',
+                      None),
+    'sim_config': ('', "driver.yaml with the 'sim:' section (empty: installed "
+                   'haptic_driver config/driver.yaml)', None),
+    'user_script': ('', 'user_session YAML of the scripted hand motion (sim; empty: the hand '
+                    'holds still at home)', None),
+    'seed': (-1, "seed of the simulator's sensor noise; -1 = sim_config's sim.seed",
+             _int(-1, 2**31 - 1)),
+    'publish_ground_truth': (True, 'publish sim/interaction_wrench and sim/true_pose (sim)',
+                             None),
+    'frame_id': ('base', 'frame of the ground-truth pose and wrench', None),
+    'max_steps': (0, 'exit (status 0) after this many device cycles; 0 = unlimited',
+                  _int(0, 2**62)),
+    'duration': (0.0, 'exit (status 0) after this much device time [s]; 0 = unlimited',
+                 _float(0.0, 1.0e7)),
+    'lockstep_republish_period': (0.1, 'lockstep: re-publish the current step while no '
+                                  'command answers it, every this [s] of wall time',
+                                  _float(0.005, 10.0)),
+    'diagnostics_period': (1.0, 'period of /diagnostics [s] (wall time)', _float(0.05, 60.0)),
+    'busy_wait': (0.0002, 'realtime: busy-wait this long before each deadline [s]',
+                  _float(0.0, 0.005)),
+    'max_catch_up': (0.05, 'realtime: a loop late by more than this [s] restarts its '
+                     'schedule instead of catching up in a burst', _float(0.0, 10.0)),
+    'realtime_priority': (10, 'realtime: SCHED_FIFO priority of the loop thread; 0 = normal '
+                          'scheduling (a warning is logged when not permitted)', _int(0, 99)),
+    'executor': ('events', "executor of main(): 'events' (rclpy EventsExecutor, spin_once) or "
+                 "'single_threaded'", None),
+    'udp.board_host': ('127.0.0.1', 'udp: board IP address or host name', None),
+    'udp.board_port': (47801, 'udp: board UDP port (commands)', _int(1, 65535)),
+    'udp.local_host': ('127.0.0.1', 'udp: local address to bind (0.0.0.0: any)', None),
+    'udp.local_port': (47802, 'udp: local UDP port (state packets); 0 = any free',
+                       _int(0, 65535)),
+    'udp.timeout': (0.05, 'udp: no new state packet for this long is a board timeout [s]',
+                    _float(0.001, 10.0)),
+    'udp.connect_timeout': (1.0, 'udp: wait this long for the first state packet [s]',
+                            _float(0.01, 60.0)),
+    'udp.velocity_filter_hz': (0.0, 'udp: low-pass cut-off of the differenced velocity '
+                               '[Hz]; 0 = raw', _float(0.0, 10000.0)),
+}
+
+_CHOICES = {'backend': BACKENDS, 'mode': MODES, 'executor': EXECUTORS}
+
+
+class GroundTruth:
+    """Adapter to the simulator's ground truth (TCP pose and the wrench the hand feels).
+
+    Reads ``backend.last_truth`` (:class:`haptic_driver.sim_backend.SimTruth`: ``tcp_pose``
+    4x4, ``felt_wrench`` (6,)) after each exchange; backends without it publish no truth.
+    """
+
+    def __init__(self, backend: DeviceBackend) -> None:
+        self._backend = backend
+
+    @property
+    def available(self) -> bool:
+        return hasattr(self._backend, 'last_truth')
+
+    def pose(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(position (3,) [m], quaternion (x, y, z, w)) of the TCP, base frame."""
+        truth = getattr(self._backend, 'last_truth', None)
+        if truth is None:
+            return None
+        return _pose_parts(truth.tcp_pose)
+
+    def wrench(self) -> np.ndarray | None:
+        """(6,) [fx, fy, fz, tx, ty, tz] the hand feels, at the TCP, base frame."""
+        truth = getattr(self._backend, 'last_truth', None)
+        if truth is None:
+            return None
+        return np.asarray(truth.felt_wrench, dtype=np.float64).reshape(6)
+
+
+def _pose_parts(value: Any) -> tuple[np.ndarray, np.ndarray]:
+    """A (4, 4) transform, a (7,) [x y z qx qy qz qw] or a (position, quaternion) pair."""
+    if isinstance(value, tuple) and len(value) == 2:
+        position, quat = value
+        return np.asarray(position, dtype=np.float64), np.asarray(quat, dtype=np.float64)
+    array = np.asarray(value, dtype=np.float64)
+    if array.shape == (7,):
+        return array[:3], array[3:]
+    if array.shape == (4, 4):
+        return array[:3, 3].copy(), _quaternion(array[:3, :3])
+    raise ValueError(f'cannot read a pose from shape {array.shape}')
+
+
+def _quaternion(R: np.ndarray) -> np.ndarray:
+    """(x, y, z, w) of a rotation matrix (Shepperd's method)."""
+    m = R
+    trace = m[0, 0] + m[1, 1] + m[2, 2]
+    if trace > 0:
+        s = 2.0 * math.sqrt(trace + 1.0)
+        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, s / 4]
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        q = [s / 4, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
+    elif m[1, 1] > m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        q = [(m[0, 1] + m[1, 0]) / s, s / 4, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
+    else:
+        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, s / 4, (m[1, 0] - m[0, 1]) / s]
+    q = np.asarray(q)
+    return q / np.linalg.norm(q)
+
+
+def make_backend(node: DriverNode) -> DeviceBackend:
+    """The backend named by the ``backend`` parameter (raises DriverConfigError)."""
+    name = node.param('backend')
+    period_s = node.period_ns / _NS_PER_S
+    if name == 'udp':
+        from .udp_backend import UdpBackend, UdpBackendConfig
+
+        try:
+            config = UdpBackendConfig(
+                board_host=node.param('udp.board_host'),
+                board_port=node.param('udp.board_port'),
+                local_host=node.param('udp.local_host'),
+                local_port=node.param('udp.local_port'),
+                period_s=period_s,
+                timeout_s=node.param('udp.timeout'),
+                connect_timeout_s=node.param('udp.connect_timeout'),
+                max_current_a=node.param('max_current') or 1e-9,
+                velocity_filter_hz=node.param('udp.velocity_filter_hz'),
+            )
+        except (BackendError, ValueError) as exc:
+            raise DriverConfigError(f'udp backend: {exc}') from exc
+        return UdpBackend(config)
+    if name == 'sim':
+        return _make_sim_backend(node, period_s)
+    raise DriverConfigError(f"unknown backend '{name}' (expected one of {', '.join(BACKENDS)})")
+
+
+def _make_sim_backend(node: DriverNode, period_s: float) -> DeviceBackend:
+    """SimBackend from device_config, sim_config (section ``sim:``), user_script and seed."""
+    device_config = node.device_config_path()
+    sim_config = node.param('sim_config') or _default_path('driver.yaml', 'haptic_driver')
+    if not sim_config:
+        raise DriverConfigError('sim_config is empty and no installed config/driver.yaml found')
+    if not Path(sim_config).is_file():
+        raise DriverConfigError(f'sim_config file not found: {sim_config}')
+    user_script = node.param('user_script')
+    if user_script and not Path(user_script).is_file():
+        raise DriverConfigError(f'user_script file not found: {user_script}')
+    try:
+        from haptic_model.device import DeviceModel
+        from haptic_model.errors import ConfigError
+        from haptic_model.user import IntendedMotion, UserModelError
+
+        from .sim_backend import SimBackend
+        from .sim_device import SimConfig, SimConfigError, load_hand_and_motion
+    except ImportError as exc:
+        raise DriverConfigError(f'sim backend unavailable: {exc}') from exc
+    try:
+        device = DeviceModel.from_yaml(device_config)
+        config = SimConfig.from_yaml(sim_config)
+        # The hand file is relative to driver.yaml; installed, it lives in haptic_model's share.
+        config_dir = Path(sim_config).parent
+        hand_file = config.hand_parameters_file
+        if config.hand_enabled and hand_file and not (config_dir / hand_file).is_file():
+            fallback = _default_path(hand_file, 'haptic_model')
+            if fallback:
+                config_dir = Path(fallback).parent
+        hand, motion = load_hand_and_motion(device, config, config_dir)
+        if user_script:
+            if hand is None:
+                node.get_logger().warning(
+                    f'user_script {user_script} ignored: sim.hand_enabled is false')
+            else:
+                motion = IntendedMotion.from_yaml(user_script, device.home_tcp_position,
+                                                  device.home_pose[:3, :3])
+    except (ConfigError, SimConfigError, UserModelError, OSError) as exc:
+        raise DriverConfigError(f'sim backend configuration: {exc}') from exc
+    seed = node.param('seed')
+    return SimBackend(device, config, hand, motion, seed=None if seed < 0 else seed,
+                      period_s=period_s)
+
+
+class DriverNode(rclpy.lifecycle.Node):
+    """The device driver (see the module docstring)."""
+
+    def __init__(
+        self,
+        node_name: str = 'driver_node',
+        *,
+        backend_factory: BackendFactory | None = None,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(node_name, **kwargs)
+        self._backend_factory = backend_factory or make_backend
+        self._declare_parameters()
+        self.finished = threading.Event()
+        """Set when max_steps/duration is reached (main() then exits with status 0)."""
+        self.failed = threading.Event()
+        """Set when the device loop died of an unexpected error (main() exits non-zero)."""
+        self.failure = ''
+        self._backend: DeviceBackend | None = None
+        self._ground_truth: GroundTruth | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._answer = threading.Event()
+        self._active = False
+        self._gate: CommandGate | None = None
+        self._pacer: LoopPacer | None = None
+        self._monitor: PeriodMonitor | None = None
+        self._stats_lock = threading.Lock()
+        self._counters = self._zero_counters()
+        self._last_sample_ns: int | None = None
+        self._lockstep = False
+        self._frame_id = 'base'
+        self._max_steps = 0
+        self._duration_ns = 0
+        self._last_backend_error = ''
+        self._initial_sample: LegSample | None = None
+        self._pubs: dict[str, Any] = {}
+        self._command_sub = None
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._wall_clock = Clock(clock_type=ClockType.STEADY_TIME)
+        self._diag_timer = self.create_timer(
+            self.param('diagnostics_period'), self._publish_diagnostics, clock=self._wall_clock
+        )
+        self._diag_wall_last = time.monotonic()
+        self._diag_steps_last = 0
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+    # -- parameters -------------------------------------------------------------------------
+
+    def _declare_parameters(self) -> None:
+        for name, (default, description, limits) in PARAMETERS.items():
+            if name == 'max_current':
+                continue  # its default depends on device_config
+            self._declare(name, default, description, limits)
+        device_config = self.device_config_path()
+        self._declare('max_current', _device_max_current(device_config),
+                      *PARAMETERS['max_current'][1:])
+
+    def _declare(self, name: str, default: Any, description: str, limits: Any) -> None:
+        descriptor = ParameterDescriptor(description=description)
+        if name in _CHOICES:
+            descriptor.additional_constraints = 'one of: ' + ', '.join(_CHOICES[name])
+        if limits:
+            if isinstance(limits[0], FloatingPointRange):
+                descriptor.floating_point_range = limits
+            else:
+                descriptor.integer_range = limits
+        self.declare_parameter(name, default, descriptor)
+
+    def param(self, name: str) -> Any:
+        return self.get_parameter(name).value
+
+    def device_config_path(self) -> str:
+        return self.param('device_config') or _default_path('device.yaml', 'haptic_model')
+
+    @property
+    def period_ns(self) -> int:
+        return max(1, round(_NS_PER_S / self.param('rate_hz')))
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        ours = [p.name for p in params if p.name in PARAMETERS]
+        for p in params:
+            if p.name in _CHOICES and p.value not in _CHOICES[p.name]:
+                return SetParametersResult(
+                    successful=False,
+                    reason=f"{p.name} must be one of {', '.join(_CHOICES[p.name])}",
+                )
+        if ours and self._backend is not None:
+            return SetParametersResult(
+                successful=False,
+                reason='driver parameters are read on configure: deactivate and clean up '
+                'the node first',
+            )
+        return SetParametersResult(successful=True)
+
+    # -- life cycle -------------------------------------------------------------------------
+
+    @property
+    def lifecycle_state(self) -> str:
+        return self._state_machine.current_state[1]
+
+    def start(self) -> bool:
+        """configure + activate (what autostart does); False when either failed."""
+        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+            return False
+        return self.trigger_activate() == TransitionCallbackReturn.SUCCESS
+
+    def on_configure(self, state: Any) -> TransitionCallbackReturn:
+        try:
+            self._configure()
+        except (DriverConfigError, BackendError, OSError, ValueError) as exc:
+            self.get_logger().error(f'configure failed: {exc}')
+            self._teardown()
+            return TransitionCallbackReturn.FAILURE
+        return TransitionCallbackReturn.SUCCESS
+
+    def _configure(self) -> None:
+        mode = self.param('mode')
+        if mode not in MODES:
+            raise DriverConfigError(f"unknown mode '{mode}' (expected one of {', '.join(MODES)})")
+        if self.param('backend') not in BACKENDS:
+            raise DriverConfigError(
+                f"unknown backend '{self.param('backend')}' "
+                f"(expected one of {', '.join(BACKENDS)})"
+            )
+        device_config = self.device_config_path()
+        if not device_config or not Path(device_config).is_file():
+            raise DriverConfigError(f'device_config file not found: {device_config!r}')
+        device_max = _device_max_current(device_config)
+        max_current = self.param('max_current')
+        if max_current > device_max:
+            self.get_logger().warning(
+                f'max_current {max_current} A exceeds the amplifier limit {device_max} A '
+                f'of {device_config}'
+            )
+        self._lockstep = mode == 'lockstep'
+        self._frame_id = self.param('frame_id')
+        self._max_steps = self.param('max_steps')
+        self._duration_ns = round(self.param('duration') * _NS_PER_S)
+        self._gate = CommandGate(
+            LEG_NAMES,
+            self.param('command_timeout'),
+            self.param('fade_time'),
+            max_current,
+            exact_stamp=self._lockstep,
+        )
+        self._monitor = PeriodMonitor(self.period_ns / _NS_PER_S)
+        self._counters = self._zero_counters()
+        backend = self._backend_factory(self)
+        self._backend = backend
+        backend.start()
+        # Initial sample with the motors off, taken here (not in the loop) so one-off costs of
+        # the first exchange (e.g. JIT compilation in the simulator) do not disturb the loop.
+        self._initial_sample = self._exchange(np.zeros(N_LEGS), False)
+        truth = GroundTruth(backend)
+        self._ground_truth = truth if truth.available and self.param('publish_ground_truth') \
+            else None
+
+        self._pubs['leg_states'] = self.create_publisher(JointState, 'leg_states', 10)
+        if self._ground_truth is not None:
+            self._pubs['wrench'] = self.create_publisher(
+                WrenchStamped, 'sim/interaction_wrench', 10)
+            self._pubs['pose'] = self.create_publisher(PoseStamped, 'sim/true_pose', 10)
+        if self._lockstep:
+            self._pubs['clock'] = self.create_publisher(ClockMsg, '/clock', 10)
+        self._command_sub = self.create_subscription(
+            JointState, 'current_command', self._on_command, 10
+        )
+        self._stop.clear()
+        self.finished.clear()
+        target = self._run_lockstep if self._lockstep else self._run_realtime
+        self._thread = threading.Thread(target=self._run_guarded, args=(target,),
+                                        name='device_loop', daemon=True)
+        self._thread.start()
+        self.get_logger().info(
+            f"configured: backend={self.param('backend')} mode={mode} "
+            f"rate={self.param('rate_hz')} Hz max_current={max_current} A "
+            f"command_timeout={self.param('command_timeout')} s "
+            f"fade_time={self.param('fade_time')} s"
+        )
+
+    def on_activate(self, state: Any) -> TransitionCallbackReturn:
+        assert self._gate is not None
+        self._gate.reset()
+        self._active = True
+        self.get_logger().info('active: motor output enabled')
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: Any) -> TransitionCallbackReturn:
+        self._active = False
+        if self._gate is not None:
+            self._gate.reset()
+        self.get_logger().info('inactive: motor output disabled')
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: Any) -> TransitionCallbackReturn:
+        self._teardown()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: Any) -> TransitionCallbackReturn:
+        self._teardown()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: Any) -> TransitionCallbackReturn:
+        self._teardown()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _teardown(self) -> None:
+        """Stop the loop, close the backend (device safe), drop the topic endpoints."""
+        self._active = False
+        self._stop.set()
+        self._answer.set()
+        thread, self._thread = self._thread, None
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(timeout=5.0)
+        backend, self._backend = self._backend, None
+        if backend is not None:
+            try:
+                backend.close()
+            except BackendError as exc:
+                self.get_logger().error(f'closing the backend: {exc}')
+        for pub in self._pubs.values():
+            self.destroy_publisher(pub)
+        self._pubs = {}
+        if self._command_sub is not None:
+            self.destroy_subscription(self._command_sub)
+            self._command_sub = None
+        self._ground_truth = None
+
+    def destroy_node(self) -> None:
+        self._teardown()
+        super().destroy_node()
+
+    # -- commands (executor thread) ---------------------------------------------------------
+
+    def _on_command(self, msg: JointState) -> None:
+        gate = self._gate
+        if gate is None:
+            return
+        gate.submit(msg.name, msg.effort, _stamp_ns(msg.header.stamp) / _NS_PER_S)
+        if self._lockstep:
+            self._answer.set()  # wake the loop; it checks gate.answered() itself
+
+    # -- device loop (its own thread) -------------------------------------------------------
+
+    @staticmethod
+    def _zero_counters() -> dict[str, int]:
+        return {'cycles': 0, 'backend_errors': 0, 'backend_timeouts': 0, 'republished': 0}
+
+    def _run_guarded(self, target: Callable[[], None]) -> None:
+        try:
+            target()
+        except Exception as exc:  # noqa: BLE001 - any failure must stop the device loop
+            if self._stop.is_set() or not self.context.ok():
+                return  # shutting down: publishers may already be gone
+            self.failure = f'device loop failed: {type(exc).__name__}: {exc}'
+            self.get_logger().fatal(self.failure)
+            self._active = False
+            backend = self._backend
+            if backend is not None:
+                try:
+                    backend.exchange(np.zeros(N_LEGS), False)
+                except Exception:  # noqa: BLE001, S110 - best effort before reporting
+                    pass
+            self.failed.set()
+
+    def _exchange(self, setpoints: np.ndarray, enabled: bool) -> LegSample | None:
+        assert self._backend is not None
+        try:
+            return self._backend.exchange(setpoints, enabled)
+        except BoardTimeoutError as exc:
+            self._counters['backend_timeouts'] += 1
+            self._last_backend_error = str(exc)
+        except BackendError as exc:
+            self._counters['backend_errors'] += 1
+            self._last_backend_error = str(exc)
+            self.get_logger().error(f'backend: {exc}', throttle_duration_sec=1.0)
+        return None
+
+    def _limits_reached(self, steps: int, device_time_ns: int) -> bool:
+        return (self._max_steps > 0 and steps >= self._max_steps) or (
+            self._duration_ns > 0 and device_time_ns >= self._duration_ns
+        )
+
+    def _run_realtime(self) -> None:
+        assert self._gate is not None and self._monitor is not None
+        gate, monitor = self._gate, self._monitor
+        period_ns = self.period_ns
+        period_s = period_ns / _NS_PER_S
+        priority = self.param('realtime_priority')
+        if priority > 0:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            except (OSError, AttributeError) as exc:
+                self.get_logger().warning(
+                    f'SCHED_FIFO priority {priority} not permitted ({exc}); running with '
+                    'normal scheduling'
+                )
+        catch_up = self.param('max_catch_up')
+        self._pacer = pacer = LoopPacer(
+            period_s,
+            busy_wait_s=self.param('busy_wait'),
+            resync_after=max(1.0, catch_up / period_s),
+        )
+        zeros = np.zeros(N_LEGS)
+        first_ns: int | None = None
+        steps = 0
+        pacer.start()
+        t_start = time.monotonic()
+        while not self._stop.is_set():
+            pacer.wait()
+            now_ns = time.time_ns()
+            active = self._active
+            setpoints = gate.setpoints(now_ns / _NS_PER_S) if active else zeros
+            sample = self._exchange(setpoints, active)
+            if sample is None:
+                continue
+            gate.set_sample_stamp(now_ns / _NS_PER_S)
+            self._last_sample_ns = now_ns
+            self._publish_sample(sample, now_ns)
+            with self._stats_lock:
+                monitor.tick(time.monotonic())
+                self._counters['cycles'] += 1
+            steps += 1
+            if first_ns is None:
+                first_ns = now_ns
+            if self._limits_reached(steps, now_ns - first_ns + period_ns):
+                self._finish(f'{steps} cycles done, {time.monotonic() - t_start:.3f} s, '
+                             f'pacer {pacer.statistics()}')
+                return
+
+    def _run_lockstep(self) -> None:
+        assert self._gate is not None and self._monitor is not None
+        gate, monitor = self._gate, self._monitor
+        period_ns = self.period_ns
+        republish_s = self.param('lockstep_republish_period')
+        zeros = np.zeros(N_LEGS)
+        step = 1
+        t_ns = period_ns
+        sample = self._initial_sample  # taken in configure, motors off
+        while sample is None and not self._stop.is_set():
+            sample = self._exchange(zeros, False)
+        while not self._stop.is_set():
+            t_s = t_ns / _NS_PER_S
+            gate.set_sample_stamp(t_s)  # from here on only an answer to t_ns counts
+            self._last_sample_ns = t_ns
+            self._publish_clock(t_ns)
+            self._publish_sample(sample, t_ns)
+            with self._stats_lock:
+                monitor.tick(time.monotonic())
+                self._counters['cycles'] += 1
+            last = self._limits_reached(step, t_ns)
+            published = time.monotonic()
+            # The gate decides (under its lock) whether t_ns is answered; the event only
+            # wakes this thread early.
+            while not self._stop.is_set() and not gate.answered(t_s):
+                if self._answer.wait(republish_s):
+                    self._answer.clear()
+                    continue
+                if last and time.monotonic() - published >= 1.0:
+                    break
+                # Nobody answered (yet): show the current step again.
+                self._publish_clock(t_ns)
+                self._publish_sample(sample, t_ns)
+                self._counters['republished'] += 1
+            if self._stop.is_set():
+                return
+            if last:
+                self._finish(f'{step} steps done')
+                return
+            active = self._active
+            setpoints = gate.setpoints(t_ns / _NS_PER_S) if active else zeros
+            new_sample = self._exchange(setpoints, active)
+            if new_sample is None:
+                continue  # re-publishes this step; the next answer retries
+            sample = new_sample
+            step += 1
+            t_ns += period_ns
+
+    def _finish(self, why: str) -> None:
+        self.get_logger().info(f'finished: {why}')
+        self._active = False
+        if self._backend is not None:
+            self._exchange(np.zeros(N_LEGS), False)
+        self.finished.set()
+
+    # -- publishing -------------------------------------------------------------------------
+
+    def _publish_clock(self, t_ns: int) -> None:
+        self._pubs['clock'].publish(ClockMsg(clock=_stamp(t_ns)))
+
+    def _publish_sample(self, sample: LegSample, t_ns: int) -> None:
+        stamp = _stamp(t_ns)
+        msg = JointState()
+        msg.header.stamp = stamp
+        msg.name = list(LEG_NAMES)
+        msg.position = sample.positions_m.tolist()
+        msg.velocity = sample.velocities_m_s.tolist()
+        msg.effort = sample.currents_a.tolist()
+        self._pubs['leg_states'].publish(msg)
+        truth = self._ground_truth
+        if truth is None:
+            return
+        frame = self._frame_id
+        pose = truth.pose()
+        if pose is not None:
+            p = PoseStamped()
+            p.header.stamp = stamp
+            p.header.frame_id = frame
+            position, quat = pose
+            p.pose.position.x, p.pose.position.y, p.pose.position.z = position.tolist()
+            o = p.pose.orientation
+            o.x, o.y, o.z, o.w = quat.tolist()
+            self._pubs['pose'].publish(p)
+        wrench = truth.wrench()
+        if wrench is not None:
+            w = WrenchStamped()
+            w.header.stamp = stamp
+            w.header.frame_id = frame
+            values = wrench.tolist()
+            w.wrench.force.x, w.wrench.force.y, w.wrench.force.z = values[:3]
+            w.wrench.torque.x, w.wrench.torque.y, w.wrench.torque.z = values[3:]
+            self._pubs['wrench'].publish(w)
+
+    # -- diagnostics (executor thread) ------------------------------------------------------
+
+    def diagnostics_values(self) -> dict[str, Any]:
+        """Everything /diagnostics reports, as name -> value."""
+        values: dict[str, Any] = {
+            'lifecycle_state': self.lifecycle_state,
+            'motor_output_enabled': self._active,
+            'backend': self.param('backend'),
+            'mode': self.param('mode'),
+            'rate_hz_nominal': self.param('rate_hz'),
+        }
+        now = time.monotonic()
+        with self._stats_lock:
+            stats = self._monitor.report() if self._monitor is not None else None
+            counters = dict(self._counters)
+        wall = max(now - self._diag_wall_last, 1e-9)
+        values['steps_per_wall_second'] = (counters['cycles'] - self._diag_steps_last) / wall
+        self._diag_wall_last = now
+        self._diag_steps_last = counters['cycles']
+        if stats is not None:
+            values['rate_hz'] = stats.rate_hz
+            values['period_mean_s'] = stats.mean_period_s
+            values['period_jitter_std_s'] = stats.std_period_s
+            values['period_min_s'] = stats.min_period_s
+            values['period_max_s'] = stats.max_period_s
+            values['period_max_abs_jitter_s'] = stats.max_abs_jitter_s
+            values['period_p99_abs_jitter_s'] = stats.p99_abs_jitter_s
+            values['late_periods'] = stats.late_periods
+        values.update(counters)
+        if self._pacer is not None and not self._lockstep_mode():
+            values.update({f'pacer.{k}': v for k, v in self._pacer.statistics().items()})
+        if self._last_sample_ns is not None:
+            values['sample_time_s'] = self._last_sample_ns / _NS_PER_S
+        if self._gate is not None:
+            values.update(self._gate.statistics())
+            values['current_clamps'] = values['commands_clamped']
+        if self._last_backend_error:
+            values['last_backend_error'] = self._last_backend_error
+        backend = self._backend
+        if backend is not None:
+            try:
+                values.update({f'backend.{k}': v for k, v in backend.statistics().items()})
+            except Exception as exc:  # noqa: BLE001 - diagnostics must not kill the node
+                values['backend.statistics_error'] = str(exc)
+        return values
+
+    def _lockstep_mode(self) -> bool:
+        return self.param('mode') == 'lockstep'
+
+    def _publish_diagnostics(self) -> None:
+        values = self.diagnostics_values()
+        status = DiagnosticStatus()
+        status.name = f'{self.get_fully_qualified_name()}: device'
+        status.hardware_id = f"haptic_device ({values['backend']})"
+        level, message = DiagnosticStatus.OK, 'running'
+        state = values['lifecycle_state']
+        if self.failed.is_set():
+            level, message = DiagnosticStatus.ERROR, self.failure
+        elif state != 'active':
+            level, message = DiagnosticStatus.WARN, f'{state}: motor output disabled'
+        elif values.get('watchdog_state') in ('idle', 'fading', 'zero'):
+            level, message = DiagnosticStatus.WARN, (
+                f"watchdog {values['watchdog_state']}: no valid current_command, currents zero"
+            )
+        elif (not self._lockstep_mode() and math.isfinite(values.get('rate_hz', math.nan))
+              and values['rate_hz'] < 0.9 * values['rate_hz_nominal']):
+            level, message = DiagnosticStatus.WARN, f"rate {values['rate_hz']:.1f} Hz low"
+        if self.finished.is_set():
+            message = 'finished (max_steps/duration reached)'
+        status.level = level
+        status.message = message
+        status.values = [KeyValue(key=k, value=_format(v)) for k, v in values.items()]
+        array = DiagnosticArray()
+        if self._lockstep_mode() and self._last_sample_ns is not None:
+            array.header.stamp = _stamp(self._last_sample_ns)
+        else:
+            array.header.stamp = _stamp(time.time_ns())
+        array.status = [status]
+        self._diag_pub.publish(array)
+
+
+def _format(value: Any) -> str:
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def main(args: list[str] | None = None) -> int:
+    # The executor thread must get the GIL quickly from the device loop (default 5 ms).
+    sys.setswitchinterval(0.0005)
+    rclpy.init(args=args)
+    node: DriverNode | None = None
+    status = 0
+    try:
+        try:
+            node = DriverNode()
+        except ParameterException as exc:
+            rclpy.logging.get_logger('driver_node').error(f'bad parameter: {exc}')
+            return 2
+        executor_name = node.param('executor')
+        if executor_name not in EXECUTORS:
+            node.get_logger().error(
+                f"unknown executor '{executor_name}' (expected one of {', '.join(EXECUTORS)})")
+            return 2
+        if node.param('autostart') and not node.start():
+            node.get_logger().error('start-up failed (see above); exiting')
+            return 1
+        if executor_name == 'events':
+            from rclpy.experimental import EventsExecutor
+
+            executor = EventsExecutor()
+        else:
+            executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        # spin_once in a loop (EventsExecutor.spin() never runs callbacks in these wheels).
+        while rclpy.ok() and not node.finished.is_set() and not node.failed.is_set():
+            executor.spin_once(timeout_sec=0.05)
+        if node.failed.is_set():
+            status = 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,312 @@
+"""Safety layer of the driver (ROS-free): command validation, clamping, watchdog with fade.
+
+The driver is the last software between the controller and the motors, so every current
+command passes three stages before it reaches the backend:
+
+1. :class:`CommandValidator` -- a command is rejected (counted by reason, never applied) when
+
+   * ``wrong_length``: it does not carry exactly one effort per leg;
+   * ``bad_names``: it names joints, but not a permutation of ``leg_1`` ... ``leg_6``
+     (a correctly named command in another order is re-ordered, an unnamed one is taken in
+     leg order);
+   * ``non_finite``: an effort is NaN or infinite;
+   * ``future``: its stamp is newer than the newest published sample (it cannot answer it);
+   * ``stale``: its stamp is more than ``command_timeout`` older than the newest sample;
+   * ``out_of_order``: its stamp is older than that of the last accepted command;
+   * ``not_current_step`` (lockstep only): it answers an earlier step than the current one.
+
+2. :func:`clamp_currents` -- accepted set-points are limited to +-``max_current``; every
+   command with at least one clamped value is counted (``commands_clamped``) and so is every
+   clamped value (``values_clamped``).
+
+3. :class:`CurrentWatchdog` -- the applied set-points are those of the newest accepted
+   command, as long as its stamp is at most ``command_timeout`` older than the time the
+   set-points are applied. After that the watchdog *trips* (counted once per episode): the
+   currents fall linearly from the last applied values to zero over ``fade_time`` and then
+   stay at zero. Zero is thus reached at most ``command_timeout + fade_time`` (default
+   10 ms + 5 ms = 15 ms) after the sample the last valid command answered. The first valid
+   command after a trip is applied immediately and ends the episode. Before any command (and
+   after :meth:`CurrentWatchdog.reset`, e.g. on lifecycle activation) the output is zero.
+
+All times are seconds on one time base: the stamps of the published samples (wall clock in
+real-time mode, simulation time in lockstep), so the behaviour is deterministic in lockstep.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+import math
+import threading
+
+import numpy as np
+
+REJECTION_REASONS = (
+    'wrong_length',
+    'bad_names',
+    'non_finite',
+    'future',
+    'stale',
+    'out_of_order',
+    'not_current_step',
+)
+"""Every reason :class:`CommandValidator` may give, in the order they are checked."""
+
+TIME_TOLERANCE_S = 1e-9
+"""Time comparisons allow this much (the stamp resolution, 1 ns), so that float rounding of
+``stamp + timeout`` never decides a boundary case."""
+
+
+@dataclass(frozen=True)
+class Validation:
+    """Outcome of validating one command."""
+
+    accepted: bool
+    reason: str | None
+    """One of :data:`REJECTION_REASONS` when rejected, None when accepted."""
+    currents_a: np.ndarray | None
+    """(n_legs,) set-points in leg order when accepted (not clamped yet)."""
+
+
+def validate_command(
+    names: Sequence[str],
+    efforts: Sequence[float],
+    stamp_s: float,
+    sample_stamp_s: float | None,
+    *,
+    command_timeout_s: float,
+    leg_names: Sequence[str],
+    last_accepted_stamp_s: float | None = None,
+    exact_stamp: bool = False,
+) -> Validation:
+    """Check one command (pure function; see the module docstring for the reasons).
+
+    ``sample_stamp_s`` is the stamp of the newest published sample (None before the first:
+    every command is then ``future``). With ``exact_stamp`` (lockstep) only a command whose
+    stamp equals the newest sample's is accepted: older ones are ``not_current_step`` (or
+    ``stale`` beyond the timeout), newer ones ``future``.
+    """
+    n_legs = len(leg_names)
+    values = np.asarray(efforts, dtype=np.float64).ravel()
+    if values.size != n_legs:
+        return Validation(False, 'wrong_length', None)
+    if len(names) != 0:
+        if len(names) != n_legs or set(names) != set(leg_names):
+            return Validation(False, 'bad_names', None)
+        if tuple(names) != tuple(leg_names):
+            order = {name: i for i, name in enumerate(names)}
+            values = values[[order[name] for name in leg_names]]
+    if not np.all(np.isfinite(values)):
+        return Validation(False, 'non_finite', None)
+    if not math.isfinite(stamp_s) or sample_stamp_s is None or stamp_s > sample_stamp_s:
+        return Validation(False, 'future', None)
+    if sample_stamp_s - stamp_s > command_timeout_s + TIME_TOLERANCE_S:
+        return Validation(False, 'stale', None)
+    if last_accepted_stamp_s is not None and stamp_s < last_accepted_stamp_s:
+        return Validation(False, 'out_of_order', None)
+    if exact_stamp and stamp_s != sample_stamp_s:
+        return Validation(False, 'not_current_step', None)
+    return Validation(True, None, values.copy())
+
+
+def clamp_currents(currents_a: np.ndarray, max_current_a: float) -> tuple[np.ndarray, int]:
+    """Limit to +-max_current_a; return the limited copy and how many values were clamped."""
+    values = np.asarray(currents_a, dtype=np.float64)
+    over = np.abs(values) > max_current_a
+    n = int(np.count_nonzero(over))
+    if n == 0:
+        return values.copy(), 0
+    return np.clip(values, -max_current_a, max_current_a), n
+
+
+class CommandValidator:
+    """:func:`validate_command` + :func:`clamp_currents` with counters (not thread-safe)."""
+
+    def __init__(
+        self,
+        leg_names: Sequence[str],
+        command_timeout_s: float,
+        max_current_a: float,
+        *,
+        exact_stamp: bool = False,
+    ) -> None:
+        if not (math.isfinite(command_timeout_s) and command_timeout_s > 0):
+            raise ValueError('command_timeout_s must be finite and > 0')
+        if not (math.isfinite(max_current_a) and max_current_a >= 0):
+            raise ValueError('max_current_a must be finite and >= 0')
+        self.leg_names = tuple(leg_names)
+        self.command_timeout_s = float(command_timeout_s)
+        self.max_current_a = float(max_current_a)
+        self.exact_stamp = exact_stamp
+        self.last_accepted_stamp_s: float | None = None
+        self.accepted = 0
+        self.rejected = dict.fromkeys(REJECTION_REASONS, 0)
+        self.commands_clamped = 0
+        self.values_clamped = 0
+
+    def check(
+        self,
+        names: Sequence[str],
+        efforts: Sequence[float],
+        stamp_s: float,
+        sample_stamp_s: float | None,
+    ) -> Validation:
+        """Validate and clamp one command; the returned currents are the clamped ones."""
+        result = validate_command(
+            names,
+            efforts,
+            stamp_s,
+            sample_stamp_s,
+            command_timeout_s=self.command_timeout_s,
+            leg_names=self.leg_names,
+            last_accepted_stamp_s=self.last_accepted_stamp_s,
+            exact_stamp=self.exact_stamp,
+        )
+        if not result.accepted:
+            self.rejected[result.reason] += 1
+            return result
+        assert result.currents_a is not None
+        clamped, n = clamp_currents(result.currents_a, self.max_current_a)
+        if n:
+            self.commands_clamped += 1
+            self.values_clamped += n
+        self.accepted += 1
+        self.last_accepted_stamp_s = stamp_s
+        return Validation(True, None, clamped)
+
+    def reset_stamp(self) -> None:
+        """Forget the last accepted stamp (the counters stay)."""
+        self.last_accepted_stamp_s = None
+
+    @property
+    def rejected_total(self) -> int:
+        return sum(self.rejected.values())
+
+    def statistics(self) -> dict[str, int]:
+        stats = {'commands_accepted': self.accepted, 'commands_rejected': self.rejected_total}
+        stats.update({f'commands_rejected.{k}': v for k, v in self.rejected.items()})
+        stats['commands_clamped'] = self.commands_clamped
+        stats['values_clamped'] = self.values_clamped
+        return stats
+
+
+class CurrentWatchdog:
+    """Newest valid command -> applied set-points, fading to zero when commands stop.
+
+    States: ``idle`` (no command since reset: zeros), ``ok`` (command fresh), ``fading``
+    (tripped, linear ramp to zero), ``zero`` (tripped, ramp done). See the module docstring.
+    """
+
+    def __init__(self, n_legs: int, command_timeout_s: float, fade_time_s: float) -> None:
+        if not (math.isfinite(command_timeout_s) and command_timeout_s > 0):
+            raise ValueError('command_timeout_s must be finite and > 0')
+        if not (math.isfinite(fade_time_s) and fade_time_s >= 0):
+            raise ValueError('fade_time_s must be finite and >= 0')
+        self.n_legs = n_legs
+        self.command_timeout_s = float(command_timeout_s)
+        self.fade_time_s = float(fade_time_s)
+        self.trips = 0
+        self._zeros = np.zeros(n_legs)
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to ``idle``: zero output until the next command (trip count kept)."""
+        self._command: np.ndarray | None = None
+        self._command_stamp_s = -math.inf
+        self._last_output = self._zeros.copy()
+        self._trip_time_s: float | None = None
+        self._fade_from = self._zeros
+        self.state = 'idle'
+
+    def command(self, currents_a: np.ndarray, stamp_s: float) -> None:
+        """A valid (validated, clamped) command answering the sample at ``stamp_s``."""
+        self._command = np.array(currents_a, dtype=np.float64)
+        self._command_stamp_s = float(stamp_s)
+
+    def output(self, t_s: float) -> np.ndarray:
+        """Set-points to apply at time ``t_s`` (same time base as the command stamps)."""
+        if self._command is None:
+            out = self._zeros
+        elif t_s - self._command_stamp_s <= self.command_timeout_s + TIME_TOLERANCE_S:
+            self._trip_time_s = None
+            self.state = 'ok'
+            out = self._command
+        else:
+            if self._trip_time_s is None:
+                # Trip: the fade starts where the command would have expired.
+                self.trips += 1
+                self._trip_time_s = self._command_stamp_s + self.command_timeout_s
+                self._fade_from = self._command
+            elapsed = t_s - self._trip_time_s
+            if elapsed < self.fade_time_s - TIME_TOLERANCE_S:
+                self.state = 'fading'
+                out = self._fade_from * (1.0 - elapsed / self.fade_time_s)
+            else:
+                self.state = 'zero'
+                out = self._zeros
+        self._last_output = out
+        return out.copy()
+
+    @property
+    def last_output(self) -> np.ndarray:
+        return self._last_output.copy()
+
+
+class CommandGate:
+    """Thread-safe pairing of :class:`CommandValidator` and :class:`CurrentWatchdog`.
+
+    The subscription callback calls :meth:`submit` (executor thread); the device loop calls
+    :meth:`set_sample_stamp` when it publishes a sample and :meth:`setpoints` once per cycle.
+    """
+
+    def __init__(
+        self,
+        leg_names: Sequence[str],
+        command_timeout_s: float,
+        fade_time_s: float,
+        max_current_a: float,
+        *,
+        exact_stamp: bool = False,
+    ) -> None:
+        self.validator = CommandValidator(
+            leg_names, command_timeout_s, max_current_a, exact_stamp=exact_stamp
+        )
+        self.watchdog = CurrentWatchdog(len(leg_names), command_timeout_s, fade_time_s)
+        self._lock = threading.Lock()
+        self._sample_stamp_s: float | None = None
+        self._answered_stamp_s: float | None = None
+
+    def set_sample_stamp(self, stamp_s: float) -> None:
+        with self._lock:
+            self._sample_stamp_s = stamp_s
+
+    def submit(self, names: Sequence[str], efforts: Sequence[float], stamp_s: float) -> Validation:
+        with self._lock:
+            result = self.validator.check(names, efforts, stamp_s, self._sample_stamp_s)
+            if result.accepted:
+                self.watchdog.command(result.currents_a, stamp_s)
+            if self._sample_stamp_s is not None and stamp_s == self._sample_stamp_s:
+                # Answers the newest sample (valid or not): lockstep may advance.
+                self._answered_stamp_s = stamp_s
+            return result
+
+    def answered(self, stamp_s: float) -> bool:
+        """True when a command stamped ``stamp_s`` (valid or rejected) has arrived."""
+        with self._lock:
+            return self._answered_stamp_s == stamp_s
+
+    def setpoints(self, t_s: float) -> np.ndarray:
+        with self._lock:
+            return self.watchdog.output(t_s)
+
+    def reset(self) -> None:
+        """Zero output until the next command (on activation/deactivation)."""
+        with self._lock:
+            self.watchdog.reset()
+
+    def statistics(self) -> dict[str, int | str]:
+        with self._lock:
+            stats: dict[str, int | str] = dict(self.validator.statistics())
+            stats['watchdog_trips'] = self.watchdog.trips
+            stats['watchdog_state'] = self.watchdog.state
+            return stats

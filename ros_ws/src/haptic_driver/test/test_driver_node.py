@@ -1,0 +1,340 @@
+"""In-process tests of the driver node, each with its own rclpy Context and domain id.
+
+Most tests drive the node with a small deterministic in-test backend (:class:`ToyBackend`:
+each leg integrates its current), so they test the node and not the simulator; one test runs
+the UDP backend against the in-process fake board, and one the simulated device when the sim
+backend is installed. Real-time tests run at 200 Hz with generous timeouts so they stay robust
+on a loaded 2-core machine; no test asserts tight timing.
+"""
+
+import math
+import random
+import threading
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+import numpy as np
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from haptic_driver.backend import DeviceBackend, LegSample
+from haptic_driver.driver_node import PARAMETERS, DriverNode
+
+LEGS = [f'leg_{i + 1}' for i in range(6)]
+
+
+class ToyBackend(DeviceBackend):
+    """Each leg integrates its current: x += 1e-4 m/A per exchange; records every call."""
+
+    def __init__(self, period_s):
+        self.period_s = period_s
+        self.k = 0
+        self.x = np.full(6, 0.065)
+        self.calls = []
+        self.lock = threading.Lock()
+        self.started = self.closed = False
+
+    def start(self):
+        self.started = True
+
+    def close(self):
+        self.closed = True
+
+    def exchange(self, current_setpoints_a, enabled):
+        sp = np.array(current_setpoints_a, dtype=float)
+        with self.lock:
+            self.calls.append((sp, bool(enabled)))
+        current = sp if enabled else np.zeros(6)
+        self.x = self.x + 1e-4 * current
+        self.k += 1
+        return LegSample(self.k * self.period_s, self.x, 0.1 * current, current, self.k)
+
+    def statistics(self):
+        return {'exchanges': self.k}
+
+    def last_calls(self, n):
+        with self.lock:
+            return list(self.calls[-n:])
+
+
+class Harness:
+    """A context, the driver node, a peer node and an executor spinning both."""
+
+    def __init__(self, overrides=None, backend=ToyBackend, autostart=True):
+        self.ctx = rclpy.context.Context()
+        rclpy.init(context=self.ctx, domain_id=random.randint(1, 200))
+        self.backends = []
+
+        def factory(node):
+            b = backend(node.period_ns * 1e-9)
+            self.backends.append(b)
+            return b
+
+        params = [Parameter(k, value=v) for k, v in (overrides or {}).items()]
+        self.node = DriverNode(context=self.ctx, parameter_overrides=params,
+                               backend_factory=factory if backend else None)
+        self.peer = rclpy.create_node('peer', context=self.ctx)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.executor.add_node(self.peer)
+        self.states = []
+        self.diagnostics = []
+        self.clock = []
+        self.peer.create_subscription(JointState, 'leg_states', self.states.append, 100)
+        self.peer.create_subscription(DiagnosticArray, '/diagnostics', self.diagnostics.append,
+                                      10)
+        self.peer.create_subscription(Clock, '/clock', self.clock.append, 100)
+        self.command_pub = self.peer.create_publisher(JointState, 'current_command', 100)
+        if autostart:
+            assert self.node.start()
+
+    @property
+    def backend(self):
+        return self.backends[-1]
+
+    def spin_until(self, condition, timeout=10.0):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if condition():
+                return True
+            self.executor.spin_once(timeout_sec=0.01)
+        return condition()
+
+    def spin_for(self, seconds):
+        self.spin_until(lambda: False, timeout=seconds)
+
+    def command(self, efforts, stamp, names=LEGS):
+        msg = JointState()
+        msg.header.stamp = stamp
+        msg.name = list(names)
+        msg.effort = [float(e) for e in efforts]
+        self.command_pub.publish(msg)
+
+    def diag_values(self):
+        status = self.diagnostics[-1].status[0]
+        return {kv.key: kv.value for kv in status.values}
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.peer.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+
+@pytest.fixture
+def harness_factory():
+    made = []
+
+    def make(*args, **kwargs):
+        h = Harness(*args, **kwargs)
+        made.append(h)
+        return h
+
+    yield make
+    for h in made:
+        h.close()
+
+
+REALTIME = {'rate_hz': 200.0, 'command_timeout': 0.05, 'fade_time': 0.05,
+            'diagnostics_period': 0.2, 'realtime_priority': 0}
+
+
+def test_parameters_declared_with_descriptions_and_ranges(harness_factory):
+    h = harness_factory(autostart=False)
+    names = list(PARAMETERS)
+    descriptors = h.node.describe_parameters(names)
+    by_name = dict(zip(names, descriptors, strict=True))
+    for name, d in by_name.items():
+        assert d.description, name
+    rate = by_name['rate_hz'].floating_point_range[0]
+    assert (rate.from_value, rate.to_value) == (1.0, 10000.0)
+    assert by_name['seed'].integer_range[0].to_value == 2**31 - 1
+    assert by_name['backend'].additional_constraints == 'one of: sim, udp'
+    assert h.node.param('max_current') == pytest.approx(8.0)  # device.yaml amplifier
+    assert h.node.param('command_timeout') == pytest.approx(0.010)
+    assert h.node.param('autostart') is True
+    assert h.node.lifecycle_state == 'unconfigured'
+    # Out of range is refused.
+    result = h.node.set_parameters([Parameter('rate_hz', value=0.0)])[0]
+    assert not result.successful
+
+
+def test_leg_states_published_and_inactive_sends_zeros(harness_factory):
+    h = harness_factory(REALTIME, autostart=False)
+    assert h.node.trigger_configure().name == 'SUCCESS'
+    assert h.node.lifecycle_state == 'inactive'
+    assert h.spin_until(lambda: len(h.states) >= 5)
+    msg = h.states[-1]
+    assert list(msg.name) == LEGS
+    assert len(msg.position) == len(msg.velocity) == len(msg.effort) == 6
+    assert msg.position[0] == pytest.approx(0.065)
+    assert msg.header.stamp.sec > 1_000_000_000  # realtime: the system clock
+    # Inactive: commands ignored, zeros with enabled=False.
+    stamp = msg.header.stamp
+    h.command([1.0] * 6, stamp)
+    h.spin_for(0.1)
+    assert all(not en and not sp.any() for sp, en in h.backend.last_calls(10))
+    # Parameters are locked while configured.
+    assert not h.node.set_parameters([Parameter('rate_hz', value=100.0)])[0].successful
+    assert h.node.trigger_activate().name == 'SUCCESS'
+    assert h.node.lifecycle_state == 'active'
+    h.spin_for(0.05)
+    assert all(en for _, en in h.backend.last_calls(3))
+    assert h.node.trigger_deactivate().name == 'SUCCESS'
+    h.spin_for(0.05)
+    assert not any(en for _, en in h.backend.last_calls(3))
+    assert h.node.trigger_cleanup().name == 'SUCCESS'
+    assert h.backend.closed
+
+
+def _answer_every_state(h, efforts):
+    """Peer answers every leg_states with ``efforts`` (stamp = the state's stamp)."""
+    def answer(msg):
+        h.command(efforts, msg.header.stamp)
+    h.peer.create_subscription(JointState, 'leg_states', answer, 100)
+
+
+def test_commands_applied_clamped_and_watchdog_fades(harness_factory):
+    h = harness_factory(REALTIME)
+    _answer_every_state(h, [1.0, -2.0, 3.0, 0.0, 20.0, -20.0])
+    expected = np.array([1.0, -2.0, 3.0, 0.0, 8.0, -8.0])
+    assert h.spin_until(lambda: any(
+        en and np.allclose(sp, expected) for sp, en in h.backend.last_calls(5)))
+    assert h.spin_until(lambda: h.diagnostics and int(
+        h.diag_values().get('commands_clamped', 0)) > 0)
+    # Measured currents follow (the toy backend reports the applied current).
+    assert h.spin_until(lambda: np.allclose(h.states[-1].effort, expected))
+    # Stop commanding: the peer's answering subscription is removed.
+    for sub in list(h.peer.subscriptions):
+        if sub.topic_name.endswith('leg_states') and sub.callback.__name__ == 'answer':
+            h.peer.destroy_subscription(sub)
+    assert h.spin_until(lambda: not np.any(h.states[-1].effort), timeout=5.0)
+    calls = [sp for sp, _ in h.backend.last_calls(200)]
+    # The fade passes through intermediate values (a ramp, not a jump) at 200 Hz/50 ms.
+    leg5 = [sp[4] for sp in calls]
+    assert any(0.5 < v < 7.5 for v in leg5)
+    assert h.spin_until(lambda: int(h.diag_values()['watchdog_trips']) >= 1)
+    assert h.diag_values()['watchdog_state'] == 'zero'
+    assert h.diagnostics[-1].status[0].level == DiagnosticStatus.WARN  # no commands
+
+
+def test_bad_commands_rejected_counted_never_applied(harness_factory):
+    h = harness_factory(REALTIME)
+    assert h.spin_until(lambda: len(h.states) >= 3)
+    base = h.states[-1].header.stamp
+    future = type(base)(sec=base.sec + 5, nanosec=base.nanosec)
+    stale = type(base)(sec=base.sec - 5, nanosec=base.nanosec)
+    h.command([math.nan] + [1.0] * 5, base)
+    h.command([math.inf] * 6, base)
+    h.command([1.0] * 5, base)
+    h.command([1.0] * 6, base, names=['a', 'b', 'c', 'd', 'e', 'f'])
+    h.command([1.0] * 6, future)
+    h.command([1.0] * 6, stale)
+    assert h.spin_until(lambda: h.diagnostics and int(
+        h.diag_values()['commands_rejected']) == 6)
+    values = h.diag_values()
+    assert values['commands_rejected.non_finite'] == '2'
+    assert values['commands_rejected.wrong_length'] == '1'
+    assert values['commands_rejected.bad_names'] == '1'
+    assert values['commands_rejected.future'] == '1'
+    assert values['commands_rejected.stale'] == '1'
+    assert values['commands_accepted'] == '0'
+    assert all(not sp.any() for sp, _ in h.backend.calls)
+    for key in ('rate_hz', 'period_jitter_std_s', 'watchdog_trips', 'current_clamps',
+                'backend.exchanges'):
+        assert key in values
+
+
+def test_lockstep_advances_only_on_answer_and_exits(harness_factory):
+    h = harness_factory({'mode': 'lockstep', 'max_steps': 50, 'lockstep_republish_period': 0.05,
+                         'diagnostics_period': 0.2})
+    # Nobody answers: the first step is re-published, the device does not advance.
+    assert h.spin_until(lambda: len(h.states) >= 3)
+    stamps = {(m.header.stamp.sec, m.header.stamp.nanosec) for m in h.states}
+    assert stamps == {(0, 1_000_000)}  # step 1 at t = 1 ms of sim time
+    assert len(h.backend.calls) == 1  # the initial sample only
+    assert h.clock and h.clock[-1].clock.nanosec == 1_000_000
+    _answer_every_state(h, [0.5] * 6)
+    assert h.spin_until(h.node.finished.is_set, timeout=20.0)
+    unique = sorted({(m.header.stamp.sec, m.header.stamp.nanosec) for m in h.states})
+    assert unique == [(0, k * 1_000_000) for k in range(1, 51)]
+    # Every advance applied the answer to the step before.
+    applied = h.backend.calls[1:-1]
+    assert len(applied) == 49
+    assert all(en and np.allclose(sp, 0.5) for sp, en in applied)
+    final_sp, final_enabled = h.backend.calls[-1]  # on exit: motors off
+    assert not final_enabled and not final_sp.any()
+    # Measured currents visible in the states: effort = applied current.
+    last = max(h.states, key=lambda m: m.header.stamp.nanosec)
+    assert np.allclose(last.effort, 0.5)
+    assert h.node.diagnostics_values()['watchdog_trips'] == 0
+
+
+def test_lockstep_duration_limit(harness_factory):
+    h = harness_factory({'mode': 'lockstep', 'duration': 0.025})
+    _answer_every_state(h, [0.0] * 6)
+    assert h.spin_until(h.node.finished.is_set, timeout=20.0)
+    last = max((m.header.stamp.sec, m.header.stamp.nanosec) for m in h.states)
+    assert last == (0, 25_000_000)  # 25 steps of 1 ms
+    assert h.clock[-1].clock.nanosec == 25_000_000
+
+
+def test_lockstep_rejected_answer_advances_without_applying(harness_factory):
+    h = harness_factory({'mode': 'lockstep', 'max_steps': 30, 'command_timeout': 0.005,
+                         'fade_time': 0.002})
+    _answer_every_state(h, [math.nan] * 6)
+    assert h.spin_until(h.node.finished.is_set, timeout=20.0)
+    assert all(not sp.any() for sp, _ in h.backend.calls)
+    values = h.node.diagnostics_values()
+    assert values['commands_rejected.non_finite'] >= 29
+
+
+def test_bad_backend_and_missing_files_fail_configure(harness_factory, tmp_path):
+    h = harness_factory({'backend': 'nonsense'}, backend=None, autostart=False)
+    assert not h.node.start()
+    assert h.node.lifecycle_state == 'unconfigured'
+    h2 = harness_factory({'device_config': str(tmp_path / 'missing.yaml')}, autostart=False)
+    assert not h2.node.start()
+    h3 = harness_factory({'sim_config': str(tmp_path / 'missing.yaml')}, backend=None,
+                         autostart=False)
+    assert not h3.node.start()
+
+
+def test_udp_backend_against_fake_board(harness_factory):
+    from haptic_driver.fake_board import FakeBoard, FakeBoardConfig
+
+    board = FakeBoard(FakeBoardConfig(port=0))
+    board.start()
+    try:
+        port = board.address[1] if hasattr(board, 'address') else board.port
+        h = harness_factory(dict(REALTIME, backend='udp', **{
+            'udp.board_port': port, 'udp.local_port': 0, 'udp.timeout': 0.5}), backend=None)
+        assert h.spin_until(lambda: len(h.states) >= 20)
+        assert list(h.states[-1].name) == LEGS
+        assert h.spin_until(lambda: h.diagnostics and 'backend.packets_received' in
+                            h.diag_values())
+    finally:
+        board.stop()
+
+
+def test_sim_backend_ground_truth(harness_factory):
+    pytest.importorskip('haptic_driver.sim_backend')
+    from geometry_msgs.msg import PoseStamped, WrenchStamped
+
+    h = harness_factory({'mode': 'lockstep', 'max_steps': 20}, backend=None, autostart=False)
+    poses, wrenches = [], []
+    h.peer.create_subscription(PoseStamped, 'sim/true_pose', poses.append, 100)
+    h.peer.create_subscription(WrenchStamped, 'sim/interaction_wrench', wrenches.append, 100)
+    assert h.node.start()
+    _answer_every_state(h, [0.0] * 6)
+    assert h.spin_until(h.node.finished.is_set, timeout=30.0)
+    assert h.spin_until(lambda: poses and wrenches)
+    assert poses[-1].header.frame_id == 'base'
+    assert 0.05 < poses[-1].pose.position.z < 0.4
+    q = poses[-1].pose.orientation
+    assert math.isclose(q.x**2 + q.y**2 + q.z**2 + q.w**2, 1.0, rel_tol=1e-6)
+    assert 0.0 < h.states[-1].position[0] < 0.13

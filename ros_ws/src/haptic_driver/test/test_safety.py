@@ -1,0 +1,218 @@
+"""Unit tests of haptic_driver.safety (ROS-free)."""
+
+import math
+import threading
+
+import numpy as np
+import pytest
+
+from haptic_driver.safety import (
+    REJECTION_REASONS,
+    CommandGate,
+    CommandValidator,
+    CurrentWatchdog,
+    clamp_currents,
+    validate_command,
+)
+
+LEGS = tuple(f'leg_{i + 1}' for i in range(6))
+TIMEOUT = 0.010
+FADE = 0.005
+
+
+def _validate(names=LEGS, efforts=(0.5,) * 6, stamp=1.0, sample=1.0, **kwargs):
+    return validate_command(names, efforts, stamp, sample, command_timeout_s=TIMEOUT,
+                            leg_names=LEGS, **kwargs)
+
+
+def test_valid_command_accepted_in_leg_order():
+    result = _validate(efforts=[1, 2, 3, 4, 5, 6])
+    assert result.accepted and result.reason is None
+    np.testing.assert_array_equal(result.currents_a, [1, 2, 3, 4, 5, 6])
+
+
+def test_unnamed_command_taken_in_leg_order():
+    result = _validate(names=[], efforts=[1, 2, 3, 4, 5, 6])
+    assert result.accepted
+    np.testing.assert_array_equal(result.currents_a, [1, 2, 3, 4, 5, 6])
+
+
+def test_permuted_names_are_reordered():
+    names = ['leg_6', 'leg_5', 'leg_4', 'leg_3', 'leg_2', 'leg_1']
+    result = _validate(names=names, efforts=[6, 5, 4, 3, 2, 1])
+    assert result.accepted
+    np.testing.assert_array_equal(result.currents_a, [1, 2, 3, 4, 5, 6])
+
+
+@pytest.mark.parametrize(
+    ('kwargs', 'reason'),
+    [
+        ({'efforts': [0.0] * 5}, 'wrong_length'),
+        ({'efforts': [0.0] * 7}, 'wrong_length'),
+        ({'efforts': []}, 'wrong_length'),
+        ({'names': ['leg_1'] * 6}, 'bad_names'),
+        ({'names': LEGS[:5]}, 'bad_names'),
+        ({'names': ('a', 'b', 'c', 'd', 'e', 'f')}, 'bad_names'),
+        ({'efforts': [0, 0, math.nan, 0, 0, 0]}, 'non_finite'),
+        ({'efforts': [0, 0, 0, 0, 0, math.inf]}, 'non_finite'),
+        ({'efforts': [-math.inf, 0, 0, 0, 0, 0]}, 'non_finite'),
+        ({'stamp': 1.001}, 'future'),
+        ({'sample': None}, 'future'),
+        ({'stamp': 1.0 - TIMEOUT - 1e-6}, 'stale'),
+        ({'stamp': 0.999, 'last_accepted_stamp_s': 0.9995}, 'out_of_order'),
+        ({'stamp': 0.999, 'exact_stamp': True}, 'not_current_step'),
+    ],
+)
+def test_rejections(kwargs, reason):
+    result = _validate(**kwargs)
+    assert not result.accepted
+    assert result.reason == reason
+    assert result.reason in REJECTION_REASONS
+    assert result.currents_a is None
+
+
+def test_stamp_at_timeout_edge_is_accepted():
+    assert _validate(stamp=1.0 - TIMEOUT / 2).accepted
+    assert _validate(stamp=0.5, sample=0.5 + TIMEOUT).accepted
+
+
+def test_exact_stamp_accepts_the_current_step():
+    assert _validate(stamp=1.0, sample=1.0, exact_stamp=True).accepted
+
+
+def test_clamp_counts_values():
+    out, n = clamp_currents(np.array([9.0, -9.0, 8.0, -8.0, 0.1, 100.0]), 8.0)
+    np.testing.assert_array_equal(out, [8.0, -8.0, 8.0, -8.0, 0.1, 8.0])
+    assert n == 3
+    out, n = clamp_currents(np.zeros(6), 8.0)
+    assert n == 0 and not np.any(out)
+
+
+def test_validator_counts_by_reason_and_clamps():
+    v = CommandValidator(LEGS, TIMEOUT, max_current_a=2.0)
+    assert v.check(LEGS, [1.0] * 6, 1.0, 1.0).accepted
+    res = v.check(LEGS, [3.0, 0, 0, 0, -5.0, 0], 1.0, 1.0)
+    np.testing.assert_array_equal(res.currents_a, [2.0, 0, 0, 0, -2.0, 0])
+    assert not v.check(LEGS, [math.nan] * 6, 1.0, 1.0).accepted
+    assert not v.check(LEGS, [1.0] * 3, 1.0, 1.0).accepted
+    assert not v.check(LEGS, [1.0] * 6, 2.0, 1.0).accepted
+    assert not v.check(LEGS, [1.0] * 6, 0.5, 1.0).accepted
+    assert not v.check(LEGS, [1.0] * 6, 0.999, 1.0).accepted  # older than the last accepted
+    stats = v.statistics()
+    assert stats['commands_accepted'] == 2
+    assert stats['commands_rejected'] == 5
+    assert stats['commands_rejected.non_finite'] == 1
+    assert stats['commands_rejected.wrong_length'] == 1
+    assert stats['commands_rejected.future'] == 1
+    assert stats['commands_rejected.stale'] == 1
+    assert stats['commands_rejected.out_of_order'] == 1
+    assert stats['commands_clamped'] == 1
+    assert stats['values_clamped'] == 2
+
+
+def test_validator_argument_checks():
+    with pytest.raises(ValueError):
+        CommandValidator(LEGS, 0.0, 8.0)
+    with pytest.raises(ValueError):
+        CommandValidator(LEGS, 0.01, math.nan)
+
+
+def test_watchdog_idle_until_first_command():
+    w = CurrentWatchdog(6, TIMEOUT, FADE)
+    assert not np.any(w.output(0.0))
+    assert w.state == 'idle' and w.trips == 0
+
+
+def test_watchdog_passes_fresh_command_then_fades_linearly_and_stays_zero():
+    w = CurrentWatchdog(6, TIMEOUT, FADE)
+    cmd = np.array([4.0, -4.0, 2.0, 0.0, 1.0, -1.0])
+    w.command(cmd, 1.0)
+    np.testing.assert_array_equal(w.output(1.0), cmd)
+    np.testing.assert_array_equal(w.output(1.0 + TIMEOUT), cmd)
+    assert w.state == 'ok' and w.trips == 0
+    # Trip: the fade starts at stamp + timeout.
+    half = w.output(1.0 + TIMEOUT + FADE / 2)
+    assert w.state == 'fading' and w.trips == 1
+    np.testing.assert_allclose(half, cmd / 2, atol=1e-9)
+    quarter = w.output(1.0 + TIMEOUT + 0.75 * FADE)
+    np.testing.assert_allclose(quarter, cmd / 4, atol=1e-9)
+    assert not np.any(w.output(1.0 + TIMEOUT + FADE))
+    assert w.state == 'zero'
+    for t in np.linspace(1.02, 2.0, 50):
+        assert not np.any(w.output(t))
+    assert w.trips == 1  # one episode, one trip
+
+
+def test_watchdog_fade_is_monotonic_at_1khz():
+    w = CurrentWatchdog(6, TIMEOUT, FADE)
+    w.command(np.full(6, 8.0), 0.0)
+    previous = 8.0
+    for k in range(1, 30):
+        value = w.output(k * 0.001)[0]
+        assert value <= previous + 1e-12
+        previous = value
+        if k * 0.001 >= TIMEOUT + FADE - 1e-12:
+            assert value == 0.0
+
+
+def test_watchdog_resumes_immediately_and_counts_new_episode():
+    w = CurrentWatchdog(6, TIMEOUT, FADE)
+    w.command(np.ones(6), 0.0)
+    w.output(0.5)
+    assert w.trips == 1 and w.state == 'zero'
+    w.command(np.full(6, 2.0), 0.5)
+    np.testing.assert_array_equal(w.output(0.5005), np.full(6, 2.0))
+    assert w.state == 'ok'
+    w.output(1.0)
+    assert w.trips == 2
+
+
+def test_watchdog_without_fade_drops_to_zero():
+    w = CurrentWatchdog(6, TIMEOUT, 0.0)
+    w.command(np.ones(6), 0.0)
+    assert not np.any(w.output(TIMEOUT + 1e-6))
+
+
+def test_watchdog_reset_forgets_command():
+    w = CurrentWatchdog(6, TIMEOUT, FADE)
+    w.command(np.ones(6), 0.0)
+    w.reset()
+    assert not np.any(w.output(0.001))
+    assert w.state == 'idle'
+
+
+def test_gate_pairs_validator_and_watchdog():
+    gate = CommandGate(LEGS, TIMEOUT, FADE, 8.0)
+    assert not gate.submit(LEGS, [1.0] * 6, 0.001).accepted  # no sample yet: future
+    gate.set_sample_stamp(0.001)
+    assert gate.submit(LEGS, [1.0] * 6, 0.001).accepted
+    assert gate.answered(0.001)
+    np.testing.assert_array_equal(gate.setpoints(0.002), np.ones(6))
+    # A rejected command does not replace the applied one.
+    gate.set_sample_stamp(0.002)
+    assert not gate.submit(LEGS, [math.nan] * 6, 0.002).accepted
+    assert gate.answered(0.002)  # but it answers the step (lockstep advances)
+    np.testing.assert_array_equal(gate.setpoints(0.003), np.ones(6))
+    assert not np.any(gate.setpoints(0.1))
+    stats = gate.statistics()
+    assert stats['watchdog_trips'] == 1
+    assert stats['commands_rejected.non_finite'] == 1
+    assert stats['commands_rejected.future'] == 1
+
+
+def test_gate_is_thread_safe():
+    gate = CommandGate(LEGS, 1.0, FADE, 8.0)
+    gate.set_sample_stamp(0.0)
+
+    def submit():
+        for _ in range(2000):
+            gate.submit(LEGS, [1.0] * 6, 0.0)
+
+    threads = [threading.Thread(target=submit) for _ in range(4)]
+    for t in threads:
+        t.start()
+    for _ in range(2000):
+        gate.setpoints(0.0)
+    for t in threads:
+        t.join()
+    assert gate.statistics()['commands_accepted'] == 8000
