@@ -94,6 +94,8 @@ _FALLBACK_MAX_CURRENT = 8.0
 BackendFactory = Callable[['DriverNode'], DeviceBackend]
 """Makes the backend from the node's parameters (tests inject their own)."""
 
+STREAM_DEPTH = 100  # history of the 1 kHz publishers (100 ms)
+
 
 class DriverConfigError(RuntimeError):
     """A parameter or configuration file is unusable (the message names it)."""
@@ -487,11 +489,14 @@ class DriverNode(rclpy.lifecycle.Node):
         self._ground_truth = truth if truth.available and self.param('publish_ground_truth') \
             else None
 
-        self._pubs['leg_states'] = self.create_publisher(JointState, 'leg_states', 10)
+        # 1 kHz streams keep 100 ms of history so that a recorder that falls behind for a
+        # moment still gets every sample (docs/interfaces.md: reliable, keep-last 100).
+        self._pubs['leg_states'] = self.create_publisher(JointState, 'leg_states', STREAM_DEPTH)
         if self._ground_truth is not None:
             self._pubs['wrench'] = self.create_publisher(
-                WrenchStamped, 'sim/interaction_wrench', 10)
-            self._pubs['pose'] = self.create_publisher(PoseStamped, 'sim/true_pose', 10)
+                WrenchStamped, 'sim/interaction_wrench', STREAM_DEPTH)
+            self._pubs['pose'] = self.create_publisher(PoseStamped, 'sim/true_pose',
+                                                       STREAM_DEPTH)
         if self._lockstep:
             self._pubs['clock'] = self.create_publisher(ClockMsg, '/clock', 10)
         self._command_sub = self.create_subscription(

@@ -15,6 +15,7 @@ from geometry_msgs.msg import Point, PoseStamped, TwistStamped, WrenchStamped
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -45,7 +46,7 @@ class VirtualEnvNode(Node):
     """Renders the contact wrench of the dental drill against the selected scene."""
 
     def __init__(self, **kwargs):
-        super().__init__('virtual_env', **kwargs)
+        super().__init__('virtual_env_node', **kwargs)
         self._declare()
         self.frame_id = self.get_parameter('frame_id').value
         self.twist_timeout = float(self.get_parameter('twist_timeout').value)
@@ -58,7 +59,8 @@ class VirtualEnvNode(Node):
             durability=DurabilityPolicy.TRANSIENT_LOCAL,
             reliability=ReliabilityPolicy.RELIABLE,
         )
-        self.pub_wrench = self.create_publisher(WrenchStamped, 'servo_cf', qos)
+        # servo_cf is a 1 kHz stream: 100 ms of history for recorders (docs/interfaces.md).
+        self.pub_wrench = self.create_publisher(WrenchStamped, 'servo_cf', QoSProfile(depth=100))
         self.pub_scene = self.create_publisher(MarkerArray, 'scene_markers', latched)
         self.pub_contacts = self.create_publisher(MarkerArray, 'contact_markers', qos)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', qos)
@@ -440,6 +442,11 @@ def main(args=None):
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        # Ctrl-C shuts the context down under a running callback or wait set; only an error
+        # while the context is still up is a real failure.
+        if node.context.ok():
+            raise
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

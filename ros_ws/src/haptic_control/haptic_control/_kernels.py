@@ -1,0 +1,524 @@
+"""Compiled 1 kHz control cycle (numba, cached): everything after forward kinematics.
+
+Nothing here allocates large arrays or validates its input; :mod:`haptic_control.controller`
+prepares preallocated buffers and interprets the status bits. Conventions as in
+:mod:`haptic_model.kinematics`: ``q_dot = J @ [v, w]``, actuator forces ``f`` (N, along +z)
+produce the platform wrench ``J.T @ f`` at the platform origin. Wrenches named ``*_tcp`` act at
+the tool centre point; the reference ``Fe`` is the wrench the device applies TO THE USER.
+"""
+
+import math
+
+import numba
+import numpy as np
+
+from haptic_control.estimation import abg_update as _abg
+from haptic_model import _kernels as hm
+
+_JIT = {'cache': True, 'nogil': True, 'fastmath': False, 'error_model': 'numpy'}
+
+# Indices into the float parameter vector ``p`` of :func:`control_cycle`.
+P_FORCE_CONSTANT = 0  # N/A
+P_CHAR_LENGTH = 1  # m, scales angular Jacobian columns for the singularity measure
+P_SING_LOW = 2  # measure at/below which forces are fully derated (factor 0)
+P_SING_HIGH = 3  # measure at/above which no derating (factor 1)
+P_MAX_FORCE = 4  # N, reference force limit at the TCP
+P_MAX_TORQUE = 5  # N m, reference torque limit
+P_MAX_CURRENT = 6  # A, set-point limit (whole vector scaled)
+P_VISCOUS = 7  # N s/m, friction feed-forward (mechanical only)
+P_COULOMB = 8  # N
+P_COULOMB_SCALE = 9  # m/s
+P_BEMF_DAMPING = 10  # N s/m, back-EMF current loss as a force
+P_STROKE_LOW = 11  # m
+P_STROKE_HIGH = 12  # m
+P_STROKE_MARGIN = 13  # m
+P_STROKE_K = 14  # N/m
+P_STROKE_D = 15  # N s/m
+P_WS_RADIUS = 16  # m, TCP workspace sphere radius about the home TCP
+P_WS_K = 17  # N/m
+P_WS_D = 18  # N s/m
+P_KP = 19  # A/A
+P_KI = 20  # 1/s
+P_INT_LIMIT = 21  # A, integrator clamp per leg
+P_CURRENT_ALPHA = 22  # low-pass factor of the measured current (Fm filter)
+P_DT = 23  # s, this cycle's period
+P_GRAVITY = 24  # m/s^2
+# Used by fused_step only.
+P_LINK_LENGTH = 25  # m
+P_PLATFORM_MASS = 26  # kg
+P_ACTUATOR_MASS = 27  # kg
+P_LINK_MASS = 28  # kg
+P_LINK_FRACTION = 29
+P_FK_TOLERANCE = 30  # m
+P_FK_MAX_ITERATIONS = 31
+P_INERTIA_SCALE = 32
+P_EST_G = 33  # alpha-beta-gamma gains g, h/T, 2k/T^2
+P_EST_H = 34
+P_EST_K = 35
+P_EST_ACCEL_ALPHA = 36
+P_EST_RESET = 37  # 1: start the estimator at rest at this sample
+P_COUNT = 38
+
+# Rows of the vector block ``vec`` (V_COUNT, 6) of fused_step.
+V_LEGS = 0
+V_CURRENTS = 1
+V_REFERENCE = 2
+V_INTEGRATOR = 3
+V_CURRENT_FILTERED = 4
+V_COMMAND = 5
+V_TCP_TWIST = 6
+V_MEASURED_WRENCH = 7
+V_ACCELERATION = 8
+V_TCP = 9  # tcp_offset (0:3), home TCP position (3:6)
+V_DIAG = 10  # measure, derate, wrench scale, current scale, FK iterations, FK residual
+V_COUNT = 11
+
+# Indices into the weight vector ``w``.
+W_REFERENCE = 0  # fade of Fe (stale servo_cf)
+W_FEEDFORWARD = 1  # computed-torque terms
+W_PI = 2  # PI loop
+W_COUNT = 3
+
+# Status bits returned by control_cycle.
+S_WRENCH_LIMITED = 1
+S_CURRENT_LIMITED = 2
+S_DERATED = 4
+S_STROKE_WALL = 8
+S_WORKSPACE_WALL = 16
+S_SINGULAR = 32  # J could not be inverted: zero current
+S_NONFINITE = 64  # a non-finite value appeared: zero current
+S_UNREACHABLE = 128  # pose outside the reachable set: zero current
+S_LEGS_NONFINITE = 256  # rejected input: zero current
+S_CURRENTS_NONFINITE = 512  # rejected input: zero current
+S_FK_FAILED = 1024  # forward kinematics failed from the warm start and from home
+S_ZERO = S_SINGULAR | S_NONFINITE | S_UNREACHABLE | S_LEGS_NONFINITE | S_CURRENTS_NONFINITE \
+    | S_FK_FAILED
+
+
+@numba.njit(**_JIT)
+def all_finite(x):
+    for i in range(x.shape[0]):
+        if not math.isfinite(x[i]):
+            return False
+    return True
+
+
+@numba.njit(**_JIT)
+def symmetric_eig_extremes(m, work):
+    """(smallest, largest) eigenvalue of the symmetric 6x6 ``m``: cyclic Jacobi, ``work`` 6x6."""
+    n = 6
+    for i in range(n):
+        for j in range(n):
+            work[i, j] = m[i, j]
+    for _sweep in range(30):
+        off = 0.0
+        for i in range(n):
+            for j in range(i + 1, n):
+                off += work[i, j] * work[i, j]
+        scale = 0.0
+        for i in range(n):
+            scale += work[i, i] * work[i, i]
+        if off <= 1e-24 * scale:
+            break
+        for p in range(n):
+            for q in range(p + 1, n):
+                apq = work[p, q]
+                if abs(apq) < 1e-300:
+                    continue
+                theta = (work[q, q] - work[p, p]) / (2.0 * apq)
+                t = 1.0 / (abs(theta) + math.sqrt(theta * theta + 1.0))
+                if theta < 0.0:
+                    t = -t
+                c = 1.0 / math.sqrt(t * t + 1.0)
+                s = t * c
+                for k in range(n):
+                    akp = work[k, p]
+                    akq = work[k, q]
+                    work[k, p] = c * akp - s * akq
+                    work[k, q] = s * akp + c * akq
+                for k in range(n):
+                    apk = work[p, k]
+                    aqk = work[q, k]
+                    work[p, k] = c * apk - s * aqk
+                    work[q, k] = s * apk + c * aqk
+    lo = work[0, 0]
+    hi = work[0, 0]
+    for i in range(1, n):
+        if work[i, i] < lo:
+            lo = work[i, i]
+        if work[i, i] > hi:
+            hi = work[i, i]
+    return lo, hi
+
+
+@numba.njit(**_JIT)
+def singularity_measure(jac, char_length, work_a, work_b):
+    """sigma_min / sigma_max of J with angular columns divided by ``char_length``.
+
+    The same number as :func:`haptic_model.kinematics.singularity_measure`, from the
+    eigenvalues of A^T A (Jacobi) instead of an SVD.
+    """
+    for i in range(6):
+        for j in range(6):
+            acc = 0.0
+            for k in range(6):
+                acc += jac[k, i] * jac[k, j]
+            si = 1.0 if i < 3 else 1.0 / char_length
+            sj = 1.0 if j < 3 else 1.0 / char_length
+            work_a[i, j] = acc * si * sj
+    lo, hi = symmetric_eig_extremes(work_a, work_b)
+    if hi <= 0.0 or lo <= 0.0:
+        return 0.0
+    return math.sqrt(lo / hi)
+
+
+@numba.njit(**_JIT)
+def control_cycle(
+    pose,
+    qd,
+    qdd,
+    i_meas,
+    fe_tcp,
+    tcp_offset,
+    home_tcp,
+    base,
+    platform,
+    link_length,
+    platform_mass,
+    platform_inertia,
+    platform_com,
+    actuator_mass,
+    link_mass,
+    link_fraction,
+    p,
+    w,
+    integ,
+    i_filt,
+    jac,
+    work6,
+    work7,
+    i_cmd,
+    tcp_pose7,
+    tcp_twist,
+    meas_wrench_tcp,
+    diag,
+):
+    """One control cycle after FK. Fills ``i_cmd`` (A), TCP pose/twist, measured TCP wrench.
+
+    ``integ`` (PI integrator, A) and ``i_filt`` (low-passed measured current, A) are state.
+    ``diag`` (4,) receives singularity measure, derating factor, wrench scale, current scale.
+    Returns a bit set of the S_* flags.
+    """
+    status = 0
+    q = np.empty(6)
+    a = np.empty((6, 3))
+    r = np.empty((6, 3))
+    bad = hm.legs_and_links(pose, base, platform, link_length, q, a, r)
+    if bad >= 0:
+        for i in range(6):
+            i_cmd[i] = 0.0
+            integ[i] = 0.0
+        return S_UNREACHABLE
+    hm.jacobian_from_links(a, r, jac)
+
+    # Singularity measure and derating factor.
+    measure = singularity_measure(jac, p[P_CHAR_LENGTH], work6, np.empty((6, 6)))
+    lo = p[P_SING_LOW]
+    hi = p[P_SING_HIGH]
+    if measure >= hi:
+        derate = 1.0
+    elif measure <= lo:
+        derate = 0.0
+    else:
+        derate = (measure - lo) / (hi - lo)
+    if derate < 1.0:
+        status |= S_DERATED
+    diag[0] = measure
+    diag[1] = derate
+
+    # Twist and its derivative of the platform from the leg rates: J X_d = q_d.
+    twist = np.empty(6)
+    twist_dot = np.empty(6)
+    if not hm.solve6(jac, qd, twist, work7) or not hm.solve6(jac, qdd, twist_dot, work7):
+        for i in range(6):
+            i_cmd[i] = 0.0
+            integ[i] = 0.0
+        return S_SINGULAR
+
+    # TCP offset in the base frame, TCP pose and twist.
+    dx = pose[0, 0] * tcp_offset[0] + pose[0, 1] * tcp_offset[1] + pose[0, 2] * tcp_offset[2]
+    dy = pose[1, 0] * tcp_offset[0] + pose[1, 1] * tcp_offset[1] + pose[1, 2] * tcp_offset[2]
+    dz = pose[2, 0] * tcp_offset[0] + pose[2, 1] * tcp_offset[1] + pose[2, 2] * tcp_offset[2]
+    tcp_pose7[0] = pose[0, 3] + dx
+    tcp_pose7[1] = pose[1, 3] + dy
+    tcp_pose7[2] = pose[2, 3] + dz
+    wx, wy, wz = twist[3], twist[4], twist[5]
+    tcp_twist[0] = twist[0] + wy * dz - wz * dy
+    tcp_twist[1] = twist[1] + wz * dx - wx * dz
+    tcp_twist[2] = twist[2] + wx * dy - wy * dx
+    tcp_twist[3] = wx
+    tcp_twist[4] = wy
+    tcp_twist[5] = wz
+    # Quaternion (x, y, z, w) of the platform rotation (Shepperd).
+    m00, m11, m22 = pose[0, 0], pose[1, 1], pose[2, 2]
+    tr = m00 + m11 + m22
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        qw = 0.25 * s
+        qx = (pose[2, 1] - pose[1, 2]) / s
+        qy = (pose[0, 2] - pose[2, 0]) / s
+        qz = (pose[1, 0] - pose[0, 1]) / s
+    elif m00 > m11 and m00 > m22:
+        s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
+        qw = (pose[2, 1] - pose[1, 2]) / s
+        qx = 0.25 * s
+        qy = (pose[0, 1] + pose[1, 0]) / s
+        qz = (pose[0, 2] + pose[2, 0]) / s
+    elif m11 > m22:
+        s = 2.0 * math.sqrt(1.0 + m11 - m00 - m22)
+        qw = (pose[0, 2] - pose[2, 0]) / s
+        qx = (pose[0, 1] + pose[1, 0]) / s
+        qy = 0.25 * s
+        qz = (pose[1, 2] + pose[2, 1]) / s
+    else:
+        s = 2.0 * math.sqrt(1.0 + m22 - m00 - m11)
+        qw = (pose[1, 0] - pose[0, 1]) / s
+        qx = (pose[0, 2] + pose[2, 0]) / s
+        qy = (pose[1, 2] + pose[2, 1]) / s
+        qz = 0.25 * s
+    tcp_pose7[3] = qx
+    tcp_pose7[4] = qy
+    tcp_pose7[5] = qz
+    tcp_pose7[6] = qw
+
+    # Reference wrench at the TCP: limit (whole vector scaled), fade, derate.
+    fnorm = math.sqrt(fe_tcp[0] ** 2 + fe_tcp[1] ** 2 + fe_tcp[2] ** 2)
+    tnorm = math.sqrt(fe_tcp[3] ** 2 + fe_tcp[4] ** 2 + fe_tcp[5] ** 2)
+    wscale = 1.0
+    if fnorm > p[P_MAX_FORCE]:
+        wscale = p[P_MAX_FORCE] / fnorm
+    if tnorm > p[P_MAX_TORQUE] and p[P_MAX_TORQUE] / tnorm < wscale:
+        wscale = p[P_MAX_TORQUE] / tnorm
+    if wscale < 1.0:
+        status |= S_WRENCH_LIMITED
+    diag[2] = wscale
+    k_ref = wscale * w[W_REFERENCE] * derate
+    fx = k_ref * fe_tcp[0]
+    fy = k_ref * fe_tcp[1]
+    fz = k_ref * fe_tcp[2]
+    tx = k_ref * fe_tcp[3]
+    ty = k_ref * fe_tcp[4]
+    tz = k_ref * fe_tcp[5]
+
+    # Workspace wall: sphere about the home TCP, spring + damper only while penetrating.
+    ex = tcp_pose7[0] - home_tcp[0]
+    ey = tcp_pose7[1] - home_tcp[1]
+    ez = tcp_pose7[2] - home_tcp[2]
+    dist = math.sqrt(ex * ex + ey * ey + ez * ez)
+    depth = dist - p[P_WS_RADIUS]
+    if depth > 0.0 and dist > 0.0:
+        nx, ny, nz = ex / dist, ey / dist, ez / dist
+        vn = tcp_twist[0] * nx + tcp_twist[1] * ny + tcp_twist[2] * nz
+        push = p[P_WS_K] * depth + p[P_WS_D] * vn
+        if push > 0.0:
+            fx -= push * nx
+            fy -= push * ny
+            fz -= push * nz
+            status |= S_WORKSPACE_WALL
+
+    # Wrench on the user at the TCP -> same wrench about the platform origin: tau += d x f.
+    wr = np.empty(6)
+    wr[0] = fx
+    wr[1] = fy
+    wr[2] = fz
+    wr[3] = tx + dy * fz - dz * fy
+    wr[4] = ty + dz * fx - dx * fz
+    wr[5] = tz + dx * fy - dy * fx
+
+    # Computed-torque feed-forward of eq. (15): F = M X_dd + G (simplified model), derated.
+    wff = w[W_FEEDFORWARD]
+    if wff > 0.0:
+        dyn = np.empty(6)
+        hm.cartesian_force_simplified(
+            pose,
+            twist_dot,
+            p[P_GRAVITY],
+            base,
+            platform,
+            link_length,
+            platform_mass,
+            platform_inertia,
+            platform_com,
+            actuator_mass,
+            link_mass,
+            link_fraction,
+            dyn,
+        )
+        kd = wff * derate
+        for k in range(6):
+            wr[k] += kd * dyn[k]
+
+    # Actuator forces: J^T f = Fe_platform + F. Transposed solve with preallocated scratch.
+    jt = np.empty((6, 6))
+    for i in range(6):
+        for j in range(6):
+            jt[i, j] = jac[j, i]
+    f_des = np.empty(6)
+    if not hm.solve6(jt, wr, f_des, work7):
+        for i in range(6):
+            i_cmd[i] = 0.0
+            integ[i] = 0.0
+        return S_SINGULAR
+
+    kf = p[P_FORCE_CONSTANT]
+    low = p[P_STROKE_LOW] + p[P_STROKE_MARGIN]
+    high = p[P_STROKE_HIGH] - p[P_STROKE_MARGIN]
+    alpha = p[P_CURRENT_ALPHA]
+    wpi = w[W_PI]
+    cmax = 0.0
+    i_des = np.empty(6)
+    for i in range(6):
+        v = qd[i]
+        # ff(X_d): friction (mechanical, the motors must produce it) + back-EMF (amplifier loss).
+        fric = p[P_VISCOUS] * v + p[P_COULOMB] * math.tanh(v / p[P_COULOMB_SCALE])
+        # Stroke walls: push away from the end, never pull (passive spring + damper).
+        wall = 0.0
+        if q[i] < low:
+            wall = p[P_STROKE_K] * (low - q[i]) - p[P_STROKE_D] * v
+            if wall < 0.0:
+                wall = 0.0
+        elif q[i] > high:
+            wall = -p[P_STROKE_K] * (q[i] - high) - p[P_STROKE_D] * v
+            if wall > 0.0:
+                wall = 0.0
+        if wall != 0.0:
+            status |= S_STROKE_WALL
+        i_des[i] = (f_des[i] + wff * fric + wall) / kf
+        # Fm filter (Fig. 7) in current space, then PI on the error per actuator.
+        i_filt[i] += alpha * (i_meas[i] - i_filt[i])
+        err = i_des[i] - i_filt[i]
+        u = p[P_KP] * err + integ[i]
+        i_cmd[i] = i_des[i] + wff * p[P_BEMF_DAMPING] * v / kf + wpi * u
+        if abs(i_cmd[i]) > cmax:
+            cmax = abs(i_cmd[i])
+
+    cscale = 1.0
+    if cmax > p[P_MAX_CURRENT]:
+        cscale = p[P_MAX_CURRENT] / cmax
+        status |= S_CURRENT_LIMITED
+        for i in range(6):
+            i_cmd[i] *= cscale
+    diag[3] = cscale
+
+    # Integrator with anti-windup: clamp, and no integration that deepens a saturation.
+    dt = p[P_DT]
+    lim = p[P_INT_LIMIT]
+    for i in range(6):
+        if wpi <= 0.0:
+            integ[i] = 0.0
+            continue
+        err = i_des[i] - i_filt[i]
+        if cscale < 1.0 and err * i_cmd[i] > 0.0:
+            continue
+        integ[i] += dt * p[P_KI] * err
+        if integ[i] > lim:
+            integ[i] = lim
+        elif integ[i] < -lim:
+            integ[i] = -lim
+
+    # Measured wrench at the TCP from the filtered currents: J^T (Kf i) shifted, tau -= d x f.
+    for k in range(6):
+        acc = 0.0
+        for i in range(6):
+            acc += jac[i, k] * kf * i_filt[i]
+        meas_wrench_tcp[k] = acc
+    mfx, mfy, mfz = meas_wrench_tcp[0], meas_wrench_tcp[1], meas_wrench_tcp[2]
+    meas_wrench_tcp[3] -= dy * mfz - dz * mfy
+    meas_wrench_tcp[4] -= dz * mfx - dx * mfz
+    meas_wrench_tcp[5] -= dx * mfy - dy * mfx
+
+    for i in range(6):
+        if not math.isfinite(i_cmd[i]):
+            for j in range(6):
+                i_cmd[j] = 0.0
+                integ[j] = 0.0
+            return status | S_NONFINITE
+    for i in range(6):
+        if not math.isfinite(integ[i]) or not math.isfinite(i_filt[i]):
+            integ[i] = 0.0
+            i_filt[i] = 0.0
+    return status
+
+
+@numba.njit(**_JIT)
+def _zero_command(vec):
+    for i in range(6):
+        vec[V_COMMAND, i] = 0.0
+        vec[V_INTEGRATOR, i] = 0.0
+
+
+@numba.njit(**_JIT)
+def fused_step(vec, geo, inert, poses, est, p, w, jac, work6, work7, tcp_pose7):
+    """The whole cycle in one call: input checks, FK, estimation, :func:`control_cycle`.
+
+    ``geo`` (12, 3): base points then platform points; ``inert`` (4, 3): platform inertia
+    rows then the platform CoM; ``poses`` (2, 4, 4): the warm-start/result pose and the home
+    pose; ``est`` (4, 6) the alpha-beta-gamma state (see haptic_control.estimation). Returns
+    the S_* bit set; any bit of S_ZERO means the command is zero current.
+    """
+    legs = vec[V_LEGS]
+    if not all_finite(legs):
+        _zero_command(vec)
+        return S_LEGS_NONFINITE
+    if not all_finite(vec[V_CURRENTS]):
+        _zero_command(vec)
+        return S_CURRENTS_NONFINITE
+    base = geo[:6]
+    platform = geo[6:]
+    pose = poses[0]
+    home = poses[1]
+    link_length = p[P_LINK_LENGTH]
+    tol = p[P_FK_TOLERANCE]
+    maxit = int(p[P_FK_MAX_ITERATIONS])
+    iterations, residual, status = hm.forward_kinematics(
+        legs, pose, base, platform, link_length, tol, maxit, pose
+    )
+    if status != 0:
+        iterations, residual, status = hm.forward_kinematics(
+            legs, home, base, platform, link_length, tol, maxit, pose
+        )
+        if status != 0:
+            for i in range(4):
+                for j in range(4):
+                    pose[i, j] = home[i, j]
+            _zero_command(vec)
+            return S_FK_FAILED
+    vec[V_DIAG, 4] = iterations
+    vec[V_DIAG, 5] = residual
+
+    if p[P_EST_RESET] != 0.0:
+        for i in range(6):
+            est[0, i] = legs[i]
+            est[1, i] = 0.0
+            est[2, i] = 0.0
+            est[3, i] = 0.0
+    else:
+        gains = np.empty(3)
+        gains[0] = p[P_EST_G]
+        gains[1] = p[P_EST_H]
+        gains[2] = p[P_EST_K]
+        _abg(legs, p[P_DT], gains, est, p[P_EST_ACCEL_ALPHA])
+    scale = p[P_INERTIA_SCALE]
+    for i in range(6):
+        vec[V_ACCELERATION, i] = scale * est[3, i]
+    diag = np.empty(4)
+    status = control_cycle(
+        pose, est[1], vec[V_ACCELERATION], vec[V_CURRENTS], vec[V_REFERENCE],
+        vec[V_TCP, :3], vec[V_TCP, 3:], base, platform, link_length, p[P_PLATFORM_MASS],
+        inert[:3], inert[3], p[P_ACTUATOR_MASS], p[P_LINK_MASS], p[P_LINK_FRACTION], p, w,
+        vec[V_INTEGRATOR], vec[V_CURRENT_FILTERED], jac, work6, work7, vec[V_COMMAND],
+        tcp_pose7, vec[V_TCP_TWIST], vec[V_MEASURED_WRENCH], diag,
+    )
+    for k in range(4):
+        vec[V_DIAG, k] = diag[k]
+    return status

@@ -1,0 +1,357 @@
+"""ROS-free controller core of the 6-PSU haptic device (seed paper, section 4, Fig. 7).
+
+Per ``leg_states`` sample, :meth:`Controller.step` runs: input checks, warm-started forward
+kinematics, leg velocity/acceleration estimation (:mod:`haptic_control.estimation`), then the
+strategy:
+
+* ``open_loop``: ``i = J^-T Fe_platform / Kf`` (Fe = wrench the device applies to the user at
+  the TCP, shifted to the platform origin);
+* ``computed_torque``: plus eq. (15): ``J^-T (M_s X_dd + G_s) + ff(q_d)`` (inertia, gravity,
+  friction of the simplified model, and the back-EMF current loss of the amplifier);
+* ``computed_torque_pi``: plus a PI loop per actuator in current space on
+  ``i_des - LPF(i_measured)``, where ``i_des`` is the current that should flow to produce
+  ``Fe + F`` (the feed-forward included, so the integrator never fights it). By ``J^T Kf`` this is
+  the paper's force loop on ``Fe + F - Fm`` with Fm from the measured currents.
+
+Strategy changes are bumpless: the feed-forward and PI contributions are weighted by ramps
+(``transition_time``); the integrator is held at zero while the PI weight is zero. Safety: stroke
+and workspace soft walls, singularity derating, wrench and current limits by whole-vector
+scaling, stale-reference fade, non-finite guard. Every buffer is preallocated.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+import math
+
+import numpy as np
+
+from haptic_control import _kernels as k
+from haptic_control.estimation import LegEstimator, abg_gains, lowpass_alpha
+from haptic_model.device import DeviceModel
+from haptic_model.dynamics import back_emf_damping
+from haptic_model.kinematics import characteristic_length
+
+STRATEGIES = ('open_loop', 'computed_torque', 'computed_torque_pi')
+_STRATEGY_WEIGHTS = {
+    'open_loop': (0.0, 0.0),
+    'computed_torque': (1.0, 0.0),
+    'computed_torque_pi': (1.0, 1.0),
+}
+
+# Rejection / event reasons counted by the controller.
+REJECT_LEGS_NONFINITE = 'legs_nonfinite'
+REJECT_CURRENT_NONFINITE = 'current_nonfinite'
+REJECT_REFERENCE = 'reference_nonfinite'
+REJECT_BAD_DT = 'bad_period'
+
+
+@dataclass
+class ControllerConfig:
+    """Tunable values (the ROS parameters of control_node, same names, SI units)."""
+
+    strategy: str = 'computed_torque_pi'
+    transition_time: float = 0.05  # s, bumpless ramp of feed-forward/PI weights
+    # Estimation.
+    estimator_bandwidth_hz: float = 40.0  # Hz, alpha-beta-gamma poles
+    accel_cutoff_hz: float = 30.0  # Hz, extra low-pass on the acceleration estimate
+    # Force loop (Fig. 7).
+    current_filter_hz: float = 200.0  # Hz, low-pass of the measured current (Fm)
+    kp: float = 0.3  # A/A, proportional gain on the current error
+    ki: float = 150.0  # 1/s, integral gain
+    integrator_limit: float = 2.0  # A per leg
+    # Feed-forward model switches.
+    inertia_compensation: float = 0.5  # scale of the M X_dd term; > ~0.7 is unstable (README)
+    friction_compensation: float = 1.0  # scale of ff(q_d) friction terms (0..1.5)
+    back_emf_compensation: float = 1.0  # scale of the back-EMF term
+    gravity_compensation: bool = True
+    # Limits.
+    max_current: float = 6.0  # A, whole current vector scaled to keep |i_k| <= this
+    max_force: float = 25.0  # N at the TCP (reference wrench, scaled as a whole)
+    max_torque: float = 1.5  # N m
+    singularity_low: float = 0.02  # singularity measure at which forces are fully derated
+    singularity_high: float = 0.06  # measure above which no derating
+    # Soft walls.
+    stroke_margin: float = 0.005  # m, wall zone inside each stroke end
+    stroke_stiffness: float = 4000.0  # N/m
+    stroke_damping: float = 30.0  # N s/m
+    workspace_radius: float = 0.045  # m, TCP sphere about the home TCP
+    workspace_stiffness: float = 2000.0  # N/m
+    workspace_damping: float = 20.0  # N s/m
+    # Reference.
+    reference_timeout: float = 0.02  # s, servo_cf older than this is stale
+    reference_fade_time: float = 0.05  # s, ramp of the reference to zero (and back)
+    # Forward kinematics.
+    fk_tolerance: float = 1e-9  # m
+    fk_max_iterations: int = 20
+    max_period: float = 0.05  # s, longer gaps between samples re-initialise the estimator
+
+    def validate(self) -> None:
+        if self.strategy not in STRATEGIES:
+            raise ValueError(f'strategy must be one of {STRATEGIES}, got {self.strategy!r}')
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, float) and not math.isfinite(value):
+                raise ValueError(f'{f.name} must be finite')
+        if not 0.0 <= self.singularity_low < self.singularity_high <= 1.0:
+            raise ValueError('need 0 <= singularity_low < singularity_high <= 1')
+
+
+@dataclass
+class CycleStats:
+    """Counters and last values for diagnostics (reset by the node's reporter if it wants)."""
+
+    cycles: int = 0
+    fk_failures: int = 0
+    wrench_limited: int = 0
+    current_limited: int = 0
+    derated: int = 0
+    stroke_wall: int = 0
+    workspace_wall: int = 0
+    zero_current: int = 0  # cycles that sent zero current for safety
+    rejected: dict | None = None
+    diag: np.ndarray | None = None  # the controller's diagnostics row (kernels.V_DIAG)
+
+    def __post_init__(self) -> None:
+        if self.rejected is None:
+            self.rejected = {}
+        if self.diag is None:
+            self.diag = np.zeros(6)
+            self.diag[0] = self.diag[1] = 1.0
+
+    @property
+    def singularity_measure(self) -> float:
+        """Inverse condition number of the scaled Jacobian, last cycle."""
+        return float(self.diag[0])
+
+    @property
+    def derate(self) -> float:
+        return float(self.diag[1])
+
+    @property
+    def fk_iterations(self) -> int:
+        return int(self.diag[4])
+
+    @property
+    def fk_residual(self) -> float:
+        return float(self.diag[5])
+
+    def reject(self, reason: str) -> None:
+        self.rejected[reason] = self.rejected.get(reason, 0) + 1
+
+
+class Controller:
+    """Preallocated 1 kHz control cycle; no ROS. Outputs are attributes (views reused)."""
+
+    def __init__(self, device: DeviceModel, config: ControllerConfig | None = None) -> None:
+        self.device = device
+        self.config = config or ControllerConfig()
+        self.config.validate()
+        self.estimator = LegEstimator(
+            self.config.estimator_bandwidth_hz, self.config.accel_cutoff_hz
+        )
+        self.stats = CycleStats()
+        # Preallocated blocks handed to the fused kernel; the public attributes are views.
+        self._vec = np.zeros((k.V_COUNT, 6))
+        self._geo = np.ascontiguousarray(np.vstack([device.base_points, device.platform_points]))
+        self._inert = np.ascontiguousarray(np.vstack([device.platform_inertia,
+                                                      device.platform_com[None, :]]))
+        self._poses = np.zeros((2, 4, 4))
+        self._poses[0] = device.home_pose
+        self._poses[1] = device.home_pose
+        self.pose = self._poses[0]
+        vec = self._vec
+        vec[k.V_TCP, :3] = device.tcp_offset
+        vec[k.V_TCP, 3:] = device.home_tcp_position
+        self._legs = vec[k.V_LEGS]
+        self._current = vec[k.V_CURRENTS]
+        self.reference = vec[k.V_REFERENCE]  # Fe at the TCP as last received [N, N m]
+        self.integrator = vec[k.V_INTEGRATOR]  # A
+        self.current_filtered = vec[k.V_CURRENT_FILTERED]  # A
+        self.current_command = vec[k.V_COMMAND]  # A
+        self.tcp_twist = vec[k.V_TCP_TWIST]
+        self.measured_wrench = vec[k.V_MEASURED_WRENCH]  # at the TCP, filtered currents
+        self.diag = vec[k.V_DIAG]
+        self.diag[0] = self.diag[1] = 1.0
+        self.stats.diag = self.diag
+        self._reference_time = -math.inf
+        self._last_time: float | None = None
+        self.weights = np.zeros(k.W_COUNT)
+        self._target_ff, self._target_pi = _STRATEGY_WEIGHTS[self.config.strategy]
+        self.weights[k.W_FEEDFORWARD] = self._target_ff
+        self.weights[k.W_PI] = self._target_pi
+        self._params = np.zeros(k.P_COUNT)
+        self.jacobian = np.zeros((6, 6))
+        self._work6 = np.zeros((6, 6))
+        self._work7 = np.zeros((6, 7))
+        self.tcp_pose = np.zeros(7)  # x, y, z, qx, qy, qz, qw
+        self.tcp_pose[6] = 1.0
+        self.status = 0
+        self._gain_dt = -1.0
+        self._configure_params()
+
+    # -- configuration -----------------------------------------------------------------
+
+    def _configure_params(self) -> None:
+        c, d, p = self.config, self.device, self._params
+        p[k.P_FORCE_CONSTANT] = d.motor.force_constant
+        p[k.P_CHAR_LENGTH] = characteristic_length(d)
+        p[k.P_SING_LOW] = c.singularity_low
+        p[k.P_SING_HIGH] = c.singularity_high
+        p[k.P_MAX_FORCE] = c.max_force
+        p[k.P_MAX_TORQUE] = c.max_torque
+        p[k.P_MAX_CURRENT] = min(c.max_current, d.amplifier.max_current)
+        p[k.P_VISCOUS] = c.friction_compensation * d.friction.viscous
+        p[k.P_COULOMB] = c.friction_compensation * d.friction.coulomb
+        p[k.P_COULOMB_SCALE] = d.friction.coulomb_velocity_scale
+        p[k.P_BEMF_DAMPING] = c.back_emf_compensation * back_emf_damping(d)
+        p[k.P_STROKE_LOW], p[k.P_STROKE_HIGH] = d.stroke
+        p[k.P_STROKE_MARGIN] = c.stroke_margin
+        p[k.P_STROKE_K] = c.stroke_stiffness
+        p[k.P_STROKE_D] = c.stroke_damping
+        p[k.P_WS_RADIUS] = c.workspace_radius
+        p[k.P_WS_K] = c.workspace_stiffness
+        p[k.P_WS_D] = c.workspace_damping
+        p[k.P_KP] = c.kp
+        p[k.P_KI] = c.ki
+        p[k.P_INT_LIMIT] = c.integrator_limit
+        p[k.P_GRAVITY] = d.gravity if c.gravity_compensation else 0.0
+        p[k.P_LINK_LENGTH] = d.link_length
+        p[k.P_PLATFORM_MASS] = d.platform_mass
+        p[k.P_ACTUATOR_MASS] = d.actuator_mass
+        p[k.P_LINK_MASS] = d.link_mass
+        p[k.P_LINK_FRACTION] = d.link_mass_fraction_to_actuator
+        p[k.P_FK_TOLERANCE] = c.fk_tolerance
+        p[k.P_FK_MAX_ITERATIONS] = c.fk_max_iterations
+        p[k.P_INERTIA_SCALE] = c.inertia_compensation
+        self.estimator.configure(c.estimator_bandwidth_hz, c.accel_cutoff_hz)
+        self._set_period(1e-3)
+
+    def _set_period(self, dt: float) -> None:
+        """Gains that depend on the sample period (recomputed only when it changes)."""
+        p, c = self._params, self.config
+        p[k.P_DT] = dt
+        p[k.P_CURRENT_ALPHA] = lowpass_alpha(c.current_filter_hz, dt)
+        p[k.P_EST_G], p[k.P_EST_H], p[k.P_EST_K] = abg_gains(c.estimator_bandwidth_hz, dt)
+        p[k.P_EST_ACCEL_ALPHA] = lowpass_alpha(c.accel_cutoff_hz, dt)
+        self._gain_dt = dt
+
+    def update_config(self, **changes) -> None:
+        """Change parameters at run time (validated first; nothing changes on error)."""
+        candidate = ControllerConfig(**{**self.config.__dict__, **changes})
+        candidate.validate()
+        self.config = candidate
+        self._target_ff, self._target_pi = _STRATEGY_WEIGHTS[candidate.strategy]
+        self._configure_params()
+
+    def set_strategy(self, strategy: str) -> None:
+        """Switch strategy; the output ramps over ``transition_time`` (bumpless)."""
+        self.update_config(strategy=strategy)
+
+    # -- inputs --------------------------------------------------------------------------
+
+    def set_reference(self, wrench_tcp, time: float) -> bool:
+        """Store Fe (6,) at the TCP received at ``time`` [s]; False (counted) if not finite."""
+        for value in wrench_tcp:
+            if not math.isfinite(value):
+                self.stats.reject(REJECT_REFERENCE)
+                return False
+        self.reference[:] = wrench_tcp
+        self._reference_time = time
+        return True
+
+    def reference_age(self, time: float) -> float:
+        return time - self._reference_time
+
+    # -- the cycle -----------------------------------------------------------------------
+
+    def zero_output(self) -> None:
+        """Safe output: zero current, integrator cleared."""
+        self.current_command[:] = 0.0
+        self.integrator[:] = 0.0
+        self.stats.zero_current += 1
+
+    def _ramp(self, index: int, target: float, step: float) -> None:
+        value = self.weights[index]
+        if value < target:
+            value = min(target, value + step)
+        elif value > target:
+            value = max(target, value - step)
+        self.weights[index] = value
+
+    def step(self, time: float, legs, currents, now: float | None = None) -> bool:
+        """One cycle for the sample (time [s], leg positions [m], measured currents [A]).
+
+        ``time`` is the sample stamp (periods for the estimator); ``now`` the clock that
+        :meth:`set_reference` times were taken on (defaults to ``time``). ``legs``/``currents``
+        are any 6-element float buffers. Returns True when a command was computed; False when
+        the sample was rejected (the command is then zero current).
+        """
+        stats = self.stats
+        stats.cycles += 1
+        self._legs[:] = legs
+        self._current[:] = currents
+
+        last = self._last_time
+        self._last_time = time
+        estimator = self.estimator
+        if last is None:
+            dt = 1e-3
+            estimator.initialised = False
+        else:
+            dt = time - last
+            if not 0.0 < dt <= self.config.max_period:
+                stats.reject(REJECT_BAD_DT)
+                estimator.initialised = False
+                dt = 1e-3
+
+        # Weights: stale reference fades out, strategy contributions ramp towards targets.
+        c = self.config
+        weights = self.weights
+        age = (time if now is None else now) - self._reference_time
+        target = 1.0 if age <= c.reference_timeout else 0.0
+        if weights[0] != target:
+            self._ramp(k.W_REFERENCE, target, dt / max(c.reference_fade_time, 1e-9))
+        if weights[1] != self._target_ff or weights[2] != self._target_pi:
+            ramp = dt / max(c.transition_time, 1e-9)
+            self._ramp(k.W_FEEDFORWARD, self._target_ff, ramp)
+            self._ramp(k.W_PI, self._target_pi, ramp)
+
+        p = self._params
+        if dt != self._gain_dt:
+            self._set_period(dt)
+        p[k.P_EST_RESET] = 0.0 if estimator.initialised else 1.0
+        status = k.fused_step(self._vec, self._geo, self._inert, self._poses, estimator.state,
+                              p, weights, self.jacobian, self._work6, self._work7,
+                              self.tcp_pose)
+        self.status = status
+        if status == 0:
+            estimator.initialised = True
+            return True
+        return self._account(status)
+
+    def _account(self, status: int) -> bool:
+        stats = self.stats
+        if status & k.S_LEGS_NONFINITE:
+            stats.reject(REJECT_LEGS_NONFINITE)
+        if status & k.S_CURRENTS_NONFINITE:
+            stats.reject(REJECT_CURRENT_NONFINITE)
+        if status & k.S_FK_FAILED:
+            stats.fk_failures += 1
+        if status & k.S_WRENCH_LIMITED:
+            stats.wrench_limited += 1
+        if status & k.S_CURRENT_LIMITED:
+            stats.current_limited += 1
+        if status & k.S_DERATED:
+            stats.derated += 1
+        if status & k.S_STROKE_WALL:
+            stats.stroke_wall += 1
+        if status & k.S_WORKSPACE_WALL:
+            stats.workspace_wall += 1
+        if status & k.S_ZERO:
+            stats.zero_current += 1
+            if not status & (k.S_LEGS_NONFINITE | k.S_CURRENTS_NONFINITE):
+                self.estimator.initialised = False
+            return False
+        self.estimator.initialised = True
+        return True

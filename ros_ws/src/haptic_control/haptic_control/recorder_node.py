@@ -1,0 +1,353 @@
+"""Recorder node: every topic of the graph into a rosbag2 bag (MCAP + metadata.yaml).
+
+`ros2 run haptic_control recorder_node --ros-args -p output:=bags/open_loop -p strategy:=open_loop`
+
+Subscriptions are raw (serialised CDR bytes, no deserialisation), reliable, keep-last depth
+`queue_depth`; the callback only stamps the receive time and queues the bytes; a writer thread
+writes them with rosbags into the bag. The bytes stored are the ones rmw delivered, as
+`ros2 bag record` stores them.
+
+Accounting per topic: received, written, DDS `message_lost` events, and for the topics in
+`gap_topics` (default leg_states: one message per sample) gaps in header stamps — samples
+missing upstream or lost in transport. On shutdown (SIGINT/SIGTERM via rclpy's signal
+handlers, rclpy.(try_)shutdown of the node's context, or destroy_node) the queue is drained,
+the bag is closed (metadata.yaml complete) and the summary is logged and written to
+`<output>/recording_summary.yaml` and into metadata.yaml custom_data (`recorder_summary`).
+"""
+
+from __future__ import annotations
+
+from array import array
+import datetime
+import importlib
+import json
+from pathlib import Path
+import queue
+import sys
+import threading
+import time
+
+import numpy as np
+import rclpy
+from rclpy._rclpy_pybind11 import RCLError
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.exceptions import InvalidHandle
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+import yaml
+
+from haptic_control import bag_io
+
+SUMMARY_FILE = 'recording_summary.yaml'
+
+
+def message_class(msgtype: str):
+    """'pkg/msg/Type' -> the rclpy message class."""
+    pkg, sub, name = bag_io.to_ros2_type(msgtype).split('/')
+    return getattr(importlib.import_module(f'{pkg}.{sub}'), name)
+
+
+def stamp_gaps(stamps_ns) -> dict:
+    """Gaps in a per-sample stamp sequence: nominal period = median positive difference."""
+    st = np.asarray(stamps_ns, dtype=np.int64)
+    out = {'period_s': None, 'missing': 0, 'gaps': 0, 'non_increasing': 0}
+    if len(st) < 3:
+        return out
+    d = np.diff(st)
+    out['non_increasing'] = int(np.sum(d <= 0))
+    pos = d[d > 0]
+    if len(pos) == 0:
+        return out
+    period = float(np.median(pos))
+    big = pos[pos > 1.5 * period]
+    out.update(period_s=period * 1e-9, gaps=int(len(big)),
+               missing=int(np.sum(np.rint(big / period) - 1)))
+    return out
+
+
+class _TopicStats:
+    __slots__ = ('topic', 'msgtype', 'received', 'written', 'lost_events', 'bytes',
+                 'stamps', 'first_ns', 'last_ns')
+
+    def __init__(self, topic: str, msgtype: str, track_stamps: bool) -> None:
+        self.topic = topic
+        self.msgtype = msgtype
+        self.received = 0
+        self.written = 0
+        self.lost_events = 0
+        self.bytes = 0
+        self.stamps = array('q') if track_stamps else None
+        self.first_ns = None
+        self.last_ns = None
+
+
+class RecorderNode(Node):
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('recorder', **kwargs)
+        default_out = 'bags/session_' + datetime.datetime.now().strftime('%Y%m%d_%H%M%S')
+        self.declare_parameter('output', default_out)
+        self.declare_parameter('topics', list(bag_io.DEFAULT_TOPICS))
+        self.declare_parameter('auto_discover', False)
+        self.declare_parameter('discovery_period', 0.5)
+        self.declare_parameter('storage', 'mcap')
+        self.declare_parameter('strategy', '')
+        self.declare_parameter('queue_depth', 1000)
+        self.declare_parameter('gap_topics', ['leg_states'])
+
+        gp = self.get_parameter
+        self.output = Path(gp('output').value)
+        self.auto_discover = bool(gp('auto_discover').value)
+        depth = int(gp('queue_depth').value)
+        self._qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                               reliability=ReliabilityPolicy.RELIABLE)
+        self._gap_topics = {self.resolve_topic_name(t) for t in gp('gap_topics').value}
+        custom = {'recorder': 'haptic_control/recorder_node'}
+        if gp('strategy').value:
+            custom['strategy'] = str(gp('strategy').value)
+        self._bag = bag_io.BagWriter(self.output, str(gp('storage').value), custom)
+
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._stats: dict[str, _TopicStats] = {}
+        self._subs = []
+        self._takers = []  # (subscription, its callback) for drain()
+        self._pending: dict[str, str | None] = {}   # resolved topic -> type (None: from graph)
+        self._lock = threading.Lock()
+        self._closing = False
+        self._done = threading.Event()
+        self._context_down = False
+        self._late = 0
+        self._max_backlog = 0
+        self._t_start = time.monotonic()
+        self._write_error: str | None = None
+        self.summary: dict | None = None
+
+        for topic in gp('topics').value:
+            name = self.resolve_topic_name(topic)
+            self._pending[name] = bag_io.DEFAULT_TOPICS.get(topic)
+        self._thread = threading.Thread(target=self._write_loop, name='bag_writer', daemon=True)
+        self._thread.start()
+        self._try_subscribe()
+        self._timer = self.create_timer(float(gp('discovery_period').value), self._try_subscribe)
+        self.context.on_shutdown(self._on_shutdown)
+        self.get_logger().info(f'recording to {self.output} ({gp("storage").value})')
+
+    # --- subscriptions ------------------------------------------------------------------
+
+    def _try_subscribe(self) -> None:
+        if self._closing:
+            return
+        graph = dict(self.get_topic_names_and_types())
+        if self.auto_discover:
+            for name in graph:
+                self._pending.setdefault(name, None)
+        for name, msgtype in list(self._pending.items()):
+            if msgtype is None:
+                types = graph.get(name)
+                if not types:
+                    continue                       # not on the graph yet; retry on the timer
+                msgtype = types[0]
+            self._subscribe(name, bag_io.to_ros2_type(msgtype))
+
+    def _subscribe(self, name: str, msgtype: str) -> None:
+        del self._pending[name]
+        if not bag_io.known_type(msgtype):
+            self.get_logger().warning(f'not recording {name}: type {msgtype} unknown to the '
+                                      'rosbags Jazzy typestore')
+            return
+        try:
+            cls = message_class(msgtype)
+        except (ImportError, AttributeError) as exc:
+            self.get_logger().warning(f'not recording {name}: {exc}')
+            return
+        stats = _TopicStats(name, msgtype, name in self._gap_topics)
+        self._stats[name] = stats
+        self._queue.put(('add', name, msgtype))
+
+        def on_lost(info, stats=stats):
+            stats.lost_events += int(info.total_count_change)
+
+        def on_msg(raw, stats=stats, put=self._queue.put, now=time.time_ns):
+            t = now()
+            with self._lock:
+                if self._closing:
+                    self._late += 1
+                    return
+                stats.received += 1
+                put((stats, t, raw))
+
+        sub = self.create_subscription(
+            cls, name, on_msg, self._qos, raw=True,
+            event_callbacks=SubscriptionEventCallbacks(message_lost=on_lost))
+        self._subs.append(sub)
+        self._takers.append((sub, on_msg))
+
+    def drain(self) -> int:
+        """Take every message waiting on the data subscriptions; returns how many.
+
+        rclpy's executors run one callback per wait, which costs far more than the take itself
+        at ~8000 messages a second; taking in a loop here is what lets one Python process keep
+        up with the whole graph. Messages the executor takes instead go through the same
+        callback, so nothing is counted twice or lost.
+        """
+        taken = 0
+        for sub, on_msg in self._takers:
+            handle, msg_type = sub.handle, sub.msg_type
+            try:
+                with handle:
+                    while True:
+                        info = handle.take_message(msg_type, True)
+                        if info is None:
+                            break
+                        on_msg(info[0])
+                        taken += 1
+            except InvalidHandle:  # destroyed during shutdown
+                continue
+        return taken
+
+    # --- writer thread ------------------------------------------------------------------
+
+    def _write_loop(self) -> None:
+        get = self._queue.get
+        bag = self._bag
+        while True:
+            item = get()
+            if item is None:
+                return
+            if item[0] == 'add':
+                bag.add_topic(item[1], item[2])
+                continue
+            stats, t, raw = item
+            if self._write_error is not None:
+                continue
+            try:
+                bag.write_raw(stats.topic, t, raw)
+            except Exception as exc:                # noqa: BLE001 - keep counting, report
+                self._write_error = repr(exc)
+                continue
+            stats.written += 1
+            stats.bytes += len(raw)
+            if stats.first_ns is None:
+                stats.first_ns = t
+            stats.last_ns = t
+            if stats.stamps is not None:
+                stats.stamps.append(bag_io.header_stamp_ns(raw))
+            if stats.written % 1000 == 0:
+                self._max_backlog = max(self._max_backlog, self._queue.qsize())
+
+    # --- shutdown -----------------------------------------------------------------------
+
+    def make_summary(self) -> dict:
+        topics = {}
+        total_drop = 0
+        for name, s in self._stats.items():
+            dur = ((s.last_ns - s.first_ns) * 1e-9) if s.written > 1 else 0.0
+            entry = {
+                'type': s.msgtype, 'received': s.received, 'written': s.written,
+                'not_written': s.received - s.written, 'dds_message_lost': s.lost_events,
+                'bytes': s.bytes, 'rate_hz': round((s.written - 1) / dur, 2) if dur > 0 else None,
+            }
+            drops = entry['not_written'] + s.lost_events
+            if s.stamps is not None:
+                gaps = stamp_gaps(s.stamps)
+                entry['stamp_gaps'] = gaps
+                drops += gaps['missing']
+            entry['drops'] = drops
+            total_drop += drops
+            topics[name] = entry
+        return {
+            'bag': str(self.output),
+            'wall_duration_s': round(time.monotonic() - self._t_start, 3),
+            'messages_received': sum(s.received for s in self._stats.values()),
+            'messages_written': sum(s.written for s in self._stats.values()),
+            'drops_total': total_drop,
+            'received_after_stop': self._late,
+            'max_queue_backlog': self._max_backlog,
+            'write_error': self._write_error,
+            'not_subscribed': sorted(self._pending),
+            'topics': topics,
+        }
+
+    def close(self) -> dict:
+        """Stop recording, drain the queue, close the bag, write the summary (idempotent)."""
+        with self._lock:
+            already = self._closing
+            self._closing = True
+        if already:
+            self._done.wait()
+            return self.summary
+        try:
+            self._finish()
+        finally:
+            self._done.set()
+        return self.summary
+
+    def _finish(self) -> None:
+        self._queue.put(None)
+        self._thread.join()
+        self.summary = self.make_summary()
+        self._bag.set_custom_data('recorder_summary', json.dumps(
+            {'drops_total': self.summary['drops_total'],
+             'messages_written': self.summary['messages_written'],
+             'drops': {k: v['drops'] for k, v in self.summary['topics'].items()}}))
+        self._bag.close()
+        (self.output / SUMMARY_FILE).write_text(yaml.safe_dump(self.summary, sort_keys=False))
+        self._log_summary()
+
+    def _log_summary(self) -> None:
+        s = self.summary
+        lines = [f'bag {s["bag"]} closed: {s["messages_written"]} messages written, '
+                 f'{s["drops_total"]} dropped']
+        for name, t in s['topics'].items():
+            lines.append(f'  {name}: received {t["received"]} written {t["written"]} '
+                         f'drops {t["drops"]} rate {t["rate_hz"]} Hz')
+        if not self._context_down:
+            self.get_logger().info('\n'.join(lines))
+        else:                                       # rosout is gone once the context is down
+            print(f'[recorder] {lines[0]}', *lines[1:], sep='\n', file=sys.stderr, flush=True)
+
+    def _on_shutdown(self) -> None:
+        # Runs inside Context.shutdown() holding the context lock: no context.ok() here.
+        self._context_down = True
+        self.close()
+
+    def destroy_node(self) -> None:
+        self.close()
+        super().destroy_node()
+
+
+def spin_draining(node: RecorderNode, executor, idle_wait_s: float = 0.0005) -> None:
+    """Spin until shutdown: drain the data subscriptions, let the executor run the rest.
+
+    The executor still serves timers (topic discovery), parameter services and QoS events;
+    when no data is waiting it blocks for at most ``idle_wait_s``.
+    """
+    context = node.context
+    while context.ok():
+        if node.drain() == 0:
+            executor.spin_once(timeout_sec=idle_wait_s)
+
+
+def main(args=None) -> None:
+    rclpy.init(args=args)
+    node = RecorderNode()
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        spin_draining(node, executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except RCLError:
+        # Ctrl-C shuts the context down under a running wait set: not a failure then.
+        if node.context.ok():
+            raise
+    finally:
+        node.close()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

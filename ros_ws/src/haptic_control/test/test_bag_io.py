@@ -1,0 +1,64 @@
+"""bag_io: MCAP bags with rosbags, CDR round trips rclpy <-> rosbags (incl. empty arrays)."""
+
+from geometry_msgs.msg import WrenchStamped
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
+
+from haptic_control import bag_io
+
+LEGS = [f'leg_{i}' for i in range(1, 7)]
+
+
+@pytest.mark.parametrize('sizes', [(6, 6, 6), (0, 0, 6), (6, 0, 0), (0, 0, 0), (6, 6, 0)])
+def test_rclpy_bytes_deserialize_with_rosbags_and_back(sizes):
+    m = JointState()
+    m.header.stamp.sec, m.header.stamp.nanosec = 12, 345
+    m.name = LEGS
+    m.position, m.velocity, m.effort = ([0.1 * (j + 1) + i for j in range(n)]
+                                        for i, n in enumerate(sizes))
+    raw = serialize_message(m)
+    rb = bag_io.deserialize(raw, 'sensor_msgs/msg/JointState')   # tolerant to rclpy padding
+    assert list(rb.position) == list(m.position)
+    assert list(rb.velocity) == list(m.velocity)
+    assert list(rb.effort) == list(m.effort)
+    assert bag_io.header_stamp_ns(raw) == 12_000_000_345
+    back = deserialize_message(bag_io.serialize(rb, 'sensor_msgs/JointState'), JointState)
+    assert back.name == LEGS
+    assert list(back.effort) == list(m.effort) and list(back.position) == list(m.position)
+
+
+def test_write_read_mcap_with_custom_data(tmp_path):
+    path = tmp_path / 'bag'
+    with bag_io.BagWriter(path, custom_data={'strategy': 'computed_torque'}) as w:
+        for k in range(50):
+            t = 1_000_000_000 + k * 1_000_000
+            w.write('/servo_cf', t, bag_io.wrench_stamped(t, (0, 0, k)))
+            w.write('/leg_states', t, bag_io.joint_state(t, LEGS, effort=np.full(6, k)))
+            raw = serialize_message(WrenchStamped())
+            w.add_topic('/measured_cf', 'geometry_msgs/WrenchStamped')
+            w.write_raw('/measured_cf', t, raw)
+    meta = bag_io.read_metadata(path)
+    assert meta['storage_identifier'] == 'mcap' and meta['message_count'] == 150
+    assert bag_io.session_info(path)['strategy'] == 'computed_torque'
+    s = bag_io.load_series(path)
+    assert s['/servo_cf'].fields['force'][:, 2].tolist() == list(range(50))
+    assert s['/servo_cf'].t[1] - s['/servo_cf'].t[0] == pytest.approx(1e-3)
+    assert s['/leg_states'].fields['effort'].shape == (50, 6)
+    assert s['/leg_states'].fields['position'].shape == (50, 0)
+    raws = [r for _, _, _, r in bag_io.iter_raw(path, ['/servo_cf'])]
+    assert deserialize_message(raws[7], WrenchStamped).wrench.force.z == 7.0
+
+
+def test_sidecar_session_yaml_and_topic_matching(tmp_path):
+    path = tmp_path / 'x'
+    bag_io.BagWriter(path, storage='sqlite3').close()
+    (path / bag_io.SESSION_FILE).write_text('strategy: open_loop\n')
+    assert bag_io.session_info(path)['strategy'] == 'open_loop'
+    assert bag_io.find_bags([tmp_path]) == [path]
+    names = ['/haptic/servo_cf', '/haptic/sim/interaction_wrench', '/diagnostics']
+    assert bag_io.match_topic(names, 'servo_cf') == '/haptic/servo_cf'
+    assert bag_io.match_topic(names, 'sim/interaction_wrench') == names[1]
+    assert bag_io.match_topic(names, '/diagnostics') == '/diagnostics'
+    assert bag_io.match_topic(names, 'measured_cf') is None

@@ -1,0 +1,224 @@
+"""control_node in-process with its own rclpy Context: topics, bad input, timeout, parameters."""
+
+import math
+import os
+import random
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from geometry_msgs.msg import PoseStamped, WrenchStamped  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import QoSProfile  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+
+from haptic_control.control_node import ControlNode, make_executor  # noqa: E402
+from haptic_model import LEG_NAMES  # noqa: E402
+
+
+class Graph:
+    """A control node plus a fake driver/virtual_env node on one private context."""
+
+    def __init__(self, device, parameters=None, executor='single'):
+        os.environ['ROS_DOMAIN_ID'] = str(random.randint(100, 200))
+        self.ctx = rclpy.context.Context()
+        rclpy.init(context=self.ctx, domain_id=int(os.environ['ROS_DOMAIN_ID']))
+        overrides = [Parameter(k, value=v) for k, v in (parameters or {}).items()]
+        self.node = ControlNode(context=self.ctx, parameter_overrides=overrides)
+        self.peer = Node('fake_peer', context=self.ctx)
+        qos = QoSProfile(depth=10)
+        self.legs_pub = self.peer.create_publisher(JointState, 'leg_states', qos)
+        self.servo_pub = self.peer.create_publisher(WrenchStamped, 'servo_cf', qos)
+        self.commands, self.poses, self.wrenches, self.diags = [], [], [], []
+        self.peer.create_subscription(JointState, 'current_command', self.commands.append, qos)
+        self.peer.create_subscription(PoseStamped, 'measured_cp', self.poses.append, qos)
+        self.peer.create_subscription(WrenchStamped, 'measured_cf', self.wrenches.append, qos)
+        self.peer.create_subscription(DiagnosticArray, '/diagnostics', self.diags.append, 10)
+        self.executor = make_executor(self.ctx, executor)
+        self.executor.add_node(self.node)
+        self.executor.add_node(self.peer)
+        self.device = device
+        self.time_ns = 1_000_000_000
+        self.spin_until(lambda: self.legs_pub.get_subscription_count() > 0
+                        and self.peer.count_subscribers('servo_cf') > 0, 5.0)
+
+    def spin_until(self, condition, timeout=2.0):
+        import time
+
+        end = time.monotonic() + timeout
+        while not condition() and time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.01)
+            self.node.poll()
+        return condition()
+
+    def legs_msg(self, legs=None, currents=None, names=None):
+        msg = JointState()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(self.time_ns, 1_000_000_000)
+        msg.name = list(LEG_NAMES) if names is None else names
+        msg.position = list(self.device.home_legs if legs is None else legs)
+        msg.velocity = [0.0] * 6
+        msg.effort = [0.0] * 6 if currents is None else list(currents)
+        return msg
+
+    def cycle(self, msg=None, servo=None):
+        """Publish servo_cf (optional) then one leg_states; wait for its current_command."""
+        if servo is not None:
+            w = WrenchStamped()
+            w.header.frame_id = 'base'
+            w.wrench.force.x, w.wrench.force.y, w.wrench.force.z = servo[:3]
+            w.wrench.torque.x, w.wrench.torque.y, w.wrench.torque.z = servo[3:]
+            count = self.node.controller.stats.rejected.get('reference_nonfinite', 0)
+            before = self.node._rejected_servo
+            self.servo_pub.publish(w)
+            self.spin_until(lambda: self.node._rejected_servo > before
+                            or self.node.controller._reference_time == self.node._sample_time
+                            or self.node.controller.stats.rejected.get(
+                                'reference_nonfinite', 0) > count, 1.0)
+        msg = self.legs_msg() if msg is None else msg
+        n = len(self.commands)
+        self.legs_pub.publish(msg)
+        assert self.spin_until(lambda: len(self.commands) > n, 30.0), 'no current_command'
+        self.time_ns += 1_000_000
+        return self.commands[-1]
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.peer.destroy_node()
+        rclpy.shutdown(context=self.ctx)
+
+
+@pytest.fixture
+def graph(device, request):
+    g = Graph(device, getattr(request, 'param', None))
+    yield g
+    g.close()
+
+
+def effort(cmd):
+    return np.array(cmd.effort)
+
+
+@pytest.mark.parametrize('graph', [{'strategy': 'open_loop'}], indirect=True)
+def test_answers_each_leg_state_with_its_stamp(graph):
+    for _ in range(5):
+        msg = graph.legs_msg()
+        cmd = graph.cycle(msg)
+        assert (cmd.header.stamp.sec, cmd.header.stamp.nanosec) == (
+            msg.header.stamp.sec, msg.header.stamp.nanosec)
+        assert list(cmd.name) == list(LEG_NAMES)
+        assert len(cmd.position) == 0 and len(cmd.velocity) == 0
+    graph.spin_until(lambda: len(graph.poses) >= 5)
+    pose = graph.poses[-1]
+    assert pose.header.frame_id == 'base'
+    np.testing.assert_allclose([pose.pose.position.x, pose.pose.position.y, pose.pose.position.z],
+                               graph.device.home_tcp_position, atol=1e-9)
+    assert pose.pose.orientation.w == pytest.approx(1.0)
+    np.testing.assert_array_equal(effort(graph.commands[-1]), 0.0)  # open loop, no reference
+
+
+@pytest.mark.parametrize('graph', [{'strategy': 'open_loop'}], indirect=True)
+def test_reference_is_applied_and_fades_when_stale(graph):
+    fe = [0.0, 0.0, 4.0, 0.0, 0.0, 0.0]
+    for _ in range(80):
+        cmd = graph.cycle(servo=fe)
+    kf = graph.device.motor.force_constant
+    assert effort(cmd).sum() * kf == pytest.approx(4.0, rel=1e-6)  # vertical: J rows z = 1
+    # No more servo_cf: within the 20 ms timeout nothing changes, then a 50 ms fade to zero.
+    history = [np.abs(effort(graph.cycle())).max() for _ in range(100)]
+    assert history[10] == pytest.approx(history[0])
+    assert 0.0 < history[40] < history[0]
+    assert history[-1] == 0.0
+
+
+@pytest.mark.parametrize('graph', [{'strategy': 'computed_torque'}], indirect=True)
+def test_bad_inputs_are_rejected_with_zero_current(graph):
+    for _ in range(20):
+        cmd = graph.cycle()
+    assert np.abs(effort(cmd)).max() > 0.5  # gravity compensation
+    legs = list(graph.device.home_legs)
+    legs[1] = math.nan
+    bad_cases = [
+        graph.legs_msg(legs=legs),
+        graph.legs_msg(currents=[0.0, 0.0, math.inf, 0.0, 0.0, 0.0]),
+        graph.legs_msg(legs=list(graph.device.home_legs)[:5]),
+        graph.legs_msg(names=['a', 'b', 'c', 'd', 'e', 'f']),
+    ]
+    for msg in bad_cases:
+        cmd = graph.cycle(msg)
+        assert (cmd.header.stamp.sec, cmd.header.stamp.nanosec) == (
+            msg.header.stamp.sec, msg.header.stamp.nanosec)
+        np.testing.assert_array_equal(effort(cmd), 0.0)
+    graph.cycle(servo=[math.nan, 0, 0, 0, 0, 0])
+    assert graph.node._rejected_legs == 4
+    assert graph.node._rejected_servo == 1
+    rejected = graph.node.controller.stats.rejected
+    assert rejected['legs_nonfinite'] == 1 and rejected['current_nonfinite'] == 1
+    assert rejected['leg_states_malformed'] == 2 and rejected['reference_nonfinite'] == 1
+    # Recovers on good input; never non-finite.
+    cmd = graph.cycle()
+    assert np.all(np.isfinite(effort(cmd))) and np.abs(effort(cmd)).max() > 0.1
+    graph.node._publish_diagnostics()
+    assert graph.spin_until(lambda: graph.diags, 2.0)
+    values = {kv.key: kv.value for kv in graph.diags[-1].status[0].values}
+    assert values['rejected_leg_states'] == '4'
+    assert values['rejected_servo_cf'] == '1'
+    for key in ('loop_rate_hz', 'jitter_std_ms', 'compute_median_us', 'fk_iterations_max',
+                'fk_residual_max_m', 'jacobian_inverse_condition_min', 'current_limited_cycles'):
+        assert key in values
+
+
+def test_strategy_parameter_switches_at_run_time(graph):
+    assert graph.node.controller.config.strategy == 'computed_torque_pi'
+    result = graph.node.set_parameters([Parameter('strategy', value='open_loop')])
+    assert result[0].successful
+    assert graph.node.controller.config.strategy == 'open_loop'
+    bad = graph.node.set_parameters([Parameter('strategy', value='telepathy')])
+    assert not bad[0].successful
+    assert graph.node.controller.config.strategy == 'open_loop'
+    out_of_range = graph.node.set_parameters([Parameter('kp', value=50.0)])
+    assert not out_of_range[0].successful
+    ok = graph.node.set_parameters([Parameter('ki', value=100.0)])
+    assert ok[0].successful and graph.node.controller.config.ki == 100.0
+
+
+def test_parameters_have_descriptions_and_ranges(graph):
+    from haptic_control.control_node import NODE_ONLY, PARAMETERS
+
+    for name in list(PARAMETERS) + list(NODE_ONLY):
+        desc = graph.node.describe_parameter(name)
+        assert desc.description, name
+        bounds = (PARAMETERS.get(name) or NODE_ONLY.get(name))[2]
+        if bounds is not None:
+            assert desc.floating_point_range or desc.integer_range, name
+
+
+@pytest.mark.parametrize('graph', [{'strategy': 'open_loop', 'sync_servo_cf': True,
+                                    'sync_timeout': 0.2}], indirect=True)
+def test_sync_servo_cf_waits_for_the_matching_reference(graph):
+    fe = [0.0, 0.0, 3.0, 0.0, 0.0, 0.0]
+    graph.cycle(servo=fe)  # first servo_cf seen, no measured_cp before: no wait
+    graph.spin_until(lambda: graph.poses, 1.0)
+    stamp = graph.poses[-1].header.stamp
+    # Next leg_states is held until the servo_cf answering the last measured_cp arrives.
+    n = len(graph.commands)
+    graph.legs_pub.publish(graph.legs_msg())
+    graph.spin_until(lambda: len(graph.commands) > n, 0.05)
+    assert len(graph.commands) == n and graph.node.waiting
+    w = WrenchStamped()
+    w.header.stamp = stamp
+    w.header.frame_id = 'base'
+    w.wrench.force.z = 3.0
+    graph.servo_pub.publish(w)
+    assert graph.spin_until(lambda: len(graph.commands) > n, 1.0)
+    assert not graph.node.waiting
+    graph.time_ns += 1_000_000
+    # Without an answer the wait is bounded by sync_timeout.
+    n = len(graph.commands)
+    graph.legs_pub.publish(graph.legs_msg())
+    assert graph.spin_until(lambda: len(graph.commands) > n, 2.0)
+    assert graph.node._sync_timeouts == 1

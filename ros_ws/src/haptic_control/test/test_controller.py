@@ -1,0 +1,316 @@
+"""Controller core against the model functions, a first-order current plant and edge cases."""
+
+import math
+
+import numpy as np
+import pytest
+
+from haptic_control import _kernels as k
+from haptic_control.controller import Controller, ControllerConfig
+from haptic_model import inverse_kinematics, singularity_measure
+from haptic_model.dynamics import inverse_dynamics, velocity_compensation
+from haptic_model.kinematics import leg_forces_for_wrench, shift_wrench
+
+from .conftest import offset_pose
+
+PERIOD = 1e-3
+FE = np.array([1.5, -2.0, 3.0, 0.05, -0.02, 0.03])  # N, N m at the TCP
+
+
+def make(device, **config):
+    return Controller(device, ControllerConfig(**config))
+
+
+def run_static(ctrl, legs, cycles, currents=None, fe=FE, t0=0.0):
+    currents = np.zeros(6) if currents is None else currents
+    for n in range(cycles):
+        t = t0 + n * PERIOD
+        ctrl.set_reference(fe, t)
+        ctrl.step(t, legs, currents)
+    return t0 + cycles * PERIOD
+
+
+@pytest.fixture
+def posed(device):
+    pose = offset_pose(device, [0.01, -0.005, 0.008], [0.1, -0.05, 0.2])
+    return pose, inverse_kinematics(device, pose)
+
+
+def platform_wrench(device, pose, fe_tcp):
+    return shift_wrench(fe_tcp, -(pose[:3, :3] @ device.tcp_offset))
+
+
+def test_open_loop_is_jacobian_transpose_inverse(device, posed):
+    pose, legs = posed
+    ctrl = make(device, strategy='open_loop')
+    run_static(ctrl, legs, 200)
+    expected = leg_forces_for_wrench(device, pose, platform_wrench(device, pose, FE))
+    np.testing.assert_allclose(ctrl.current_command * device.motor.force_constant, expected,
+                               atol=1e-9)
+    np.testing.assert_allclose(ctrl.tcp_pose[:3], pose[:3, :3] @ device.tcp_offset + pose[:3, 3],
+                               atol=1e-9)
+    assert ctrl.stats.fk_residual <= 1e-9
+
+
+def test_tcp_quaternion_matches_rotation(device, posed):
+    from scipy.spatial.transform import Rotation
+
+    pose, legs = posed
+    ctrl = make(device, strategy='open_loop')
+    run_static(ctrl, legs, 3)
+    quat = Rotation.from_matrix(pose[:3, :3]).as_quat()
+    assert abs(abs(np.dot(quat, ctrl.tcp_pose[3:])) - 1.0) < 1e-9
+
+
+def test_measured_wrench_recovers_reference(device, posed):
+    pose, legs = posed
+    ctrl = make(device, strategy='open_loop')
+    run_static(ctrl, legs, 100)
+    current = ctrl.current_command.copy()
+    run_static(ctrl, legs, 300, currents=current, t0=0.1)
+    np.testing.assert_allclose(ctrl.measured_wrench, FE, atol=1e-6)
+
+
+def test_computed_torque_at_rest_adds_gravity(device, posed):
+    pose, legs = posed
+    ctrl = make(device, strategy='computed_torque')
+    run_static(ctrl, legs, 200)
+    expected = leg_forces_for_wrench(device, pose, platform_wrench(device, pose, FE))
+    expected += inverse_dynamics(device, pose, np.zeros(6), np.zeros(6), model='simplified')
+    np.testing.assert_allclose(ctrl.current_command * device.motor.force_constant, expected,
+                               atol=1e-6)
+
+
+def test_computed_torque_adds_velocity_compensation(device):
+    """Pure vertical translation at constant speed: the difference to open_loop is ff + G."""
+    speed = 0.02
+    ol, ct = make(device, strategy='open_loop'), make(device, strategy='computed_torque')
+    for n in range(600):
+        t = n * PERIOD
+        legs = device.home_legs + speed * t - 0.005
+        for ctrl in (ol, ct):
+            ctrl.set_reference(np.zeros(6), t)
+            ctrl.step(t, legs, np.zeros(6))
+    pose = ct.pose
+    gravity = inverse_dynamics(device, pose, np.zeros(6), np.zeros(6), model='simplified')
+    ff = velocity_compensation(device, np.full(6, speed))
+    diff = (ct.current_command - ol.current_command) * device.motor.force_constant
+    np.testing.assert_allclose(diff, gravity + ff, rtol=5e-3, atol=5e-3)
+
+
+class CurrentPlant:
+    """Amplifier as the driver's sim sees it at standstill: one-sample delay, static gain."""
+
+    def __init__(self, gain=0.94, noise=0.0, seed=0):
+        self.gain, self.noise = gain, noise
+        self.current = np.zeros(6)
+        self.rng = np.random.default_rng(seed)
+
+    def apply(self, command):
+        self.current = self.gain * command + self.noise * self.rng.standard_normal(6)
+
+
+def track(device, strategy, cycles=800, gain=0.94, noise=0.02, legs=None, fe=FE, **config):
+    ctrl = make(device, strategy=strategy, **config)
+    plant = CurrentPlant(gain, noise)
+    legs = device.home_legs if legs is None else legs
+    errors = []
+    for n in range(cycles):
+        t = n * PERIOD
+        ctrl.set_reference(fe, t)
+        ctrl.step(t, legs, plant.current)
+        plant.apply(ctrl.current_command)
+        errors.append(ctrl.measured_wrench.copy())
+    return ctrl, np.array(errors)
+
+
+def test_pi_removes_amplifier_gain_error(device, posed):
+    pose, legs = posed
+    gravity = inverse_dynamics(device, pose, np.zeros(6), np.zeros(6), model='simplified')
+    from haptic_model.kinematics import wrench_from_leg_forces
+
+    target = FE + shift_wrench(wrench_from_leg_forces(device, pose, gravity),
+                               pose[:3, :3] @ device.tcp_offset)
+    ct, ct_w = track(device, 'computed_torque', legs=legs)
+    pi, pi_w = track(device, 'computed_torque_pi', legs=legs)
+    ct_err = np.abs(ct_w[-200:].mean(axis=0) - target).max()
+    pi_err = np.abs(pi_w[-200:].mean(axis=0) - target).max()
+    assert ct_err > 0.1  # 6 % of the gravity compensation is lost without feedback
+    assert pi_err < 0.1 * ct_err
+    # The integrator supplies the missing 6 %: it does not cancel the feed-forward.
+    assert np.all(np.abs(pi.integrator) < 0.2 * np.abs(pi.current_command).max())
+
+
+def test_pi_is_stable_with_noise(device):
+    _ctrl, pi = track(device, 'computed_torque_pi', cycles=3000, noise=0.05)
+    _ctrl, ct = track(device, 'computed_torque', cycles=3000, noise=0.05)
+    assert np.all(np.isfinite(pi))
+    # Noise is amplified a little by the loop, but does not grow over time.
+    assert np.std(pi[-1000:, 2]) < 1.5 * np.std(ct[-1000:, 2])
+    assert np.std(pi[-1000:, 2]) < 1.2 * np.std(pi[1000:2000, 2])
+
+
+def test_anti_windup_clamps_integrator(device):
+    ctrl, _ = track(device, 'computed_torque_pi', cycles=1500, gain=0.0, noise=0.0,
+                    integrator_limit=1.0)
+    assert np.all(np.abs(ctrl.integrator) <= 1.0 + 1e-12)
+    assert np.abs(ctrl.current_command).max() <= ctrl.config.max_current + 1e-12
+
+
+def test_current_limit_scales_the_whole_vector(device, posed):
+    _pose, legs = posed
+    free = make(device, strategy='open_loop', max_force=1e3, max_torque=1e3)
+    limited = make(device, strategy='open_loop', max_force=1e3, max_torque=1e3, max_current=0.5)
+    for ctrl in (free, limited):
+        run_static(ctrl, legs, 50, fe=FE * 8)
+    ratio = limited.current_command / free.current_command
+    np.testing.assert_allclose(ratio, ratio[0], rtol=1e-9)
+    assert abs(np.abs(limited.current_command).max() - 0.5) < 1e-12
+    assert limited.stats.current_limited > 40 and free.stats.current_limited == 0
+
+
+def test_wrench_limit_keeps_direction(device):
+    big = np.array([60.0, 0.0, 80.0, 0.0, 0.0, 0.0])  # 100 N
+    ctrl = make(device, strategy='open_loop', max_force=25.0)
+    ref = make(device, strategy='open_loop')
+    run_static(ctrl, device.home_legs, 50, fe=big)
+    run_static(ref, device.home_legs, 50, fe=big * 0.25)
+    np.testing.assert_allclose(ctrl.current_command, ref.current_command, atol=1e-9)
+    assert ctrl.stats.wrench_limited == 50
+
+
+def test_stroke_wall_pushes_out_and_never_pulls(device):
+    legs = device.home_legs.copy()
+    ctrl = make(device, strategy='open_loop', workspace_radius=1.0)
+    run_static(ctrl, legs, 10, fe=np.zeros(6))
+    np.testing.assert_allclose(ctrl.current_command, 0.0, atol=1e-12)
+    # Move the platform down until the legs are inside the low margin (2 mm deep).
+    deep = np.full(6, device.stroke[0] + 0.003)
+    run_static(ctrl, deep, 200, fe=np.zeros(6), t0=0.02)
+    kf = device.motor.force_constant
+    np.testing.assert_allclose(ctrl.current_command * kf, 4000.0 * 0.002, rtol=1e-3)
+    assert ctrl.stats.stroke_wall > 0
+    # Leaving fast: the damper alone would pull; the wall clamps at zero instead.
+    fast = make(device, strategy='open_loop', workspace_radius=1.0)
+    clamped = 0
+    for n in range(40):
+        t = n * PERIOD
+        fast.set_reference(np.zeros(6), t)
+        fast.step(t, np.full(6, device.stroke[0] + 0.001 + 0.2 * t), np.zeros(6))
+        assert np.all(fast.current_command >= -1e-12)
+        wall_zone = device.stroke[0] + 0.001 + 0.2 * t < device.stroke[0] + 0.005
+        clamped += wall_zone and np.all(fast.current_command == 0.0)
+    assert clamped > 0
+
+
+def test_workspace_wall_pushes_towards_centre(device):
+    legs = inverse_kinematics(device, offset_pose(device, [0.03, 0.0, 0.0], [0, 0, 0]))
+    ctrl = make(device, strategy='open_loop', workspace_radius=0.025)
+    run_static(ctrl, legs, 100, fe=np.zeros(6))
+    assert ctrl.stats.workspace_wall > 0
+    # Wrench at the TCP from the commanded forces = -k depth along x.
+    ctrl.step(0.2, legs, ctrl.current_command.copy())
+    run_static(ctrl, legs, 400, currents=ctrl.current_command.copy(), fe=np.zeros(6), t0=0.2)
+    assert ctrl.measured_wrench[0] == pytest.approx(-2000.0 * 0.005, rel=2e-2)
+
+
+def test_singularity_derating(device, posed):
+    _pose, legs = posed
+    ctrl = make(device, strategy='open_loop', singularity_low=0.3, singularity_high=0.9)
+    ref = make(device, strategy='open_loop')
+    run_static(ctrl, legs, 20)
+    run_static(ref, legs, 20)
+    measure = ctrl.stats.singularity_measure
+    factor = (measure - 0.3) / 0.6
+    assert 0 < factor < 1
+    np.testing.assert_allclose(ctrl.current_command, factor * ref.current_command, atol=1e-12)
+    assert ctrl.stats.derated == 20
+
+
+def test_singularity_kernel_matches_svd(device):
+    rng = np.random.default_rng(3)
+    work_a, work_b = np.zeros((6, 6)), np.zeros((6, 6))
+    from haptic_model import jacobian
+    from haptic_model.kinematics import characteristic_length
+
+    for _ in range(50):
+        pose = offset_pose(device, rng.uniform(-0.02, 0.02, 3), rng.uniform(-0.3, 0.3, 3))
+        jac = jacobian(device, pose)
+        got = k.singularity_measure(jac, characteristic_length(device), work_a, work_b)
+        assert got == pytest.approx(singularity_measure(device, pose), rel=1e-9)
+
+
+def test_stale_reference_fades_to_zero(device):
+    ctrl = make(device, strategy='open_loop')
+    run_static(ctrl, device.home_legs, 100)
+    full = ctrl.current_command.copy()
+    t0 = 0.1
+    history = []
+    for n in range(120):
+        ctrl.step(t0 + n * PERIOD, device.home_legs, np.zeros(6))
+        history.append(np.abs(ctrl.current_command).max())
+    history = np.array(history)
+    assert history[15] == pytest.approx(np.abs(full).max())  # within the 20 ms timeout
+    assert 0 < history[45] < np.abs(full).max()  # fading (50 ms ramp)
+    assert history[-1] == 0.0
+    assert np.all(np.abs(np.diff(history)) <= np.abs(full).max() * 0.021)  # no jump
+
+
+def test_strategy_switch_is_bumpless(device, posed):
+    _pose, legs = posed
+    ctrl = make(device, strategy='open_loop')
+    plant = CurrentPlant(0.94, 0.0)
+    commands = []
+    schedule = {300: 'computed_torque_pi', 700: 'computed_torque', 1000: 'open_loop',
+                1300: 'computed_torque_pi'}
+    for n in range(1600):
+        t = n * PERIOD
+        if n in schedule:
+            ctrl.set_strategy(schedule[n])
+        ctrl.set_reference(FE, t)
+        ctrl.step(t, legs, plant.current)
+        plant.apply(ctrl.current_command)
+        commands.append(ctrl.current_command.copy())
+    steps = np.abs(np.diff(np.array(commands)[20:], axis=0)).max(axis=1)
+    gravity_current = 5.6 / device.motor.force_constant
+    # A hard switch would step by ~ the gravity current (1.1 A); the ramp spreads it over 50 ms.
+    assert steps.max() < 0.06 * gravity_current
+
+
+def test_nonfinite_inputs_give_zero_current(device):
+    ctrl = make(device, strategy='computed_torque_pi')
+    run_static(ctrl, device.home_legs, 20)
+    legs = device.home_legs.copy()
+    legs[2] = math.nan
+    assert not ctrl.step(0.05, legs, np.zeros(6))
+    np.testing.assert_array_equal(ctrl.current_command, 0.0)
+    currents = np.zeros(6)
+    currents[0] = math.inf
+    assert not ctrl.step(0.051, device.home_legs, currents)
+    np.testing.assert_array_equal(ctrl.current_command, 0.0)
+    assert not ctrl.set_reference([0, 0, math.nan, 0, 0, 0], 0.052)
+    assert ctrl.stats.rejected == {'legs_nonfinite': 1, 'current_nonfinite': 1,
+                                   'reference_nonfinite': 1}
+    # Back to normal on the next good sample.
+    assert ctrl.step(0.053, device.home_legs, np.zeros(6))
+    assert np.all(np.isfinite(ctrl.current_command))
+
+
+def test_unreachable_legs_give_zero_current(device):
+    ctrl = make(device, strategy='computed_torque')
+    run_static(ctrl, device.home_legs, 5)
+    legs = device.home_legs.copy()
+    legs[0] += 0.2  # no pose has this leg configuration
+    assert not ctrl.step(0.01, legs, np.zeros(6))
+    np.testing.assert_array_equal(ctrl.current_command, 0.0)
+    assert ctrl.stats.fk_failures == 1
+    assert ctrl.step(0.011, device.home_legs, np.zeros(6))
+
+
+def test_bad_config_rejected(device):
+    ctrl = make(device)
+    with pytest.raises(ValueError, match='strategy'):
+        ctrl.update_config(strategy='magic')
+    with pytest.raises(ValueError, match='singularity'):
+        ctrl.update_config(singularity_low=0.5, singularity_high=0.1)
+    assert ctrl.config.strategy == 'computed_torque_pi'

@@ -1,0 +1,260 @@
+"""Recorder node: in-process round trip with its own rclpy Context, drop counting, signals."""
+
+import os
+from pathlib import Path
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import JointState
+import yaml
+
+from haptic_control import bag_io
+from haptic_control.recorder_node import RecorderNode, spin_draining, stamp_gaps
+
+QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                 reliability=ReliabilityPolicy.RELIABLE)
+LEGS = [f'leg_{i}' for i in range(1, 7)]
+
+
+def _domain() -> int:
+    return random.Random(os.getpid() * 7919 + time.time_ns()).randint(1, 200)
+
+
+def _context(domain: int) -> Context:
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    return ctx
+
+
+def _leg_state(k: int) -> JointState:
+    m = JointState()
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(k * 1_000_000, 1_000_000_000)
+    m.name = LEGS
+    m.position = [0.001 * k + 0.01 * j for j in range(6)]
+    m.velocity = [0.5 + j for j in range(6)]
+    m.effort = [-0.1 * j + 1e-6 * k for j in range(6)]
+    return m
+
+
+class _Session:
+    """Recorder (own context, spun in a thread) + publisher node (second context)."""
+
+    def __init__(self, tmp: Path, topics=None, **params) -> None:
+        self.domain = _domain()
+        self.rctx = _context(self.domain)
+        self.pctx = _context(self.domain)
+        self.out = tmp / 'bag'
+        overrides = [Parameter('output', value=str(self.out))]
+        if topics is not None:
+            overrides.append(Parameter('topics', value=topics))
+        overrides += [Parameter(k, value=v) for k, v in params.items()]
+        self.rec = RecorderNode(context=self.rctx, parameter_overrides=overrides)
+        self.ex = SingleThreadedExecutor(context=self.rctx)
+        self.ex.add_node(self.rec)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+        self.pub_node = Node('fake_graph', context=self.pctx)
+
+    def _spin(self) -> None:
+        try:
+            spin_draining(self.rec, self.ex)
+        except ExternalShutdownException:
+            pass
+
+    def publishers(self, spec: dict):
+        pubs = {t: self.pub_node.create_publisher(cls, t, QOS) for t, cls in spec.items()}
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline:
+            subs = [s for s in self.rec._subs if s.topic_name.lstrip('/') in spec]
+            if all(p.get_subscription_count() > 0 for p in pubs.values()) and all(
+                    s.get_publisher_count() > 0 for s in subs):
+                break
+            time.sleep(0.02)
+        else:
+            raise AssertionError('recorder and publishers did not match')
+        time.sleep(0.2)
+        return pubs
+
+    def wait_received(self, n: int, timeout: float = 15.0) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if sum(s.received for s in self.rec._stats.values()) >= n:
+                return
+            time.sleep(0.02)
+
+    def stop(self):
+        rclpy.try_shutdown(context=self.rctx)       # closes the bag via context.on_shutdown
+        self.thread.join(5.0)
+        self.ex.shutdown()
+        self.pub_node.destroy_node()
+        rclpy.try_shutdown(context=self.pctx)
+        return self.rec.summary
+
+
+def _publish_at(rate_hz: float, n: int, fn) -> float:
+    t0 = time.perf_counter()
+    for k in range(n):
+        fn(k)
+        wait = t0 + (k + 1) / rate_hz - time.perf_counter()
+        if wait > 0:
+            time.sleep(wait)
+    return time.perf_counter() - t0
+
+
+def test_round_trip_1khz(tmp_path):
+    n = 2000
+    s = _Session(tmp_path)
+    pubs = s.publishers({'leg_states': JointState, 'servo_cf': WrenchStamped,
+                         'measured_cp': PoseStamped})
+    sent = {}
+
+    def publish(k):
+        m = _leg_state(k)
+        sent[k] = m
+        pubs['leg_states'].publish(m)
+        if k % 10 == 0:
+            w = WrenchStamped()
+            w.header.stamp = m.header.stamp
+            w.header.frame_id = 'base'
+            w.wrench.force.z = 0.01 * k
+            pubs['servo_cf'].publish(w)
+        if k % 100 == 0:
+            p = PoseStamped()
+            p.header.stamp = m.header.stamp
+            p.pose.position.x = 1e-4 * k
+            pubs['measured_cp'].publish(p)
+
+    _publish_at(1000.0, n, publish)
+    s.wait_received(n + n // 10 + n // 100)
+    summary = s.stop()
+
+    meta = bag_io.read_metadata(s.out)
+    assert meta['storage_identifier'] == 'mcap'
+    assert list(s.out.glob('*.mcap'))
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in meta['topics_with_message_count']}
+    assert counts['/leg_states'] == n
+    assert counts['/servo_cf'] == n // 10
+    assert counts['/measured_cp'] == n // 100
+    assert summary['drops_total'] == 0
+    assert summary['topics']['/leg_states']['stamp_gaps']['missing'] == 0
+    assert summary['topics']['/leg_states']['written'] == n
+    assert (s.out / 'recording_summary.yaml').is_file()
+    assert 'recorder_summary' in bag_io.session_info(s.out)
+
+    got = []
+    for _topic, msgtype, _, raw in bag_io.iter_raw(s.out, ['/leg_states']):
+        assert msgtype == 'sensor_msgs/msg/JointState'
+        got.append((bag_io.deserialize(raw, msgtype), deserialize_message(raw, JointState)))
+    assert len(got) == n
+    for k, (rb, rc) in enumerate(got):
+        ref = sent[k]
+        assert rb.header.stamp.sec == ref.header.stamp.sec
+        assert rb.header.stamp.nanosec == ref.header.stamp.nanosec
+        assert list(rb.name) == LEGS
+        assert list(rb.position) == list(ref.position)
+        assert list(rb.velocity) == list(ref.velocity)
+        assert list(rb.effort) == list(ref.effort)
+        assert list(rc.position) == list(ref.position)   # rclpy reads the stored bytes too
+        assert list(rc.effort) == list(ref.effort)
+    series = bag_io.load_series(s.out)
+    assert series['/servo_cf'].fields['force'][5, 2] == pytest.approx(0.5)
+    assert series['/leg_states'].fields['velocity'].shape == (n, 6)
+
+
+def test_drop_counting_stamp_gaps_and_empty_arrays(tmp_path):
+    s = _Session(tmp_path, topics=['leg_states', 'current_command'])
+    pubs = s.publishers({'leg_states': JointState, 'current_command': JointState})
+    skipped = {100, 101, 102, 300, 450}
+    n = 600
+
+    def publish(k):
+        if k not in skipped:
+            pubs['leg_states'].publish(_leg_state(k))
+        cmd = JointState()                        # effort only: empty position/velocity
+        cmd.header.stamp = _leg_state(k).header.stamp
+        cmd.name = LEGS
+        cmd.effort = [0.1 * j for j in range(6)]
+        pubs['current_command'].publish(cmd)
+
+    _publish_at(1000.0, n, publish)
+    s.wait_received(2 * n - len(skipped))
+    summary = s.stop()
+    leg = summary['topics']['/leg_states']
+    assert leg['written'] == n - len(skipped)
+    assert leg['stamp_gaps']['missing'] == len(skipped)
+    assert leg['stamp_gaps']['gaps'] == 3
+    assert leg['stamp_gaps']['period_s'] == pytest.approx(1e-3)
+    assert summary['drops_total'] == len(skipped)
+    msgs = [m for _, _, _, m in bag_io.iter_messages(s.out, ['/current_command'])]
+    assert len(msgs) == n
+    assert len(msgs[0].position) == 0 and list(msgs[0].effort) == pytest.approx(
+        [0.1 * j for j in range(6)])
+
+
+def test_stamp_gaps_unit():
+    st = [k * 1_000_000 for k in range(100) if k not in (10, 50, 51)]
+    g = stamp_gaps(st)
+    assert g['missing'] == 3 and g['gaps'] == 2 and g['non_increasing'] == 0
+    assert stamp_gaps([0, 1])['missing'] == 0
+
+
+def test_destroy_node_closes_bag(tmp_path):
+    domain = _domain()
+    ctx = _context(domain)
+    out = tmp_path / 'b'
+    node = RecorderNode(context=ctx, parameter_overrides=[
+        Parameter('output', value=str(out)), Parameter('strategy', value='open_loop')])
+    node.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+    assert bag_io.read_metadata(out)['storage_identifier'] == 'mcap'
+    assert bag_io.session_info(out)['strategy'] == 'open_loop'
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+def test_signal_closes_bag(tmp_path, sig):
+    domain = _domain()
+    out = tmp_path / 'sigbag'
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
+               PYTHONPATH=os.pathsep.join([str(Path(__file__).resolve().parents[1]),
+                                           os.environ.get('PYTHONPATH', '')]))
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'haptic_control.recorder_node', '--ros-args',
+         '-p', f'output:={out}', '-p', 'topics:=[leg_states]'],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    ctx = _context(domain)
+    try:
+        node = Node('pub', context=ctx)
+        pub = node.create_publisher(JointState, 'leg_states', QOS)
+        deadline = time.monotonic() + 15.0
+        while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert pub.get_subscription_count() > 0, 'recorder did not come up'
+        time.sleep(0.3)
+        _publish_at(1000.0, 300, lambda k: pub.publish(_leg_state(k)))
+        time.sleep(0.5)
+        proc.send_signal(sig)
+        output, _ = proc.communicate(timeout=15)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        rclpy.try_shutdown(context=ctx)
+    assert proc.returncode == 0, output
+    meta = bag_io.read_metadata(out)
+    assert meta['message_count'] == 300, output
+    summary = yaml.safe_load((out / 'recording_summary.yaml').read_text())
+    assert summary['drops_total'] == 0
+    assert sum(1 for _ in bag_io.iter_raw(out)) == 300

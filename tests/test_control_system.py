@@ -1,0 +1,162 @@
+"""System test: the INSTALLED driver (sim, lockstep, scripted hand) and control_node as processes.
+
+Shows, through the real graph, what the in-process strategy tests show: computed torque lowers
+the force the simulated hand feels (``sim/interaction_wrench``) in free-space motion compared
+with open loop, and the force PI tracks a constant ``servo_cf`` better than computed torque
+alone. Needs ``make setup`` and the ``make test`` environment. Each run uses its own random
+ROS_DOMAIN_ID. The test process plays virtual_env: it publishes a constant ``servo_cf`` (with a
+long ``reference_timeout`` so the result does not depend on how fast lockstep runs).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+import random
+import signal
+import subprocess
+import time
+
+from geometry_msgs.msg import WrenchStamped
+import numpy as np
+import pytest
+import rclpy
+from rclpy.qos import QoSProfile
+from sensor_msgs.msg import JointState
+
+pytestmark = pytest.mark.system
+
+REPO = Path(__file__).resolve().parents[1]
+DRIVER = REPO / 'ros_ws/install/haptic_driver/lib/haptic_driver/driver_node'
+CONTROL = REPO / 'ros_ws/install/haptic_control/lib/haptic_control/control_node'
+NS = '/haptic'
+
+if not (DRIVER.exists() and CONTROL.exists()):
+    pytest.skip('driver_node/control_node not installed (run make setup)',
+                allow_module_level=True)
+
+FREE_MOTION = """\
+intended_motion:
+  reference: home
+  waypoints:
+    - {time: 0.3, position: [0.0, 0.0, 0.0], grip: 1.0, active_force: [0.0, 0.0, 0.0]}
+    - {time: 0.7, position: [0.015, 0.0, 0.010]}
+    - {time: 1.1, position: [-0.010, 0.010, -0.010]}
+    - {time: 1.5, position: [0.0, 0.0, 0.0]}
+"""
+HOLD = """\
+intended_motion:
+  reference: home
+  waypoints:
+    - {time: 0.0, position: [0.0, 0.0, 0.0], grip: 1.0, active_force: [0.0, 0.0, 0.0]}
+"""
+
+
+def _start(exe: Path, domain: int, log: Path, *ros_args: str) -> subprocess.Popen:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED='1')
+    return subprocess.Popen([str(exe), '--ros-args', '-r', f'__ns:={NS}', *ros_args],
+                            stdout=open(log, 'w'), stderr=subprocess.STDOUT, env=env)  # noqa: SIM115
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    if proc.stdout:
+        proc.stdout.close()
+
+
+def run_graph(tmp_path: Path, strategy: str, script: str, steps: int, fe=None):
+    """Run driver (lockstep) + control_node; return (times, felt wrenches, command count)."""
+    domain = random.randint(1, 100)
+    script_path = tmp_path / f'script_{strategy}.yaml'
+    script_path.write_text(script)
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node('control_system_test', namespace=NS, context=ctx)
+    felt: dict[int, np.ndarray] = {}
+    commands = []
+
+    def on_felt(msg: WrenchStamped) -> None:
+        f, t = msg.wrench.force, msg.wrench.torque
+        key = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        felt[key] = np.array([f.x, f.y, f.z, t.x, t.y, t.z])
+
+    qos = QoSProfile(depth=1000)
+    node.create_subscription(WrenchStamped, 'sim/interaction_wrench', on_felt, qos)
+    node.create_subscription(JointState, 'current_command', commands.append, qos)
+    servo = node.create_publisher(WrenchStamped, 'servo_cf', 10)
+    executor = rclpy.executors.SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    control = _start(CONTROL, domain, tmp_path / f'control_{strategy}.log',
+                     '-p', 'use_sim_time:=true', '-p', f'strategy:={strategy}',
+                     '-p', 'reference_timeout:=10.0')
+    # Let the control node come up first, so the driver's first step is answered promptly.
+    deadline = time.monotonic() + 30
+    while node.count_publishers(f'{NS}/current_command') == 0 and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+    msg = WrenchStamped()
+    msg.header.frame_id = 'base'
+    if fe is not None:
+        msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = fe[:3]
+        for _ in range(20):
+            servo.publish(msg)
+            executor.spin_once(timeout_sec=0.01)
+    driver = _start(DRIVER, domain, tmp_path / f'driver_{strategy}.log',
+                    '-p', 'mode:=lockstep', '-p', 'backend:=sim', '-p', f'max_steps:={steps}',
+                    '-p', f'user_script:={script_path}', '-p', 'seed:=3')
+    try:
+        last_servo = 0.0
+        deadline = time.monotonic() + 120
+        while driver.poll() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.005)
+            if fe is not None and time.monotonic() - last_servo > 0.005:
+                servo.publish(msg)
+                last_servo = time.monotonic()
+        for _ in range(50):  # drain
+            executor.spin_once(timeout_sec=0.01)
+        assert driver.poll() == 0, (tmp_path / f'driver_{strategy}.log').read_text()[-3000:]
+        assert control.poll() is None, (tmp_path / f'control_{strategy}.log').read_text()
+    finally:
+        _stop(driver)
+        _stop(control)
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    keys = sorted(felt)
+    times = (np.array(keys) - keys[0]) * 1e-9 if keys else np.zeros(0)
+    return times, np.array([felt[k] for k in keys]), len(commands)
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum(x**2, axis=1))))
+
+
+def test_computed_torque_lowers_felt_force_in_free_space(tmp_path):
+    steps = 1500
+    results = {}
+    for strategy in ('open_loop', 'computed_torque'):
+        times, felt, commands = run_graph(tmp_path, strategy, FREE_MOTION, steps)
+        assert commands >= 0.95 * steps
+        assert felt.shape[0] >= 0.95 * steps
+        results[strategy] = _rms(felt[times > 0.3][:, :3])
+    # Open loop: the hand carries the device (weight ~34 N, inertia, friction).
+    print('felt force RMS [N]', results)
+    assert results['computed_torque'] < 0.3 * results['open_loop'], results
+
+
+def test_force_pi_tracks_a_constant_reference_better(tmp_path):
+    fe = np.array([2.0, -1.0, 5.0])
+    steps = 1000
+    errors = {}
+    for strategy in ('computed_torque', 'computed_torque_pi'):
+        times, felt, _commands = run_graph(tmp_path, strategy, HOLD, steps, fe=fe)
+        tail = felt[times > 0.5][:, :3]
+        assert tail.shape[0] > 300
+        errors[strategy] = float(np.abs(tail.mean(axis=0) - fe).max())
+    print('constant servo_cf, worst-axis mean error [N]', errors)
+    assert errors['computed_torque_pi'] < 0.6 * errors['computed_torque'], errors
