@@ -23,6 +23,7 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 import rclpy
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
@@ -58,7 +59,7 @@ PARAMETERS: dict[str, tuple[object, str, tuple[float, float] | None]] = {
     'kp': (0.3, 'A/A, proportional gain of the per-actuator current PI', (0.0, 5.0)),
     'ki': (150.0, '1/s, integral gain of the current PI', (0.0, 2000.0)),
     'integrator_limit': (2.0, 'A, clamp of each PI integrator (anti-windup)', (0.0, 8.0)),
-    'inertia_compensation': (0.5, 'scale of the inertia term M X_dd of eq. (15); with the '
+    'inertia_compensation': (0.25, 'scale of the inertia term M X_dd of eq. (15); with the '
                              'hand attached, > ~0.7 destabilises (README)', (0.0, 1.5)),
     'friction_compensation': (1.0, 'scale of the friction terms of ff() (1 = model values)',
                               (0.0, 1.5)),
@@ -116,6 +117,8 @@ def _descriptor(name: str, default: object, text: str, bounds) -> ParameterDescr
                                                             step=0.0)]
     else:
         desc.type = ParameterType.PARAMETER_STRING
+        if name == 'strategy':
+            desc.additional_constraints = f'one of: {", ".join(STRATEGIES)}'
     return desc
 
 
@@ -155,10 +158,14 @@ class ControlNode(Node):
 
         qos = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
                          reliability=ReliabilityPolicy.RELIABLE)
-        self._cmd_pub = self.create_publisher(JointState, 'current_command', qos)
-        self._cp_pub = self.create_publisher(PoseStamped, 'measured_cp', qos)
-        self._cv_pub = self.create_publisher(TwistStamped, 'measured_cv', qos)
-        self._cf_pub = self.create_publisher(WrenchStamped, 'measured_cf', qos)
+        # 1 kHz streams keep 100 ms of history so that a recorder that falls behind for a
+        # moment still gets every sample (docs/interfaces.md: reliable, keep-last 100).
+        stream = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
+                            reliability=ReliabilityPolicy.RELIABLE)
+        self._cmd_pub = self.create_publisher(JointState, 'current_command', stream)
+        self._cp_pub = self.create_publisher(PoseStamped, 'measured_cp', stream)
+        self._cv_pub = self.create_publisher(TwistStamped, 'measured_cv', stream)
+        self._cf_pub = self.create_publisher(WrenchStamped, 'measured_cf', stream)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         # Raw (serialised) in and out: rclpy's message conversion costs more than the control
         # computation (see haptic_control.cdr and the README's benchmark section).
@@ -411,6 +418,8 @@ def main(args=None) -> int:
     node = None
     try:
         node = ControlNode()
+        node.get_logger().info(
+            f'ready: strategy {node.controller.config.strategy}, kernels compiled')
         kind = 'events'
         for arg in sys.argv:
             if arg.startswith('--executor='):
@@ -418,9 +427,11 @@ def main(args=None) -> int:
         executor = make_executor(kind=kind)
         executor.add_node(node)
         spin(node, executor)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as err:  # noqa: BLE001 - reported, then non-zero exit
+        if node is not None and not node.context.ok():
+            return 0  # Ctrl-C shut the context down under a running callback: not a failure
         if node is not None:
             node.get_logger().fatal(f'control_node failed: {err}')
         else:

@@ -61,7 +61,7 @@ class ControllerConfig:
     ki: float = 150.0  # 1/s, integral gain
     integrator_limit: float = 2.0  # A per leg
     # Feed-forward model switches.
-    inertia_compensation: float = 0.5  # scale of the M X_dd term; > ~0.7 is unstable (README)
+    inertia_compensation: float = 0.25  # scale of M X_dd; >= 0.4 with PI drifts (README)
     friction_compensation: float = 1.0  # scale of ff(q_d) friction terms (0..1.5)
     back_emf_compensation: float = 1.0  # scale of the back-EMF term
     gravity_compensation: bool = True

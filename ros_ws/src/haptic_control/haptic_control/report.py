@@ -33,8 +33,11 @@ STRATEGIES = ('open_loop', 'computed_torque', 'computed_torque_pi')
 # Lower is better for all of these; the paper's ordering is open_loop > ct > ct_pi.
 ORDER_METRICS = ('free_space_felt_force_rms', 'contact_force_error_rms', 'contact_overshoot',
                  'settling_time')
-DEVICE_ORDER_METRICS = ('free_space_device_force_rms', 'device_contact_force_error_rms',
-                        'device_contact_overshoot', 'device_settling_time')
+# Fm also carries the feed-forward (gravity, inertia, friction), so in free space it is not an
+# error: free_space_device_force_rms is reported but not ranked.
+DEVICE_ORDER_METRICS = ('device_contact_force_error_rms', 'device_contact_overshoot',
+                        'device_settling_time')
+BASELINE_WINDOW_S = 0.3  # Fm baseline before a contact onset
 
 METRIC_DOCS = {
     'free_space_felt_force_rms': (
@@ -51,11 +54,13 @@ METRIC_DOCS = {
         'within +-settle_band*F_ss of F_ss to the end of the episode (null if it never '
         'does).'),
     'free_space_device_force_rms': (
-        'N', 'RMS of |Fm - Fe| over the free-space motion samples (device side only; Fm is '
-        'computed from currents and does not include what the hand feels).'),
-    'device_contact_force_error_rms': ('N', 'As contact_force_error_rms with Fm for Fh.'),
-    'device_contact_overshoot': ('ratio', 'As contact_overshoot with Fm for Fh.'),
-    'device_settling_time': ('s', 'As settling_time with Fm for Fh.'),
+        'N', 'RMS of |Fm - mean Fm| over the free-space motion samples: how much the actuator '
+        'wrench varies in free space (the compensation at work, not an error; not ranked).'),
+    'device_contact_force_error_rms': (
+        'N', 'As contact_force_error_rms with Fm - Fm0 for Fh, Fm0 = mean Fm over the '
+        f'{BASELINE_WINDOW_S} s before the contact onset (the feed-forward at rest).'),
+    'device_contact_overshoot': ('ratio', 'As contact_overshoot with Fm - Fm0 for Fh.'),
+    'device_settling_time': ('s', 'As settling_time with Fm - Fm0 for Fh.'),
     'device_force_tracking_rms': ('N', 'RMS of |Fm - Fe| over all samples.'),
     'contact_reference_force': ('N', 'Mean steady reference F_ss over contact episodes.'),
     'contact_episodes': ('-', 'Contact episodes: |Fe| > contact_force_threshold for at least '
@@ -172,6 +177,21 @@ def _speed(series: dict, t_grid) -> tuple[np.ndarray | None, str]:
     return None, ''
 
 
+def _relative_to_baseline(t, fm, free, eps) -> np.ndarray:
+    """Fm minus the actuators' wrench at rest: per contact episode, its mean over the
+    BASELINE_WINDOW_S before the onset; elsewhere, its mean over free-space samples.
+
+    Fm includes the feed-forward (device weight, inertia, friction): compared with Fe as it
+    is, every computed-torque run would look 30 N off. What the contact adds is the change.
+    """
+    out = fm - (fm[free].mean(axis=0) if free.any() else fm.mean(axis=0))
+    for a, b in eps:
+        before = (t >= t[a] - BASELINE_WINDOW_S) & (t < t[a])
+        if before.any():
+            out[a:b] = fm[a:b] - fm[before].mean(axis=0)
+    return out
+
+
 def analyse(path: Path, p: Params) -> dict:
     """Metrics, null reasons and resampled signals of one bag."""
     meta = bag_io.read_metadata(path)
@@ -232,8 +252,9 @@ def analyse(path: Path, p: Params) -> dict:
     else:
         why['contact_reference_force'] = why_contact
 
+    fm_rel = None if fm is None else _relative_to_baseline(t, fm, free, eps)
     for force, prefix, missing in ((fh, '', NO_FELT),
-                                   (fm, 'device', 'no measured_cf in the bag')):
+                                   (fm_rel, 'device', 'no measured_cf in the bag')):
         keys = ('free_space_felt_force_rms' if not prefix else 'free_space_device_force_rms',)
         keys += tuple(k if not prefix else f'{prefix}_{k}' for k in
                       ('contact_force_error_rms', 'contact_overshoot', 'settling_time'))
@@ -242,8 +263,8 @@ def analyse(path: Path, p: Params) -> dict:
                 why[k] = missing
             continue
         if free.any():
-            m[keys[0]] = _rms(np.linalg.norm(force[free] - (0 if not prefix else fe[free]),
-                                             axis=1))
+            baseline = 0.0 if not prefix else force[free].mean(axis=0)
+            m[keys[0]] = _rms(np.linalg.norm(force[free] - baseline, axis=1))
         else:
             why[keys[0]] = why_free
         if eps:

@@ -69,9 +69,11 @@ def test_metrics_match_known_signals(sessions, tmp_path):
             assert m[key] == pytest.approx(value, rel=0.02, abs=2e-3), (name, key)
         assert m['contact_episodes'] == 1
         assert m['contact_reference_force'] == pytest.approx(F_WALL)
-        assert m['device_contact_force_error_rms'] == pytest.approx(0.02, abs=1e-6)
-        assert m['free_space_device_force_rms'] == pytest.approx(0.01, abs=1e-6)
-        assert m['device_contact_overshoot'] == pytest.approx(0.004, abs=1e-6)
+        # Fm is 0.01 N above Fe before contact (its rest baseline) and 0.02 N in contact.
+        assert m['device_contact_force_error_rms'] == pytest.approx(0.01, abs=1e-6)
+        # A constant Fm in free space does not vary: the compensation at rest, no effort.
+        assert m['free_space_device_force_rms'] == pytest.approx(0.0, abs=1e-6)
+        assert m['device_contact_overshoot'] == pytest.approx(0.002, abs=1e-6)  # 0.01 N / F_ss
         assert m['device_settling_time'] == 0.0
         assert m['recorder_drops'] is None and 'recorder_drops' in m['null_reasons']
         assert (out / f'fig_{name}.png').stat().st_size > 1000
@@ -89,7 +91,7 @@ def test_bag_without_ground_truth(tmp_path):
     for key in report.ORDER_METRICS:
         assert m[key] is None
         assert 'sim/interaction_wrench' in m['null_reasons'][key]
-    assert m['device_contact_force_error_rms'] == pytest.approx(0.02, abs=1e-6)
+    assert m['device_contact_force_error_rms'] == pytest.approx(0.01, abs=1e-6)  # see above
     assert m['device_force_tracking_rms'] > 0
     md = (out / 'report.md').read_text()
     assert 'not decidable' in md

@@ -1,0 +1,1 @@
+"""Bring-up of the haptic graph: launch description and the paper experiment session."""

@@ -1,0 +1,297 @@
+"""The paper's experiment (section 5) end to end: one recorded run per control strategy.
+
+    python -m haptic_bringup.session [--out results] [--strategies open_loop ...]
+
+For each strategy the real graph is started as separate processes, the installed executables
+of ``virtual_env_node``, ``control_node``, ``recorder_node`` and last ``driver_node`` (sim
+backend, lockstep mode by default so that a loaded machine changes nothing but the wall time).
+The simulated user follows ``config/user_session.yaml``: free-space moves, then pushing into the
+50 N/mm wall. The driver ends the run after the script's duration; the others are then stopped
+with SIGINT, the recorder closes its bag, and finally the report (``haptic_control.report``)
+turns the bags into ``results/metrics.json``, ``results/report.md`` and the figures.
+
+``ros2 launch haptic_bringup haptic.launch.py`` brings up the same graph for users with a full
+ROS 2 install; this runner needs only rclpy, which is why ``make demo`` uses it.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+import os
+from pathlib import Path
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+STRATEGIES = ('open_loop', 'computed_torque', 'computed_torque_pi')
+STOP_TIMEOUT_S = 15.0
+DISCOVERY_TIMEOUT_S = 30.0
+
+
+class SessionError(RuntimeError):
+    """A node of the graph failed to start, crashed, or a run did not finish in time."""
+
+
+@dataclass(frozen=True)
+class SessionConfig:
+    """What to run; paths are resolved before the run starts."""
+
+    strategies: tuple[str, ...]
+    user_script: Path
+    scene: str
+    out: Path
+    mode: str  # 'lockstep' or 'realtime'
+    duration_s: float
+    run_timeout_s: float
+    domain_id: int
+    report: bool = True
+
+
+def executable(package: str, name: str) -> Path:
+    """The installed executable ``lib/<package>/<name>`` found through the ament index."""
+    from ament_index_python.packages import get_package_prefix
+
+    path = Path(get_package_prefix(package)) / 'lib' / package / name
+    if not path.is_file():
+        raise SessionError(f'{path} not found: build the workspace (make setup) first')
+    return path
+
+
+def shipped_config(name: str) -> Path:
+    """A file of the top-level config/ as installed in haptic_bringup's share directory."""
+    from haptic_model.paths import default_config_path
+
+    return default_config_path(name, package='haptic_bringup')
+
+
+def script_duration(path: Path) -> float:
+    """Length [s] of the intended-motion script: the time of its last waypoint."""
+    import yaml
+
+    data = yaml.safe_load(path.read_text())
+    waypoints = data['intended_motion']['waypoints']
+    return float(waypoints[-1]['time'])
+
+
+class _Graph:
+    """The processes of one run, started in order and stopped in reverse."""
+
+    def __init__(self, env: dict[str, str], log_dir: Path) -> None:
+        self._env = env
+        self._log_dir = log_dir
+        self._procs: list[tuple[str, subprocess.Popen]] = []
+
+    def start(self, name: str, command: list[str]) -> subprocess.Popen:
+        log = open(self._log_dir / f'{name}.log', 'w')  # noqa: SIM115 - closed with the process
+        proc = subprocess.Popen(
+            command, env=self._env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
+        )
+        self._procs.append((name, proc))
+        return proc
+
+    def check_alive(self) -> None:
+        for name, proc in self._procs:
+            if proc.poll() not in (None, 0):
+                raise SessionError(
+                    f'{name} exited with code {proc.returncode}; see {self._log_dir / name}.log'
+                )
+
+    def stop(self) -> dict[str, int]:
+        codes = {}
+        for name, proc in reversed(self._procs):
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+                try:
+                    proc.wait(STOP_TIMEOUT_S)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+            codes[name] = proc.returncode
+        return codes
+
+
+class _Monitor:
+    """A tiny rclpy node of the runner: waits for discovery and reports sim-time progress."""
+
+    def __init__(self, domain_id: int) -> None:
+        import rclpy
+        from rclpy.qos import qos_profile_sensor_data
+        from rosgraph_msgs.msg import Clock
+
+        self._context = rclpy.context.Context()
+        rclpy.init(context=self._context, domain_id=domain_id)
+        self.node = rclpy.create_node('haptic_session', context=self._context)
+        self.sim_time_s = 0.0
+        self.node.create_subscription(Clock, '/clock', self._on_clock, qos_profile_sensor_data)
+        from rclpy.executors import SingleThreadedExecutor
+
+        self._executor = SingleThreadedExecutor(context=self._context)
+        self._executor.add_node(self.node)
+
+    def _on_clock(self, msg) -> None:
+        self.sim_time_s = msg.clock.sec + msg.clock.nanosec * 1e-9
+
+    def spin_for(self, seconds: float) -> None:
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self._executor.spin_once(timeout_sec=max(0.0, min(0.1, deadline - time.monotonic())))
+
+    def wait_for_subscribers(self, wanted: dict[str, int], graph: _Graph) -> None:
+        deadline = time.monotonic() + DISCOVERY_TIMEOUT_S
+        while True:
+            missing = {
+                topic: n for topic, n in wanted.items() if self.node.count_subscribers(topic) < n
+            }
+            if not missing:
+                return
+            graph.check_alive()
+            if time.monotonic() > deadline:
+                raise SessionError(f'nodes not discovered in {DISCOVERY_TIMEOUT_S} s: {missing}')
+            self.spin_for(0.1)
+
+    def close(self) -> None:
+        import rclpy
+
+        self._executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self._context)
+
+
+def _overlay(path: Path, node: str, values: dict) -> Path:
+    """A parameter file with this run's values, given after the shipped one so it wins.
+
+    (With rcl, a ``-p`` override does not beat a value from a ``--params-file``; a later file
+    does.)
+    """
+    import yaml
+
+    path.write_text(yaml.safe_dump({node: {'ros__parameters': values}}))
+    return path
+
+
+def run_strategy(config: SessionConfig, strategy: str, monitor: _Monitor) -> Path:
+    """Run the graph once with ``strategy``; returns the recorded bag directory."""
+    bag = config.out / 'bags' / strategy
+    logs = config.out / 'logs' / strategy
+    if bag.exists():
+        shutil.rmtree(bag)
+    bag.parent.mkdir(parents=True, exist_ok=True)
+    logs.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(config.domain_id), PYTHONUNBUFFERED='1')
+    lockstep = config.mode == 'lockstep'
+    sim_time = ['-p', f'use_sim_time:={"true" if lockstep else "false"}']
+    graph = _Graph(env, logs)
+    monitor.sim_time_s = 0.0
+    started = time.monotonic()
+    try:
+        graph.start('recorder', [
+            str(executable('haptic_control', 'recorder_node')), '--ros-args', *sim_time,
+            '-p', f'output:={bag}', '-p', f'strategy:={strategy}',
+        ])
+        graph.start('virtual_env', [
+            str(executable('virtual_env', 'virtual_env_node')), '--ros-args', *sim_time,
+            '-p', f'scene:={config.scene}',
+        ])
+        graph.start('control', [
+            str(executable('haptic_control', 'control_node')), '--ros-args',
+            '--params-file', str(shipped_config('control.yaml')),
+            '--params-file', str(_overlay(logs / 'control_run.yaml', 'control_node', {
+                'strategy': strategy, 'sync_servo_cf': lockstep, 'use_sim_time': lockstep})),
+        ])
+        # The driver goes last, once its listeners are matched, so that the recorder sees every
+        # step from the first one.
+        monitor.wait_for_subscribers(
+            {'leg_states': 2, 'measured_cp': 2, 'servo_cf': 2, 'current_command': 1}, graph
+        )
+        driver = graph.start('driver', [
+            str(executable('haptic_driver', 'driver_node')), '--ros-args',
+            '--params-file', str(shipped_config('driver_params.yaml')),
+            '--params-file', str(_overlay(logs / 'driver_run.yaml', 'driver_node', {
+                'mode': config.mode, 'user_script': str(config.user_script),
+                'duration': float(config.duration_s)})),
+        ])
+        last_print = 0.0
+        while driver.poll() is None:
+            monitor.spin_for(0.2)
+            graph.check_alive()
+            wall = time.monotonic() - started
+            if wall - last_print >= 2.0:
+                last_print = wall
+                shown = monitor.sim_time_s if lockstep else min(wall, config.duration_s)
+                bar = '#' * int(30 * min(shown / config.duration_s, 1.0))
+                print(f'  [{strategy:<18}] {bar:<30} {shown:5.1f} / {config.duration_s:.1f} s '
+                      f'device time, {wall:5.1f} s wall', flush=True)
+            if wall > config.run_timeout_s:
+                raise SessionError(f'{strategy}: run did not finish in {config.run_timeout_s} s')
+        if driver.returncode != 0:
+            raise SessionError(f'driver exited with {driver.returncode}; see {logs}/driver.log')
+    finally:
+        codes = graph.stop()
+    bad = {name: code for name, code in codes.items() if code not in (0, -signal.SIGINT)}
+    if bad:
+        raise SessionError(f'{strategy}: nodes exited with errors {bad}; logs in {logs}')
+    print(f'  [{strategy:<18}] done in {time.monotonic() - started:.1f} s wall, bag {bag}')
+    return bag
+
+
+def parse_args(argv: list[str] | None) -> SessionConfig:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--out', type=Path, default=Path('results'), help='output folder')
+    parser.add_argument('--strategies', nargs='+', choices=STRATEGIES, default=list(STRATEGIES))
+    parser.add_argument('--user-script', type=Path, default=None,
+                        help='intended-motion YAML (default: config/user_session.yaml)')
+    parser.add_argument('--scene', default='wall', help='virtual_env scene name or YAML path')
+    parser.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep')
+    parser.add_argument('--duration', type=float, default=None,
+                        help='device time per run [s] (default: the script length)')
+    parser.add_argument('--run-timeout', type=float, default=120.0, help='wall-time limit [s]')
+    parser.add_argument('--domain-id', type=int, default=None, help='ROS_DOMAIN_ID (random)')
+    parser.add_argument('--no-report', action='store_true', help='record only')
+    args = parser.parse_args(argv)
+    script = (args.user_script or shipped_config('user_session.yaml')).resolve()
+    duration = args.duration if args.duration is not None else script_duration(script)
+    return SessionConfig(
+        strategies=tuple(args.strategies),
+        user_script=script,
+        scene=args.scene,
+        out=args.out.resolve(),
+        mode=args.mode,
+        duration_s=duration,
+        run_timeout_s=args.run_timeout,
+        domain_id=args.domain_id if args.domain_id is not None else random.randint(1, 200),
+        report=not args.no_report,
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    config = parse_args(argv)
+    print(f'Haptic session: {len(config.strategies)} runs of {config.duration_s:g} s device '
+          f'time, {config.mode} mode, scene {config.scene}, ROS_DOMAIN_ID {config.domain_id}')
+    monitor = _Monitor(config.domain_id)
+    bags = {}
+    started = time.monotonic()
+    try:
+        for strategy in config.strategies:
+            bags[strategy] = run_strategy(config, strategy, monitor)
+    except SessionError as err:
+        print(f'session failed: {err}', file=sys.stderr)
+        return 1
+    finally:
+        monitor.close()
+    if config.report:
+        from haptic_control import report
+
+        bag_args = [arg for s, b in bags.items() for arg in ('--bag', f'{s}={b}')]
+        code = report.main([*bag_args, '--out', str(config.out)])
+        if code != 0:
+            return code
+    print(f'session finished in {time.monotonic() - started:.1f} s wall; results in {config.out}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
