@@ -27,7 +27,8 @@ $(VENV_STAMP): requirements.txt
 $(BUILD_STAMP): $(VENV_STAMP) $(SOURCES)
 	source $(VENV)/bin/activate && cd ros_ws && \
 	  colcon --log-base log build --build-base build --install-base install \
-	    --event-handlers console_direct- 
+	    --event-handlers console_direct-
+	$(RUN) python -m haptic_bringup.warmup
 	touch $@
 
 demo: $(BUILD_STAMP)

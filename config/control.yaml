@@ -16,8 +16,8 @@ control_node:
     integrator_limit: 2.0           # A, per-leg integrator clamp (anti-windup, with conditional
                                     #   integration while the current limit is active)
     # --- feed-forward, eq. (15): F = M X_dd + ff(X_d) + G ---
-    inertia_compensation: 0.25      # scale of M X_dd; with the PI loop >= 0.4 drifts slowly in
-                                    #   rotation (soft rotational grip), > ~0.7 oscillates (README)
+    inertia_compensation: 0.25      # scale of M X_dd: with the PI loop, >= 0.4 drifts slowly in
+                                    #   rotation (soft rotational grip) and > ~0.7 oscillates, by
                                     #   coupling with the lagged acceleration estimate (README)
     friction_compensation: 1.0      # scale of the friction terms of ff (device friction section)
     back_emf_compensation: 1.0      # scale of the back-EMF current loss term of ff (device amp.)

@@ -1,0 +1,103 @@
+"""The whole graph as separate processes, in lockstep: the paper's experiment, shortened.
+
+Runs ``python -m haptic_bringup.session`` (installed driver_node, control_node,
+virtual_env_node and recorder_node), then checks the recorded bags and the report's metrics:
+every topic is there with one message per device step and no drops, and the paper's ordering
+holds for transparency and contact force.
+"""
+
+import json
+from pathlib import Path
+import subprocess
+import sys
+
+import pytest
+
+from haptic_control import bag_io
+
+pytestmark = pytest.mark.system
+
+HERE = Path(__file__).resolve().parent
+DURATION_S = 6.0
+STEPS = int(DURATION_S * 1000)
+STRATEGIES = ('open_loop', 'computed_torque', 'computed_torque_pi')
+EVERY_STEP = ('leg_states', 'current_command', 'measured_cp', 'measured_cv', 'measured_cf',
+              'sim/interaction_wrench', 'sim/true_pose')
+
+
+@pytest.fixture(scope='module')
+def session(tmp_path_factory):
+    out = tmp_path_factory.mktemp('session')
+    result = subprocess.run(
+        [sys.executable, '-m', 'haptic_bringup.session', '--out', str(out),
+         '--user-script', str(HERE / 'data' / 'short_session.yaml'),
+         '--duration', str(DURATION_S), '--run-timeout', '300'],
+        capture_output=True, text=True, timeout=900,
+    )
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    return out, result.stdout
+
+
+def test_progress_is_shown(session):
+    _, stdout = session
+    for strategy in STRATEGIES:
+        assert f'[{strategy:<18}] done' in stdout
+    assert 'device time' in stdout
+
+
+@pytest.mark.parametrize('strategy', STRATEGIES)
+def test_bag_has_every_topic_once_per_step(session, strategy):
+    out, _ = session
+    bag = out / 'bags' / strategy
+    meta = bag_io.read_metadata(bag)
+    assert meta['storage_identifier'] == 'mcap'
+    counts = {t['topic_metadata']['name'].lstrip('/'): t['message_count']
+              for t in meta['topics_with_message_count']}
+    # One message per device step. The driver re-publishes a step nobody answered yet (the
+    # start of a lockstep run), and every node answers what it receives: the same stamp again.
+    for topic in EVERY_STEP:
+        stamps = [bag_io.header_stamp_ns(raw)
+                  for _, _, _, raw in bag_io.iter_raw(bag, ['/' + topic])]
+        assert len(set(stamps)) == STEPS, topic
+        assert STEPS <= counts[topic] <= STEPS + 5, (topic, counts)
+    # virtual_env answers the poses it gets; its subscription keeps the newest 10, so after a
+    # stall it may skip a few (seen: 28 of 6000 once under load). Diagnostics ~1 Hz.
+    assert counts['servo_cf'] >= 0.99 * STEPS
+    assert counts['diagnostics'] >= 1
+    summary = json.loads(bag_io.session_info(bag)['recorder_summary'])
+    assert summary['drops_total'] == 0
+    assert bag_io.session_info(bag)['strategy'] == strategy
+
+
+def test_paper_ordering(session):
+    out, _ = session
+    metrics = json.loads((out / 'metrics.json').read_text())['strategies']
+    free = {s: metrics[s]['free_space_felt_force_rms'] for s in STRATEGIES}
+    # Transparency: the user carries the device in open loop; feed-forward removes most of it.
+    assert free['open_loop'] > 5 * free['computed_torque']
+    assert free['computed_torque'] > free['computed_torque_pi']
+    contact = {s: metrics[s]['contact_force_error_rms'] for s in STRATEGIES}
+    assert contact['open_loop'] > contact['computed_torque'] > contact['computed_torque_pi']
+    assert (out / 'report.md').read_text().count('![') >= 3
+
+
+def test_report_reads_a_bag_without_ground_truth(session, tmp_path):
+    """Strip the sim/ topics from a recorded bag: the report says what it cannot measure."""
+    out, _ = session
+    source = out / 'bags' / 'computed_torque_pi'
+    stripped = tmp_path / 'real_device'
+    with bag_io.BagWriter(stripped, 'mcap', {'strategy': 'computed_torque_pi'}) as writer:
+        for topic, msgtype, stamp, raw in bag_io.iter_raw(source):
+            if topic.startswith('/sim/'):
+                continue
+            writer.add_topic(topic, msgtype)
+            writer.write_raw(topic, stamp, raw)
+    from haptic_control import report
+
+    assert report.main(['--bag', f'computed_torque_pi={stripped}', '--out',
+                        str(tmp_path / 'results')]) == 0
+    metrics = json.loads((tmp_path / 'results' / 'metrics.json').read_text())
+    m = metrics['strategies']['computed_torque_pi']
+    assert m['free_space_felt_force_rms'] is None
+    assert 'interaction_wrench' in m['null_reasons']['free_space_felt_force_rms']
+    assert m['device_contact_force_error_rms'] is not None
