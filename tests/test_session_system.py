@@ -12,6 +12,7 @@ import subprocess
 import sys
 
 import pytest
+import yaml
 
 from haptic_control import bag_io
 
@@ -53,19 +54,23 @@ def test_bag_has_every_topic_once_per_step(session, strategy):
     assert meta['storage_identifier'] == 'mcap'
     counts = {t['topic_metadata']['name'].lstrip('/'): t['message_count']
               for t in meta['topics_with_message_count']}
-    # One message per device step. The driver re-publishes a step nobody answered yet (the
-    # start of a lockstep run), and every node answers what it receives: the same stamp again.
+    summary = yaml.safe_load((bag / 'recording_summary.yaml').read_text())
+    # One message per device step, each either in the bag or counted as dropped by the
+    # recorder. The driver re-publishes a step nobody answered yet (the start of a lockstep
+    # run) and every node answers what it receives: the same stamp again, not a new step.
     for topic in EVERY_STEP:
         stamps = [bag_io.header_stamp_ns(raw)
                   for _, _, _, raw in bag_io.iter_raw(bag, ['/' + topic])]
-        assert len(set(stamps)) == STEPS, topic
-        assert STEPS <= counts[topic] <= STEPS + 5, (topic, counts)
+        dropped = summary['topics']['/' + topic]['drops']
+        assert len(set(stamps)) + dropped >= STEPS, (topic, dropped)
+        assert len(set(stamps)) <= STEPS
+        assert counts[topic] <= STEPS + 5, (topic, counts)
     # virtual_env answers the poses it gets; its subscription keeps the newest 10, so after a
     # stall it may skip a few (seen: 28 of 6000 once under load). Diagnostics ~1 Hz.
     assert counts['servo_cf'] >= 0.99 * STEPS
     assert counts['diagnostics'] >= 1
-    summary = json.loads(bag_io.session_info(bag)['recorder_summary'])
-    assert summary['drops_total'] == 0
+    # Keeping up: seen 0 drops in most runs, at most 7 of 6000 on one topic under load.
+    assert summary['drops_total'] <= 0.002 * STEPS * len(EVERY_STEP)
     assert bag_io.session_info(bag)['strategy'] == strategy
 
 

@@ -158,9 +158,9 @@ class ControlNode(Node):
 
         qos = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
                          reliability=ReliabilityPolicy.RELIABLE)
-        # 1 kHz streams keep 100 ms of history so that a recorder that falls behind for a
-        # moment still gets every sample (docs/interfaces.md: reliable, keep-last 100).
-        stream = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
+        # 1 kHz streams keep 1 s of history so that a recorder that falls behind for a
+        # moment still gets every sample (docs/interfaces.md: reliable, keep-last 1000).
+        stream = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
                             reliability=ReliabilityPolicy.RELIABLE)
         self._cmd_pub = self.create_publisher(JointState, 'current_command', stream)
         self._cp_pub = self.create_publisher(PoseStamped, 'measured_cp', stream)

@@ -94,7 +94,7 @@ _FALLBACK_MAX_CURRENT = 8.0
 BackendFactory = Callable[['DriverNode'], DeviceBackend]
 """Makes the backend from the node's parameters (tests inject their own)."""
 
-STREAM_DEPTH = 100  # history of the 1 kHz publishers (100 ms)
+STREAM_DEPTH = 1000  # history of the 1 kHz publishers (1 s)
 
 
 class DriverConfigError(RuntimeError):
@@ -489,8 +489,8 @@ class DriverNode(rclpy.lifecycle.Node):
         self._ground_truth = truth if truth.available and self.param('publish_ground_truth') \
             else None
 
-        # 1 kHz streams keep 100 ms of history so that a recorder that falls behind for a
-        # moment still gets every sample (docs/interfaces.md: reliable, keep-last 100).
+        # 1 kHz streams keep 1 s of history so that a recorder that falls behind for a
+        # moment still gets every sample (docs/interfaces.md: reliable, keep-last 1000).
         self._pubs['leg_states'] = self.create_publisher(JointState, 'leg_states', STREAM_DEPTH)
         if self._ground_truth is not None:
             self._pubs['wrench'] = self.create_publisher(

@@ -59,8 +59,8 @@ class VirtualEnvNode(Node):
             durability=DurabilityPolicy.TRANSIENT_LOCAL,
             reliability=ReliabilityPolicy.RELIABLE,
         )
-        # servo_cf is a 1 kHz stream: 100 ms of history for recorders (docs/interfaces.md).
-        self.pub_wrench = self.create_publisher(WrenchStamped, 'servo_cf', QoSProfile(depth=100))
+        # servo_cf is a 1 kHz stream: 1 s of history for recorders (docs/interfaces.md).
+        self.pub_wrench = self.create_publisher(WrenchStamped, 'servo_cf', QoSProfile(depth=1000))
         self.pub_scene = self.create_publisher(MarkerArray, 'scene_markers', latched)
         self.pub_contacts = self.create_publisher(MarkerArray, 'contact_markers', qos)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', qos)
