@@ -88,6 +88,24 @@ def deserialize(raw: bytes | memoryview, msgtype: str):
     raise err
 
 
+def needs_normalising(raw: bytes | memoryview, msgtype: str) -> bool:
+    """True when rosbags cannot read these rclpy bytes as they are (trailing padding).
+
+    Fast CDR pads some messages (a JointState with empty arrays: 8 bytes) beyond what rosbags'
+    size check accepts; rosbags' own reader then refuses the whole topic.
+    """
+    try:
+        TYPESTORE.deserialize_cdr(raw, to_ros2_type(msgtype))
+    except SerdeError:
+        return True
+    return False
+
+
+def normalise_cdr(raw: bytes | memoryview, msgtype: str) -> bytes:
+    """The same message as canonical CDR, which rosbags and rclpy both read."""
+    return serialize(deserialize(raw, msgtype), msgtype)
+
+
 def serialize(msg, msgtype: str) -> bytes:
     return bytes(TYPESTORE.serialize_cdr(msg, to_ros2_type(msgtype)))
 

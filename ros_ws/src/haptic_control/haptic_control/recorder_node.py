@@ -68,7 +68,7 @@ def stamp_gaps(stamps_ns) -> dict:
 
 class _TopicStats:
     __slots__ = ('topic', 'msgtype', 'received', 'written', 'lost_events', 'bytes',
-                 'stamps', 'first_ns', 'last_ns')
+                 'stamps', 'first_ns', 'last_ns', 'normalise')
 
     def __init__(self, topic: str, msgtype: str, track_stamps: bool) -> None:
         self.topic = topic
@@ -80,6 +80,7 @@ class _TopicStats:
         self.stamps = array('q') if track_stamps else None
         self.first_ns = None
         self.last_ns = None
+        self.normalise: bool | None = None  # decided on the first message
 
 
 class RecorderNode(Node):
@@ -222,6 +223,12 @@ class RecorderNode(Node):
             if self._write_error is not None:
                 continue
             try:
+                if stats.normalise is None:
+                    stats.normalise = bag_io.needs_normalising(raw, stats.msgtype)
+                if stats.normalise:
+                    # Keep the bag readable by plain rosbags (see bag_io.needs_normalising);
+                    # only topics whose bytes rosbags rejects pay this (current_command).
+                    raw = bag_io.normalise_cdr(raw, stats.msgtype)
                 bag.write_raw(stats.topic, t, raw)
             except Exception as exc:                # noqa: BLE001 - keep counting, report
                 self._write_error = repr(exc)

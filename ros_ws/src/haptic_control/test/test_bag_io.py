@@ -62,3 +62,19 @@ def test_sidecar_session_yaml_and_topic_matching(tmp_path):
     assert bag_io.match_topic(names, 'sim/interaction_wrench') == names[1]
     assert bag_io.match_topic(names, '/diagnostics') == '/diagnostics'
     assert bag_io.match_topic(names, 'measured_cf') is None
+
+
+def test_normalised_joint_state_is_read_by_rosbags_and_rclpy():
+    """rclpy pads a JointState with empty arrays; the recorder stores canonical CDR instead."""
+    msg = JointState()
+    msg.name = [f'leg_{i + 1}' for i in range(6)]
+    msg.effort = [0.5, -1.0, 1.5, 0.0, 2.0, -0.25]
+    raw = serialize_message(msg)
+    msgtype = 'sensor_msgs/msg/JointState'
+    assert bag_io.needs_normalising(raw, msgtype)
+    canonical = bag_io.normalise_cdr(raw, msgtype)
+    assert not bag_io.needs_normalising(canonical, msgtype)
+    back = deserialize_message(canonical, JointState)
+    assert list(back.name) == list(msg.name)
+    assert list(back.effort) == list(msg.effort)
+    assert len(back.position) == 0 and len(back.velocity) == 0
