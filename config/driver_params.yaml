@@ -20,6 +20,8 @@ driver_node:
     max_steps: 0                  # exit after this many cycles; 0 = run until stopped
     duration: 0.0                 # s of device time; 0.0 = run until stopped
     lockstep_republish_period: 0.1  # s wall time between re-publications of an unanswered step
+    lockstep_wait_for_subscribers: 0  # lockstep: first step only once this many leg_states
+                                    #   subscribers are matched (the session uses 2)
     diagnostics_period: 1.0       # s
     busy_wait: 0.0002             # s busy-waited before each real-time deadline
     max_catch_up: 0.05            # s: later than this the loop restarts its schedule

@@ -89,6 +89,9 @@ def run_graph(tmp_path: Path, strategy: str, script: str, steps: int, fe=None):
     qos = QoSProfile(depth=1000)
     node.create_subscription(WrenchStamped, 'sim/interaction_wrench', on_felt, qos)
     node.create_subscription(JointState, 'current_command', commands.append, qos)
+    # Subscribing to leg_states lets the driver wait until this node is matched (below), so
+    # the first steps' ground truth is not lost to discovery.
+    node.create_subscription(JointState, 'leg_states', lambda _msg: None, qos)
     servo = node.create_publisher(WrenchStamped, 'servo_cf', 10)
     executor = rclpy.executors.SingleThreadedExecutor(context=ctx)
     executor.add_node(node)
@@ -108,7 +111,8 @@ def run_graph(tmp_path: Path, strategy: str, script: str, steps: int, fe=None):
             executor.spin_once(timeout_sec=0.01)
     driver = _start(DRIVER, domain, tmp_path / f'driver_{strategy}.log',
                     '-p', 'mode:=lockstep', '-p', 'backend:=sim', '-p', f'max_steps:={steps}',
-                    '-p', f'user_script:={script_path}', '-p', 'seed:=3')
+                    '-p', f'user_script:={script_path}', '-p', 'seed:=3',
+                    '-p', 'lockstep_wait_for_subscribers:=2')  # control + this node
     try:
         last_servo = 0.0
         deadline = time.monotonic() + 120

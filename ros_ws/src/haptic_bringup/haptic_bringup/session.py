@@ -212,7 +212,8 @@ def run_strategy(config: SessionConfig, strategy: str, monitor: _Monitor) -> Pat
             '--params-file', str(shipped_config('driver_params.yaml')),
             '--params-file', str(_overlay(logs / 'driver_run.yaml', 'driver_node', {
                 'mode': config.mode, 'user_script': str(config.user_script),
-                'duration': float(config.duration_s)})),
+                'duration': float(config.duration_s),
+                'lockstep_wait_for_subscribers': 2})),  # control + recorder
         ])
         last_print = 0.0
         while driver.poll() is None:

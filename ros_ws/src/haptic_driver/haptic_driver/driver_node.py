@@ -172,6 +172,10 @@ PARAMETERS: dict[str, tuple[Any, str, Any]] = {
     'lockstep_republish_period': (0.1, 'lockstep: re-publish the current step while no '
                                   'command answers it, every this [s] of wall time',
                                   _float(0.005, 10.0)),
+    'lockstep_wait_for_subscribers': (0, 'lockstep: publish the first step only once this '
+                                      'many subscribers of leg_states are matched (e.g. '
+                                      'control + recorder = 2, so no step goes unrecorded); '
+                                      '0 = do not wait', _int(0, 100)),
     'diagnostics_period': (1.0, 'period of /diagnostics [s] (wall time)', _float(0.05, 60.0)),
     'busy_wait': (0.0002, 'realtime: busy-wait this long before each deadline [s]',
                   _float(0.0, 0.005)),
@@ -676,6 +680,12 @@ class DriverNode(rclpy.lifecycle.Node):
         sample = self._initial_sample  # taken in configure, motors off
         while sample is None and not self._stop.is_set():
             sample = self._exchange(zeros, False)
+        # Discovery of a new process takes a moment: a subscriber counted on the graph may not
+        # be matched to this publisher yet, and would miss the first steps.
+        wanted = self.param('lockstep_wait_for_subscribers')
+        leg_states = self._pubs['leg_states']
+        while not self._stop.is_set() and leg_states.get_subscription_count() < wanted:
+            self._stop.wait(0.01)
         while not self._stop.is_set():
             t_s = t_ns / _NS_PER_S
             gate.set_sample_stamp(t_s)  # from here on only an answer to t_ns counts
