@@ -94,6 +94,13 @@ class DeviceBackend(abc.ABC):
     period_s: float
     """Nominal exchange period [s]."""
 
+    advances_plant: bool = False
+    """True when exchange() itself simulates the coming period and returns the state at its
+    end (a simulator). The real-time driver then publishes that sample at the start of the next
+    period, stamped with that time, rather than after the simulation has run: the sample is
+    stamped with the time it describes, and nobody waits for the simulation. A real board
+    returns a sample taken now, which is published at once."""
+
     @abc.abstractmethod
     def start(self) -> None:
         """Open the link to the device; after it returns exchange() may be called."""

@@ -624,7 +624,7 @@ class DriverNode(rclpy.lifecycle.Node):
 
     def _run_realtime(self) -> None:
         assert self._gate is not None and self._monitor is not None
-        gate, monitor = self._gate, self._monitor
+        gate = self._gate
         period_ns = self.period_ns
         period_s = period_ns / _NS_PER_S
         priority = self.param('realtime_priority')
@@ -645,29 +645,45 @@ class DriverNode(rclpy.lifecycle.Node):
         zeros = np.zeros(N_LEGS)
         first_ns: int | None = None
         steps = 0
+        # A simulator's sample describes the end of the period it just ran: publish it when
+        # that time comes (the next deadline), before running the next period.
+        deferred = bool(getattr(self._backend, 'advances_plant', False))
+        pending: LegSample | None = None
         pacer.start()
         t_start = time.monotonic()
         while not self._stop.is_set():
             pacer.wait()
             now_ns = time.time_ns()
+            if deferred and pending is not None:
+                self._emit_sample(pending, now_ns)
+                steps += 1
+                pending = None
             active = self._active
             setpoints = gate.setpoints(now_ns / _NS_PER_S) if active else zeros
             sample = self._exchange(setpoints, active)
             if sample is None:
                 continue
-            gate.set_sample_stamp(now_ns / _NS_PER_S)
-            self._last_sample_ns = now_ns
-            self._publish_sample(sample, now_ns)
-            with self._stats_lock:
-                monitor.tick(time.monotonic())
-                self._counters['cycles'] += 1
-            steps += 1
+            if deferred:
+                pending = sample
+            else:
+                self._emit_sample(sample, now_ns)
+                steps += 1
             if first_ns is None:
                 first_ns = now_ns
-            if self._limits_reached(steps, now_ns - first_ns + period_ns):
+            if steps and self._limits_reached(steps, now_ns - first_ns + period_ns):
                 self._finish(f'{steps} cycles done, {time.monotonic() - t_start:.3f} s, '
                              f'pacer {pacer.statistics()}')
                 return
+
+    def _emit_sample(self, sample: LegSample, now_ns: int) -> None:
+        """Publish a real-time sample stamped ``now_ns`` and count the cycle."""
+        assert self._gate is not None and self._monitor is not None
+        self._gate.set_sample_stamp(now_ns / _NS_PER_S)
+        self._last_sample_ns = now_ns
+        self._publish_sample(sample, now_ns)
+        with self._stats_lock:
+            self._monitor.tick(time.monotonic())
+            self._counters['cycles'] += 1
 
     def _run_lockstep(self) -> None:
         assert self._gate is not None and self._monitor is not None

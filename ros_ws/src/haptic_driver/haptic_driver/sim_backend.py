@@ -49,6 +49,8 @@ class SimTruth:
 class SimBackend(DeviceBackend):
     """The simulated device behind the :class:`DeviceBackend` interface."""
 
+    advances_plant = True  # exchange() runs the period and returns the state at its end
+
     def __init__(
         self,
         device: DeviceModel,
