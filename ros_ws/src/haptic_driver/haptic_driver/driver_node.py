@@ -71,6 +71,7 @@ from rcl_interfaces.msg import (
 )
 import rclpy
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 import rclpy.lifecycle
@@ -95,6 +96,7 @@ BackendFactory = Callable[['DriverNode'], DeviceBackend]
 """Makes the backend from the node's parameters (tests inject their own)."""
 
 STREAM_DEPTH = 1000  # history of the 1 kHz publishers (1 s)
+FINISH_ACK_TIMEOUT_S = 5.0  # at max_steps/duration: wait this long for subscribers to catch up
 
 
 class DriverConfigError(RuntimeError):
@@ -744,6 +746,14 @@ class DriverNode(rclpy.lifecycle.Node):
         self._active = False
         if self._backend is not None:
             self._exchange(np.zeros(N_LEGS), False)
+        # A recorder may still be catching up: samples not yet acknowledged would be lost
+        # with this process's publisher history.
+        unacked = [name for name, pub in self._pubs.items()
+                   if not pub.wait_for_all_acked(Duration(seconds=FINISH_ACK_TIMEOUT_S))]
+        if unacked:
+            self.get_logger().warning(
+                f'exiting with unacknowledged samples on {", ".join(unacked)} after '
+                f'{FINISH_ACK_TIMEOUT_S} s')
         self.finished.set()
 
     # -- publishing -------------------------------------------------------------------------
