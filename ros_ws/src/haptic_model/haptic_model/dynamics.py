@@ -17,7 +17,7 @@ import numpy as np
 from haptic_model import _kernels
 from haptic_model.device import DeviceModel
 from haptic_model.errors import InvalidInputError, SingularConfigurationError, UnreachablePoseError
-from haptic_model.kinematics import as_pose, as_vector, jacobian
+from haptic_model.kinematics import as_pose, as_vector, jacobian, leg_geometry
 
 MODELS = ('full', 'simplified')
 
@@ -154,22 +154,9 @@ def leg_acceleration_bias(device: DeviceModel, pose: np.ndarray, twist: np.ndarr
     """J_dot @ X_d (6,) [m/s^2]: the leg accelerations when the twist is held constant."""
     pose = as_pose(pose)
     twist = as_vector(twist, 6, 'twist')
-    legs = np.empty(6)
-    links = np.empty((6, 3))
-    rotated = np.empty((6, 3))
-    if (
-        _kernels.legs_and_links(
-            pose,
-            device.base_points,
-            device.platform_points,
-            device.link_length,
-            legs,
-            links,
-            rotated,
-        )
-        >= 0
-    ):
-        raise UnreachablePoseError('a leg cannot reach the pose')
+    _, links, rotated, bad = leg_geometry(device, pose)
+    if bad >= 0:
+        raise UnreachablePoseError(f'leg_{bad + 1} cannot reach the pose')
     v, w = twist[:3], twist[3:]
     bias = np.empty(6)
     jac = np.empty((6, 6))
@@ -229,12 +216,9 @@ def kinetic_energy(device: DeviceModel, pose: np.ndarray, twist: np.ndarray) -> 
 def potential_energy(device: DeviceModel, pose: np.ndarray) -> float:
     """Gravitational potential energy [J] relative to z = 0 (full model's bodies)."""
     pose = as_pose(pose)
-    legs = np.empty(6)
-    links = np.empty((6, 3))
-    rotated = np.empty((6, 3))
-    _kernels.legs_and_links(
-        pose, device.base_points, device.platform_points, device.link_length, legs, links, rotated
-    )
+    legs, _, rotated, bad = leg_geometry(device, pose)
+    if bad >= 0:
+        raise UnreachablePoseError(f'leg_{bad + 1} cannot reach the pose')
     com = pose[:3, :3] @ device.platform_com + pose[:3, 3]
     sliders = device.base_points[:, 2] + legs
     joints = pose[2, 3] + rotated[:, 2]
@@ -256,7 +240,9 @@ def velocity_compensation(device: DeviceModel, leg_velocities: np.ndarray) -> np
     ``w = q_dot / r``, i.e. a force ``Kt / r * Ke / (r (gain + R)) * q_dot``.
     """
     rates = as_vector(leg_velocities, 6, 'leg_velocities')
-    return velocity_compensation_unchecked(device, rates)
+    friction = device.friction
+    viscous = friction.viscous + back_emf_damping(device)
+    return viscous * rates + friction.coulomb * np.tanh(rates / friction.coulomb_velocity_scale)
 
 
 def back_emf_damping(device: DeviceModel) -> float:
@@ -267,13 +253,6 @@ def back_emf_damping(device: DeviceModel) -> float:
         * motor.back_emf_constant
         / (motor.pulley_radius * (amplifier.gain + motor.winding_resistance))
     )
-
-
-def velocity_compensation_unchecked(device: DeviceModel, rates: np.ndarray) -> np.ndarray:
-    """:func:`velocity_compensation` without validation, for the 1 kHz path."""
-    friction = device.friction
-    viscous = friction.viscous + back_emf_damping(device)
-    return viscous * rates + friction.coulomb * np.tanh(rates / friction.coulomb_velocity_scale)
 
 
 def gravity_free(device: DeviceModel) -> DeviceModel:
@@ -297,5 +276,4 @@ __all__ = [
     'leg_acceleration_bias',
     'potential_energy',
     'velocity_compensation',
-    'velocity_compensation_unchecked',
 ]

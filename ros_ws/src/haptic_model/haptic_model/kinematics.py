@@ -79,6 +79,20 @@ def check_stroke(model: DeviceModel, legs: np.ndarray) -> None:
             )
 
 
+def leg_geometry(
+    model: DeviceModel, pose: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """Closed-form IK at a validated pose: (legs (6,), links a (6, 3), rotated platform points
+    r (6, 3), first unreachable leg or -1). The one place the kernel's buffers are made."""
+    legs = np.empty(6)
+    links = np.empty((6, 3))
+    rotated = np.empty((6, 3))
+    bad = _kernels.legs_and_links(
+        pose, model.base_points, model.platform_points, model.link_length, legs, links, rotated
+    )
+    return legs, links, rotated, bad
+
+
 def inverse_kinematics(
     model: DeviceModel, pose: np.ndarray, check_limits: bool = True
 ) -> np.ndarray:
@@ -88,13 +102,7 @@ def inverse_kinematics(
     :class:`StrokeLimitError` when an actuator would leave its stroke (unless
     ``check_limits`` is false).
     """
-    pose = as_pose(pose)
-    legs = np.empty(6)
-    links = np.empty((6, 3))
-    rotated = np.empty((6, 3))
-    bad = _kernels.legs_and_links(
-        pose, model.base_points, model.platform_points, model.link_length, legs, links, rotated
-    )
+    legs, _, _, bad = leg_geometry(model, as_pose(pose))
     if bad >= 0:
         raise UnreachablePoseError(
             f'leg_{bad + 1} cannot reach the pose: its platform joint is more than the link '
@@ -107,13 +115,7 @@ def inverse_kinematics(
 
 def jacobian(model: DeviceModel, pose: np.ndarray) -> np.ndarray:
     """(6, 6) Jacobian with ``q_dot = J @ [v, w]``; rows ``[a, r x a] / a_z`` per leg."""
-    pose = as_pose(pose)
-    legs = np.empty(6)
-    links = np.empty((6, 3))
-    rotated = np.empty((6, 3))
-    bad = _kernels.legs_and_links(
-        pose, model.base_points, model.platform_points, model.link_length, legs, links, rotated
-    )
+    _, links, rotated, bad = leg_geometry(model, as_pose(pose))
     if bad >= 0:
         raise UnreachablePoseError(f'leg_{bad + 1} cannot reach the pose')
     jac = np.empty((6, 6))
