@@ -83,6 +83,32 @@ def test_tooth_cycle_in_contact(benchmark, tooth, where, xy):
     assert tooth.in_contact
 
 
+def test_tooth_scan_for_the_worst_case(tooth):
+    """Press at every point of a 0.75 mm grid over the crown and slide there: the slowest
+    place (by median) is the worst case the speed target is about."""
+    rows = []
+    for x in np.arange(-0.00375, 0.0038, 0.00075):
+        for y in np.arange(-0.003, 0.0031, 0.00075):
+            goal = press(tooth, np.array([x, y]))
+            cycle = sliding_cycle(tooth, goal)
+            for _ in range(50):
+                cycle()
+            times = np.empty(300)
+            for i in range(times.size):
+                t0 = time.perf_counter()
+                cycle()
+                times[i] = time.perf_counter() - t0
+            rows.append((np.median(times) * 1e6, np.percentile(times, 99) * 1e6, x, y))
+    rows.sort(reverse=True)
+    med, p99, x, y = rows[0]
+    print(
+        f'\ntooth scan, {len(rows)} places: slowest median {med:.1f} us (p99 {p99:.1f} us) at'
+        f' x {x * 1e3:.2f} mm, y {y * 1e3:.2f} mm; median of the medians'
+        f' {np.median([r[0] for r in rows]):.1f} us'
+    )
+    assert len(rows) > 50
+
+
 def test_wall_cycle_in_contact(benchmark):
     r = Renderer(resolve_scene('wall'))
     goal = press(r, np.zeros(2))

@@ -140,6 +140,162 @@ def _box_dist2(px, py, pz, lo, hi, i):
     return dx * dx + dy * dy + dz * dz
 
 
+# Feature kinds of the nearest-feature query (with an index into the kind's array)
+HALFSPACE, SPHERE, BOX, TRIANGLE = 0, 1, 2, 3
+
+
+@njit(cache=True, inline='always')
+def _halfspace_distance(px, py, pz, hs, i):
+    d = hs[i, 0] * px + hs[i, 1] * py + hs[i, 2] * pz - hs[i, 3]
+    return d, hs[i, 0], hs[i, 1], hs[i, 2]
+
+
+@njit(cache=True, inline='always')
+def _sphere_distance(px, py, pz, spheres, i):
+    vx, vy, vz = px - spheres[i, 0], py - spheres[i, 1], pz - spheres[i, 2]
+    L = math.sqrt(vx * vx + vy * vy + vz * vz)
+    if L > 1e-15:
+        return L - spheres[i, 3], vx / L, vy / L, vz / L
+    return L - spheres[i, 3], 0.0, 0.0, 1.0
+
+
+@njit(cache=True, inline='always')
+def _box_distance(px, py, pz, boxes, i):
+    b = boxes[i]
+    vx, vy, vz = px - b[0], py - b[1], pz - b[2]
+    # local coordinates: rotation stored row-major, columns are the box axes
+    lx = b[3] * vx + b[6] * vy + b[9] * vz
+    ly = b[4] * vx + b[7] * vy + b[10] * vz
+    lz = b[5] * vx + b[8] * vy + b[11] * vz
+    hx, hy, hz = b[12], b[13], b[14]
+    qx, qy, qz = min(max(lx, -hx), hx), min(max(ly, -hy), hy), min(max(lz, -hz), hz)
+    ex, ey, ez = lx - qx, ly - qy, lz - qz
+    L = math.sqrt(ex * ex + ey * ey + ez * ez)
+    if L > 0.0:
+        d = L
+        ex, ey, ez = ex / L, ey / L, ez / L
+    else:  # inside: leave through the nearest face
+        fx, fy, fz = hx - abs(lx), hy - abs(ly), hz - abs(lz)
+        ex, ey, ez = 0.0, 0.0, 0.0
+        if fx <= fy and fx <= fz:
+            d = -fx
+            ex = 1.0 if lx >= 0.0 else -1.0
+        elif fy <= fz:
+            d = -fy
+            ey = 1.0 if ly >= 0.0 else -1.0
+        else:
+            d = -fz
+            ez = 1.0 if lz >= 0.0 else -1.0
+    nx = b[3] * ex + b[4] * ey + b[5] * ez
+    ny = b[6] * ex + b[7] * ey + b[8] * ez
+    nz = b[9] * ex + b[10] * ey + b[11] * ez
+    return d, nx, ny, nz
+
+
+@njit(cache=True, inline='always')
+def _triangle_distance(px, py, pz, tris, fnorm, t):
+    qx, qy, qz = _closest_on_triangle(px, py, pz, tris[t])
+    ex, ey, ez = px - qx, py - qy, pz - qz
+    d = math.sqrt(ex * ex + ey * ey + ez * ez)
+    if d > 1e-15:
+        return d, ex / d, ey / d, ez / d
+    return d, fnorm[t, 0], fnorm[t, 1], fnorm[t, 2]
+
+
+@njit(cache=True)
+def feature_distance(px, py, pz, kind, index, hs, spheres, boxes, tris, fnorm):
+    """Distance and unit normal (surface towards p) of one feature of :func:`nearest`."""
+    if kind == HALFSPACE:
+        return _halfspace_distance(px, py, pz, hs, index)
+    if kind == SPHERE:
+        return _sphere_distance(px, py, pz, spheres, index)
+    if kind == BOX:
+        return _box_distance(px, py, pz, boxes, index)
+    return _triangle_distance(px, py, pz, tris, fnorm, index)
+
+
+@njit(cache=True)
+def nearest(
+    px,
+    py,
+    pz,
+    hs,
+    spheres,
+    boxes,
+    tris,
+    fnorm,
+    blo,
+    bhi,
+    bchild,
+    bstart,
+    bcount,
+    border,
+    reach,
+    obj_hs,
+    obj_sp,
+    obj_bx,
+    obj_tri,
+):
+    """Nearest feature of p: (distance (negative inside a primitive), unit normal from the
+    surface towards p, object index, feature kind, feature index). Triangles further than
+    ``reach`` are not seen: without one nearer, (reach, 0, 0, 1, -1, -1, -1) stands for 'far'."""
+    best = FAR
+    bnx, bny, bnz = 0.0, 0.0, 1.0
+    bobj = bkind = bidx = -1
+    for i in range(hs.shape[0]):
+        d, nx, ny, nz = _halfspace_distance(px, py, pz, hs, i)
+        if d < best:
+            best, bnx, bny, bnz, bobj, bkind, bidx = d, nx, ny, nz, obj_hs[i], HALFSPACE, i
+    for i in range(spheres.shape[0]):
+        d, nx, ny, nz = _sphere_distance(px, py, pz, spheres, i)
+        if d < best:
+            best, bnx, bny, bnz, bobj, bkind, bidx = d, nx, ny, nz, obj_sp[i], SPHERE, i
+    for i in range(boxes.shape[0]):
+        d, nx, ny, nz = _box_distance(px, py, pz, boxes, i)
+        if d < best:
+            best, bnx, bny, bnz, bobj, bkind, bidx = d, nx, ny, nz, obj_bx[i], BOX, i
+    if tris.shape[0] > 0:
+        tb2 = reach * reach
+        tbest = -1
+        stack = np.empty(128, np.int64)
+        sp = 0
+        if _box_dist2(px, py, pz, blo, bhi, 0) < tb2:
+            stack[0] = 0
+            sp = 1
+        while sp > 0:
+            sp -= 1
+            node = stack[sp]
+            if _box_dist2(px, py, pz, blo, bhi, node) >= tb2:
+                continue
+            if bcount[node] > 0:
+                for j in range(bstart[node], bstart[node] + bcount[node]):
+                    t = border[j]
+                    qx, qy, qz = _closest_on_triangle(px, py, pz, tris[t])
+                    ex, ey, ez = px - qx, py - qy, pz - qz
+                    d2 = ex * ex + ey * ey + ez * ez
+                    if d2 < tb2:
+                        tb2 = d2
+                        tbest = t
+                continue
+            a, b = bchild[node, 0], bchild[node, 1]
+            da = _box_dist2(px, py, pz, blo, bhi, a)
+            db = _box_dist2(px, py, pz, blo, bhi, b)
+            if da > db:
+                a, b, da, db = b, a, db, da
+            if db < tb2 and sp < 127:
+                stack[sp] = b
+                sp += 1
+            if da < tb2 and sp < 127:
+                stack[sp] = a
+                sp += 1
+        if tbest >= 0 and math.sqrt(tb2) < best:
+            d, nx, ny, nz = _triangle_distance(px, py, pz, tris, fnorm, tbest)
+            best, bnx, bny, bnz, bobj, bkind, bidx = d, nx, ny, nz, obj_tri[tbest], TRIANGLE, tbest
+    if best >= FAR:
+        return reach, 0.0, 0.0, 1.0, -1, -1, -1
+    return best, bnx, bny, bnz, bobj, bkind, bidx
+
+
 @njit(cache=True)
 def closest(
     px,
@@ -163,104 +319,111 @@ def closest(
     obj_tri,
 ):
     """Distance from p to the nearest surface (negative inside a primitive), the unit normal
-    pointing from that surface towards p, and the index of its object. Triangles further than
-    ``reach`` are not seen: without one nearer, (reach, 0, 0, 1, -1) stands for 'far'."""
-    best = FAR
-    bnx, bny, bnz = 0.0, 0.0, 1.0
-    bobj = -1
-    for i in range(hs.shape[0]):
-        d = hs[i, 0] * px + hs[i, 1] * py + hs[i, 2] * pz - hs[i, 3]
-        if d < best:
-            best, bnx, bny, bnz, bobj = d, hs[i, 0], hs[i, 1], hs[i, 2], obj_hs[i]
-    for i in range(spheres.shape[0]):
-        vx, vy, vz = px - spheres[i, 0], py - spheres[i, 1], pz - spheres[i, 2]
-        L = math.sqrt(vx * vx + vy * vy + vz * vz)
-        d = L - spheres[i, 3]
-        if d < best:
-            if L > 1e-15:
-                best, bnx, bny, bnz = d, vx / L, vy / L, vz / L
-            else:
-                best, bnx, bny, bnz = d, 0.0, 0.0, 1.0
-            bobj = obj_sp[i]
-    for i in range(boxes.shape[0]):
-        b = boxes[i]
-        vx, vy, vz = px - b[0], py - b[1], pz - b[2]
-        # local coordinates: rotation stored row-major, columns are the box axes
-        lx = b[3] * vx + b[6] * vy + b[9] * vz
-        ly = b[4] * vx + b[7] * vy + b[10] * vz
-        lz = b[5] * vx + b[8] * vy + b[11] * vz
-        hx, hy, hz = b[12], b[13], b[14]
-        qx, qy, qz = min(max(lx, -hx), hx), min(max(ly, -hy), hy), min(max(lz, -hz), hz)
-        ex, ey, ez = lx - qx, ly - qy, lz - qz
-        L = math.sqrt(ex * ex + ey * ey + ez * ez)
-        if L > 0.0:
-            d = L
-            ex, ey, ez = ex / L, ey / L, ez / L
-        else:  # inside: leave through the nearest face
-            fx, fy, fz = hx - abs(lx), hy - abs(ly), hz - abs(lz)
-            ex, ey, ez = 0.0, 0.0, 0.0
-            if fx <= fy and fx <= fz:
-                d = -fx
-                ex = 1.0 if lx >= 0.0 else -1.0
-            elif fy <= fz:
-                d = -fy
-                ey = 1.0 if ly >= 0.0 else -1.0
-            else:
-                d = -fz
-                ez = 1.0 if lz >= 0.0 else -1.0
-        if d < best:
-            best = d
-            bnx = b[3] * ex + b[4] * ey + b[5] * ez
-            bny = b[6] * ex + b[7] * ey + b[8] * ez
-            bnz = b[9] * ex + b[10] * ey + b[11] * ez
-            bobj = obj_bx[i]
-    if tris.shape[0] > 0:
-        tbest = reach
-        tb2 = reach * reach
-        tnx, tny, tnz = 0.0, 0.0, 1.0
-        tobj = -1
-        stack = np.empty(128, np.int64)
-        sp = 0
-        if _box_dist2(px, py, pz, blo, bhi, 0) < tb2:
-            stack[0] = 0
-            sp = 1
-        while sp > 0:
-            sp -= 1
-            node = stack[sp]
-            if _box_dist2(px, py, pz, blo, bhi, node) >= tb2:
+    pointing from that surface towards p, and the index of its object (see :func:`nearest`)."""
+    d, nx, ny, nz, obj, _, _ = nearest(
+        px,
+        py,
+        pz,
+        hs,
+        spheres,
+        boxes,
+        tris,
+        fnorm,
+        blo,
+        bhi,
+        bchild,
+        bstart,
+        bcount,
+        border,
+        reach,
+        obj_hs,
+        obj_sp,
+        obj_bx,
+        obj_tri,
+    )
+    return d, nx, ny, nz, obj
+
+
+MAX_PLANES = 6  # constraint planes of the direct (multi-contact god-object) solution
+MAX_REFINEMENTS = 3  # re-linearisations of the planes at a candidate held off the surface
+
+
+@njit(cache=True)
+def _project_on_planes(x0, x1, x2, planes, k):
+    """Closest point to x of the polyhedron {q : n_i . q >= b_i, i < k} (rows of ``planes``:
+    nx, ny, nz, b; unit normals), by enumerating active sets of at most three planes (the
+    KKT point: feasible, multipliers >= 0). Returns (q0, q1, q2, active-set bit mask), the
+    mask -1 when the planes admit no solution."""
+    for size in range(4):
+        for mask in range(1 << k):
+            cnt = 0
+            idx0 = idx1 = idx2 = -1
+            for i in range(k):
+                if mask & (1 << i):
+                    if cnt == 0:
+                        idx0 = i
+                    elif cnt == 1:
+                        idx1 = i
+                    else:
+                        idx2 = i
+                    cnt += 1
+            if cnt != size:
                 continue
-            if bcount[node] > 0:
-                for j in range(bstart[node], bstart[node] + bcount[node]):
-                    t = border[j]
-                    qx, qy, qz = _closest_on_triangle(px, py, pz, tris[t])
-                    ex, ey, ez = px - qx, py - qy, pz - qz
-                    d2 = ex * ex + ey * ey + ez * ez
-                    if d2 < tb2:
-                        tb2 = d2
-                        d = math.sqrt(d2)
-                        tbest = d
-                        tobj = obj_tri[t]
-                        if d > 1e-15:
-                            tnx, tny, tnz = ex / d, ey / d, ez / d
-                        else:
-                            tnx, tny, tnz = fnorm[t, 0], fnorm[t, 1], fnorm[t, 2]
-                continue
-            a, b = bchild[node, 0], bchild[node, 1]
-            da = _box_dist2(px, py, pz, blo, bhi, a)
-            db = _box_dist2(px, py, pz, blo, bhi, b)
-            if da > db:
-                a, b, da, db = b, a, db, da
-            if db < tb2 and sp < 127:
-                stack[sp] = b
-                sp += 1
-            if da < tb2 and sp < 127:
-                stack[sp] = a
-                sp += 1
-        if tbest < best:
-            best, bnx, bny, bnz, bobj = tbest, tnx, tny, tnz, tobj
-    if best >= FAR:
-        return reach, 0.0, 0.0, 1.0, -1
-    return best, bnx, bny, bnz, bobj
+            # q = x + sum(lam_i n_i) with n_j . q = b_j on the active set
+            q0, q1, q2 = x0, x1, x2
+            ok = True
+            if size == 1:
+                a = planes[idx0]
+                lam = a[3] - (a[0] * x0 + a[1] * x1 + a[2] * x2)
+                if lam < 0.0:
+                    continue
+                q0, q1, q2 = x0 + lam * a[0], x1 + lam * a[1], x2 + lam * a[2]
+            elif size == 2:
+                a, b = planes[idx0], planes[idx1]
+                g01 = a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+                det = 1.0 - g01 * g01
+                if det < 1e-9:
+                    continue
+                ra = a[3] - (a[0] * x0 + a[1] * x1 + a[2] * x2)
+                rb = b[3] - (b[0] * x0 + b[1] * x1 + b[2] * x2)
+                la = (ra - g01 * rb) / det
+                lb = (rb - g01 * ra) / det
+                if la < 0.0 or lb < 0.0:
+                    continue
+                q0 = x0 + la * a[0] + lb * b[0]
+                q1 = x1 + la * a[1] + lb * b[1]
+                q2 = x2 + la * a[2] + lb * b[2]
+            elif size == 3:
+                a, b, c = planes[idx0], planes[idx1], planes[idx2]
+                gab = a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+                gac = a[0] * c[0] + a[1] * c[1] + a[2] * c[2]
+                gbc = b[0] * c[0] + b[1] * c[1] + b[2] * c[2]
+                ra = a[3] - (a[0] * x0 + a[1] * x1 + a[2] * x2)
+                rb = b[3] - (b[0] * x0 + b[1] * x1 + b[2] * x2)
+                rc = c[3] - (c[0] * x0 + c[1] * x1 + c[2] * x2)
+                # Gram matrix [[1, gab, gac], [gab, 1, gbc], [gac, gbc, 1]], solved with its
+                # adjugate (symmetric)
+                det = 1.0 + 2.0 * gab * gac * gbc - gab * gab - gac * gac - gbc * gbc
+                if det < 1e-9:
+                    continue
+                j00, j11, j22 = 1.0 - gbc * gbc, 1.0 - gac * gac, 1.0 - gab * gab
+                j01, j02, j12 = gac * gbc - gab, gab * gbc - gac, gab * gac - gbc
+                la = (j00 * ra + j01 * rb + j02 * rc) / det
+                lb = (j01 * ra + j11 * rb + j12 * rc) / det
+                lc = (j02 * ra + j12 * rb + j22 * rc) / det
+                if la < 0.0 or lb < 0.0 or lc < 0.0:
+                    continue
+                q0 = x0 + la * a[0] + lb * b[0] + lc * c[0]
+                q1 = x1 + la * a[1] + lb * b[1] + lc * c[1]
+                q2 = x2 + la * a[2] + lb * b[2] + lc * c[2]
+            for i in range(k):
+                pl = planes[i]
+                if pl[0] * q0 + pl[1] * q1 + pl[2] * q2 < pl[3] - 1e-12:
+                    ok = False
+                    break
+            if ok:
+                return q0, q1, q2, mask
+    return x0, x1, x2, -1
 
 
 @njit(cache=True)
@@ -273,6 +436,7 @@ def solve_proxy(
     tol,
     max_iter,
     out,
+    features,
     hs,
     spheres,
     boxes,
@@ -292,79 +456,173 @@ def solve_proxy(
 ):
     """Move the proxy (burr centre) from the free position ``p0`` towards the device TCP ``x``.
 
-    1. Direct solution: if the nearest surface point ``c`` of ``x`` gives a free candidate
-       ``c + r n`` (``n`` oriented towards the proxy's side) within ``s_max`` of the proxy, take
-       it: that is the exact god-object for a locally convex surface (two distance queries).
-    2. Otherwise (concave corners, large motion) iterate: step at most ``s`` (<= s_max < r)
+    1. Direct solution (multi-contact god-object, after Zilles and Salisbury 1995): the proxy
+       goes to the point nearest ``x`` on the free side of the offset planes
+       ``n . q >= n . c + r`` of the touched features (``c`` the feature's point nearest the
+       proxy). The planes start from the features the proxy touched last cycle (``features``,
+       rows of kind and index, -1 = none; updated here) or, without any, from the surface
+       point nearest ``x``; a candidate that still collides adds the plane of the feature it
+       hits. The first free candidate within ``s_max`` of the proxy is taken: one distance
+       query per cycle while sliding, even in a concave fossa touching four facets.
+    2. Otherwise (large motion, no free candidate) iterate: step at most ``s`` (<= s_max < r)
        towards ``x`` and project back to free space along the nearest normals; ``s`` starts at
        ``step0`` (small when the proxy rested converged on a surface last cycle: warm start)
-       and halves whenever the projection undoes most of the step. A step from a free position ends
-       >= r - s_max from every surface, so the centre stays on the free side: thin walls and
-       cusps cannot be popped through. Unfinished motion continues in the next cycle.
-    Writes out = [px, py, pz, nx, ny, nz, object, clearance, iterations].
+       and halves whenever the projection undoes most of the step.
+    Either way the proxy moves less than ``s_max`` (< r) per step between free positions, so
+    its centre stays on the free side: thin walls and cusps cannot be popped through.
+    Unfinished motion continues in the next cycle.
+    Writes out = [px, py, pz, nx, ny, nz, object, clearance, iterations, features touched].
     """
     px, py, pz = p0[0], p0[1], p0[2]
+    x0, x1, x2 = x[0], x[1], x[2]
     it = 0
-    far = 4.0 * reach
-    d, nx, ny, nz, obj = closest(
-        x[0],
-        x[1],
-        x[2],
-        hs,
-        spheres,
-        boxes,
-        tris,
-        fnorm,
-        blo,
-        bhi,
-        bchild,
-        bstart,
-        bcount,
-        border,
-        far,
-        obj_hs,
-        obj_sp,
-        obj_bx,
-        obj_tri,
-    )
-    direct = False
-    if obj >= 0 and d < far:
-        cx, cy, cz = x[0] - d * nx, x[1] - d * ny, x[2] - d * nz  # nearest surface point
-        if (px - cx) * nx + (py - cy) * ny + (pz - cz) * nz < 0.0:
-            nx, ny, nz = -nx, -ny, -nz  # x is behind the surface the proxy is in front of
-        if d < r or (nx * (x[0] - cx) + ny * (x[1] - cy) + nz * (x[2] - cz)) < 0.0:
-            qx, qy, qz = cx + r * nx, cy + r * ny, cz + r * nz
-            ex, ey, ez = qx - px, qy - py, qz - pz
-            if ex * ex + ey * ey + ez * ez <= s_max * s_max:
-                d2, mx, my, mz, obj2 = closest(
-                    qx,
-                    qy,
-                    qz,
-                    hs,
-                    spheres,
-                    boxes,
-                    tris,
-                    fnorm,
-                    blo,
-                    bhi,
-                    bchild,
-                    bstart,
-                    bcount,
-                    border,
-                    reach,
-                    obj_hs,
-                    obj_sp,
-                    obj_bx,
-                    obj_tri,
+    planes = np.empty((MAX_PLANES, 4))
+    pkind = np.empty(MAX_PLANES, np.int64)
+    pidx = np.empty(MAX_PLANES, np.int64)
+    k = 0
+    for i in range(features.shape[0]):
+        if features[i, 0] < 0:
+            continue
+        d, nx, ny, nz = feature_distance(
+            px, py, pz, features[i, 0], features[i, 1], hs, spheres, boxes, tris, fnorm
+        )
+        planes[k, 0], planes[k, 1], planes[k, 2] = nx, ny, nz
+        planes[k, 3] = nx * px + ny * py + nz * pz - d + r
+        pkind[k], pidx[k] = features[i, 0], features[i, 1]
+        k += 1
+    try_direct = k > 0
+    direct = False  # a free candidate was found (position c, nearest feature f)
+    cx, cy, cz = px, py, pz
+    fd, fnx, fny, fnz, fobj, fkind, fidx = 0.0, 0.0, 0.0, 1.0, -1, -1, -1
+    ux, uy, uz = x0 - px, x1 - py, x2 - pz
+    if k == 0 and ux * ux + uy * uy + uz * uz <= s_max * s_max:
+        # free motion: x is within s_max of a free proxy, so on the free side (>= r - s_max
+        # from every surface); one query within reach tells whether the burr fits there
+        d, nx, ny, nz, obj, kind, idx = nearest(
+            x0,
+            x1,
+            x2,
+            hs,
+            spheres,
+            boxes,
+            tris,
+            fnorm,
+            blo,
+            bhi,
+            bchild,
+            bstart,
+            bcount,
+            border,
+            reach,
+            obj_hs,
+            obj_sp,
+            obj_bx,
+            obj_tri,
+        )
+        if d >= r - tol:
+            cx, cy, cz = x0, x1, x2
+            fd, fnx, fny, fnz, fobj, fkind, fidx = d, nx, ny, nz, obj, kind, idx
+            direct = True
+        else:
+            planes[0, 0], planes[0, 1], planes[0, 2] = nx, ny, nz
+            planes[0, 3] = nx * x0 + ny * x1 + nz * x2 - d + r
+            pkind[0], pidx[0] = kind, idx
+            k = 1
+            try_direct = True
+    elif k == 0:
+        far = 4.0 * reach
+        d, nx, ny, nz, obj, kind, idx = nearest(
+            x0,
+            x1,
+            x2,
+            hs,
+            spheres,
+            boxes,
+            tris,
+            fnorm,
+            blo,
+            bhi,
+            bchild,
+            bstart,
+            bcount,
+            border,
+            far,
+            obj_hs,
+            obj_sp,
+            obj_bx,
+            obj_tri,
+        )
+        if obj >= 0 and d < far:
+            cx, cy, cz = x0 - d * nx, x1 - d * ny, x2 - d * nz  # nearest surface point
+            if (px - cx) * nx + (py - cy) * ny + (pz - cz) * nz < 0.0:
+                nx, ny, nz = -nx, -ny, -nz  # x is behind the surface the proxy is in front of
+            if d < r or (nx * (x0 - cx) + ny * (x1 - cy) + nz * (x2 - cz)) < 0.0:
+                planes[0, 0], planes[0, 1], planes[0, 2] = nx, ny, nz
+                planes[0, 3] = nx * cx + ny * cy + nz * cz + r
+                pkind[0], pidx[0] = kind, idx
+                k = 1
+                try_direct = True
+    mask = accepted_mask = 0
+    refinements = 0
+    while try_direct:
+        qx, qy, qz, mask = _project_on_planes(x0, x1, x2, planes, k)
+        ex, ey, ez = qx - px, qy - py, qz - pz
+        if mask < 0 or ex * ex + ey * ey + ez * ez > s_max * s_max:
+            mask = accepted_mask
+            break
+        d2, mx, my, mz, obj2, kind2, idx2 = nearest(
+            qx,
+            qy,
+            qz,
+            hs,
+            spheres,
+            boxes,
+            tris,
+            fnorm,
+            blo,
+            bhi,
+            bchild,
+            bstart,
+            bcount,
+            border,
+            reach,
+            obj_hs,
+            obj_sp,
+            obj_bx,
+            obj_tri,
+        )
+        if d2 >= r - tol:
+            cx, cy, cz = qx, qy, qz
+            fd, fnx, fny, fnz, fobj, fkind, fidx = d2, mx, my, mz, obj2, kind2, idx2
+            direct = True
+            if mask == 0 or d2 - r <= 2.0 * tol or refinements == MAX_REFINEMENTS:
+                break
+            # held off the surface by planes linearised at the old proxy (a convex edge or
+            # vertex curves away from them): re-linearise them at the candidate and solve again
+            refinements += 1
+            for i in range(k):
+                d, nx, ny, nz = feature_distance(
+                    qx, qy, qz, pkind[i], pidx[i], hs, spheres, boxes, tris, fnorm
                 )
-                if d2 >= r - tol:
-                    px, py, pz = qx, qy, qz
-                    direct = True
-    if not direct:
+                planes[i, 0], planes[i, 1], planes[i, 2] = nx, ny, nz
+                planes[i, 3] = nx * qx + ny * qy + nz * qz - d + r
+            accepted_mask = mask
+            continue
+        if k == MAX_PLANES:
+            mask = accepted_mask
+            break
+        planes[k, 0], planes[k, 1], planes[k, 2] = mx, my, mz
+        planes[k, 3] = mx * qx + my * qy + mz * qz - d2 + r
+        pkind[k], pidx[k] = kind2, idx2
+        k += 1
+    if direct:
+        px, py, pz = cx, cy, cz
+    else:
+        mask = 0
         step = min(step0, s_max)
         while it < max_iter:
             it += 1
-            ux, uy, uz = x[0] - px, x[1] - py, x[2] - pz
+            ux, uy, uz = x0 - px, x1 - py, x2 - pz
             L = math.sqrt(ux * ux + uy * uy + uz * uz)
             if L < 1e-12:
                 break
@@ -403,29 +661,46 @@ def solve_proxy(
                 step *= 0.5
                 if step < 4.0 * tol:
                     break
-    d, nx, ny, nz, obj = closest(
-        px,
-        py,
-        pz,
-        hs,
-        spheres,
-        boxes,
-        tris,
-        fnorm,
-        blo,
-        bhi,
-        bchild,
-        bstart,
-        bcount,
-        border,
-        reach,
-        obj_hs,
-        obj_sp,
-        obj_bx,
-        obj_tri,
-    )
+        fd, fnx, fny, fnz, fobj, fkind, fidx = nearest(
+            px,
+            py,
+            pz,
+            hs,
+            spheres,
+            boxes,
+            tris,
+            fnorm,
+            blo,
+            bhi,
+            bchild,
+            bstart,
+            bcount,
+            border,
+            reach,
+            obj_hs,
+            obj_sp,
+            obj_bx,
+            obj_tri,
+        )
+    # features for the next cycle: the planes the proxy rests on, and the nearest feature if
+    # it touches
+    features[:, 0] = -1
+    n = 0
+    for i in range(k):
+        if mask & (1 << i) and n < features.shape[0]:
+            features[n, 0], features[n, 1] = pkind[i], pidx[i]
+            n += 1
+    if fkind >= 0 and fd - r <= 2.0 * tol and n < features.shape[0]:
+        known = False
+        for i in range(n):
+            if features[i, 0] == fkind and features[i, 1] == fidx:
+                known = True
+        if not known:
+            features[n, 0], features[n, 1] = fkind, fidx
+            n += 1
     out[0], out[1], out[2] = px, py, pz
-    out[3], out[4], out[5] = nx, ny, nz
-    out[6] = obj
-    out[7] = d - r
+    out[3], out[4], out[5] = fnx, fny, fnz
+    out[6] = fobj
+    out[7] = fd - r
     out[8] = it
+    out[9] = n

@@ -3,10 +3,12 @@
 Scheme (see the package README section):
 
 * Burr - god-object (proxy). The proxy is the burr centre constrained to stay at distance
-  >= burr radius from every surface; it follows the device TCP with conservative steps shorter
-  than the burr radius and slides on touched surfaces (:func:`geometry.solve_proxy`). The force
-  is a spring-damper between proxy and TCP, ``k (p - x) - b (v . n) n``; it is continuous as
-  the tool slides (the proxy moves continuously) and never pops through a thin wall or cusp.
+  >= burr radius from every surface; it goes to the free point nearest the device TCP on the
+  offset planes of the features it touches (warm-started from the previous cycle, several at
+  once in a concave fossa), in moves shorter than half the burr radius, and slides on touched
+  surfaces (:func:`geometry.solve_proxy`). The force is a spring-damper between proxy and TCP,
+  ``k (p - x) - b (v . n) n``; it is continuous as the tool slides (the proxy moves
+  continuously) and never pops through a thin wall or cusp.
 * Shaft - penalty from FCL: a ``fcl.Cylinder`` placed on the proxy, collided with the FCL
   geometry of each object (half-space/box/sphere exact, mesh BVH with the libccd solver);
   each contact adds ``k depth n`` at its contact point, which gives the torque about the TCP.
@@ -14,6 +16,9 @@ Scheme (see the package README section):
   linear port: the energy absorbed by the environment during a contact, -sum(F_prev . dx)
   (exact for a zero-order-hold force), must stay >= 0; when it would go negative by the end of
   the cycle an adaptive damping ``-alpha v`` removes the excess.
+
+The numeric part of a cycle runs in two numba kernels (:mod:`._render_kernels`) around the FCL
+query, which stays in Python.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ import math
 import fcl
 import numpy as np
 
+from . import _render_kernels as kern
 from . import geometry
 from .scene import Box, HalfSpace, Mesh, Scene, Sphere
 
@@ -62,7 +68,6 @@ class RenderSettings:
     max_passivity_damping: float = 300.0  # N s/m, cap of the adaptive damping
     max_iterations: int = 8  # proxy solver iterations per cycle
     tolerance: float = 1e-7  # m, contact and convergence tolerance of the proxy solver
-    max_shaft_contacts: int = 8  # contacts reported/used for the shaft
 
 
 SHAFT_MESH_CONTACTS = 16  # contacts requested from FCL for cylinder vs mesh (deepest used)
@@ -88,8 +93,10 @@ class Renderer:
         self._reach = r + self._s_max + 1e-6
         self._build_geometry(scene)
         self._build_fcl(scene)
-        self._out = np.zeros(9)
-        self._x = np.zeros(3)
+        self._out = np.zeros(kern.OUT_SIZE)
+        self._state = np.zeros(kern.STATE_SIZE)
+        self._features = np.full((geometry.MAX_PLANES, 2), -1, dtype=np.int64)
+        self._params = self._pack_params()
         self.wrench = np.zeros(6)
         self.contact_points = np.zeros((MAX_CONTACTS, 3))
         self.contact_normals = np.zeros((MAX_CONTACTS, 3))
@@ -101,18 +108,30 @@ class Renderer:
     def _warm_up(self) -> None:
         """Compile (or load from the numba cache) the kernels now, not in the first cycle."""
         far = np.array([1e3, 1e3, 1e3])
-        geometry.solve_proxy(
-            far,
-            far + 1e-3,
-            self.tool.burr_radius,
-            self._s_max,
-            self._s_max,
-            self.settings.tolerance,
-            1,
-            self._out,
-            *self._geo,
-        )
+        self.render(far, np.eye(3), np.zeros(3))
+        scratch = np.zeros(kern.STATE_SIZE)  # in case far away is inside an object
+        kern.finish_cycle(
+            far, far, 0.001, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0.0, scratch, np.zeros(6),
+            self.contact_normals, self._params,
+        )  # fmt: skip
+        self.reset()
         self.clearance(far)
+
+    def _pack_params(self) -> np.ndarray:
+        tool, st = self.tool, self.settings
+        prm = np.zeros(kern.PARAMS_SIZE)
+        prm[kern.P_BURR_RADIUS] = tool.burr_radius
+        prm[kern.P_S_MAX] = self._s_max
+        prm[kern.P_TOLERANCE] = st.tolerance
+        prm[kern.P_MAX_ITERATIONS] = st.max_iterations
+        prm[kern.P_SHAFT_MID] = self._shaft_mid
+        prm[kern.P_SHAFT_HALF] = 0.5 * self._shaft_len
+        prm[kern.P_SHAFT_RADIUS] = tool.shaft_radius
+        prm[kern.P_PASSIVITY] = 1.0 if st.passivity else 0.0
+        prm[kern.P_MAX_PASSIVITY_DAMPING] = st.max_passivity_damping
+        prm[kern.P_MAX_FORCE] = st.max_force
+        prm[kern.P_MAX_TORQUE] = st.max_torque
+        return prm
 
     # ------------------------------------------------------------------ set-up
     def _build_geometry(self, scene: Scene) -> None:
@@ -181,7 +200,8 @@ class Renderer:
         self._shaft = fcl.CollisionObject(
             fcl.Cylinder(tool.shaft_radius, self._shaft_len), fcl.Transform()
         )
-        self._fcl_objects = []  # (object index, kind, fcl object, aabb lo, aabb hi)
+        self._fcl_objects = []  # (object index, kind, fcl object)
+        bounds = []  # per object, for the shaft's broad phase (see _render_kernels)
         for i, o in enumerate(scene.objects):
             if isinstance(o, HalfSpace):
                 geom = fcl.Halfspace(np.array(o.normal), float(o.offset))
@@ -208,9 +228,13 @@ class Renderer:
                 obj = fcl.CollisionObject(bvh, fcl.Transform())
                 lo, hi = o.vertices.min(axis=0), o.vertices.max(axis=0)
                 kind = 'mesh'
-            if lo is not None:
-                lo, hi = tuple(float(v) for v in lo), tuple(float(v) for v in hi)
-            self._fcl_objects.append((i, kind, obj, lo, hi))
+            self._fcl_objects.append((i, kind, obj))
+            if lo is None:
+                bounds.append([kern.SHAFT_HALFSPACE, *o.normal, o.offset, 0.0, 0.0])
+            else:
+                bounds.append([kern.SHAFT_BOUNDED, *lo, *hi])
+        self._object_bounds = np.array(bounds, dtype=np.float64).reshape(-1, 7)
+        self._shaft_hits = np.zeros(len(scene.objects), dtype=np.int64)
         self._req_bool = fcl.CollisionRequest(num_max_contacts=1, enable_contact=False)
         self._req_mesh = fcl.CollisionRequest(
             num_max_contacts=SHAFT_MESH_CONTACTS,
@@ -224,19 +248,46 @@ class Renderer:
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
         """Forget the proxy: the next pose re-initialises it (once the burr is free)."""
-        self.proxy = np.zeros(3)
-        self.initialised = False
-        self.waiting_free = False
-        self.in_contact = False
-        self.penetration_depth = 0.0
-        self.n_contacts = 0
-        self.energy = 0.0  # J absorbed by the environment in the current contact
-        self._f_prev = np.zeros(3)
-        self._x_prev = np.zeros(3)
-        self._have_prev = False
-        self._settled = False
-        self.passivity_damping = 0.0
+        self._state[:] = 0.0
+        self._features[:] = -1
         self.wrench[:] = 0.0
+
+    @property
+    def proxy(self) -> np.ndarray:
+        """Proxy (burr centre) position [m], base frame (a view: copy it to keep it)."""
+        return self._state[kern.S_PROXY : kern.S_PROXY + 3]
+
+    @property
+    def initialised(self) -> bool:
+        return bool(self._state[kern.S_INITIALISED])
+
+    @property
+    def waiting_free(self) -> bool:
+        """The tool started inside an object: no force until the burr is free."""
+        return bool(self._state[kern.S_WAITING_FREE])
+
+    @property
+    def in_contact(self) -> bool:
+        return bool(self._state[kern.S_IN_CONTACT])
+
+    @property
+    def penetration_depth(self) -> float:
+        """Deepest contact of the last cycle [m] (burr: proxy-TCP distance)."""
+        return float(self._state[kern.S_PENETRATION])
+
+    @property
+    def n_contacts(self) -> int:
+        return int(self._state[kern.S_N_CONTACTS])
+
+    @property
+    def energy(self) -> float:
+        """Energy absorbed by the environment during the current contact [J]."""
+        return float(self._state[kern.S_ENERGY])
+
+    @property
+    def passivity_damping(self) -> float:
+        """Damping the passivity controller applied in the last cycle [N s/m]."""
+        return float(self._state[kern.S_PASSIVITY_DAMPING])
 
     def clearance(self, point) -> tuple[float, np.ndarray, int]:
         """Burr clearance at a centre ``point``: (distance - radius, unit normal, object)."""
@@ -255,107 +306,70 @@ class Renderer:
         Returns the wrench [fx, fy, fz, tx, ty, tz] (N, N m) at the TCP in the base frame, or
         ``None`` (state unchanged) when an input is not finite.
         """
-        xx, xy, xz = np.asarray(position, dtype=np.float64).ravel().tolist()
-        vx, vy, vz = np.asarray(velocity, dtype=np.float64).ravel().tolist()
-        rot = np.asarray(rotation, dtype=np.float64)
-        rl = rot.ravel().tolist()
-        isf = math.isfinite
-        if not (isf(xx + xy + xz) and isf(vx + vy + vz) and isf(dt) and all(isf(v) for v in rl)):
+        x = np.asarray(position, dtype=np.float64).reshape(3)
+        v = np.asarray(velocity, dtype=np.float64).reshape(3)
+        rot = np.ascontiguousarray(rotation, dtype=np.float64).reshape(3, 3)
+        dt = float(dt)
+        code = kern.begin_cycle(
+            x,
+            rot,
+            v,
+            dt,
+            self._state,
+            self._features,
+            self._out,
+            self.contact_points,
+            self.contact_normals,
+            self.contact_depths,
+            self.contact_objects,
+            self.wrench,
+            self._shaft_hits,
+            self._object_bounds,
+            self._stiffness,
+            self._damping,
+            self._params,
+            *self._geo,
+        )
+        if code == kern.REJECTED:
             return None
-        w = self.wrench
-        w[:] = 0.0
-        self.n_contacts = 0
-        self.penetration_depth = 0.0
-        r = self.tool.burr_radius
-        st = self.settings
-        if not self.initialised:
-            clr, _, _ = self.clearance((xx, xy, xz))
-            if clr < 0.0:
-                # started inside an object: no force until the burr is free (safe start)
-                self.waiting_free = True
-                self.in_contact = False
-                self._have_prev = False
-                return w
-            self.proxy[:] = (xx, xy, xz)
-            self.initialised = True
-            self.waiting_free = False
-        out = self._out
-        x = self._x
-        x[0], x[1], x[2] = xx, xy, xz
-        step0 = self._s_max
-        if self._settled and self._have_prev:
-            xp = self._x_prev
-            moved = math.sqrt((xx - xp[0]) ** 2 + (xy - xp[1]) ** 2 + (xz - xp[2]) ** 2)
-            step0 = min(step0, max(2.0 * moved, 1e-6))
-        geometry.solve_proxy(
-            self.proxy, x, r, self._s_max, step0, st.tolerance, st.max_iterations, out, *self._geo
-        )
-        ol = out.tolist()
-        px, py, pz = ol[0], ol[1], ol[2]
-        self.proxy[:] = ol[0:3]
-        fx = fy = fz = 0.0
-        tx = ty = tz = 0.0
-        obj = int(ol[6])
-        ex, ey, ez = px - xx, py - xy, pz - xz
-        depth = math.sqrt(ex * ex + ey * ey + ez * ez)
+        if code == kern.WAITING_FREE:
+            return self.wrench
+        sfx = sfy = sfz = stx = sty = stz = depth_max = 0.0
         nc = 0
-        burr = obj >= 0 and ol[7] <= 2.0 * st.tolerance and depth > 1e-9
-        self._settled = burr
-        if burr:
-            # burr: spring-damper between proxy and TCP, along the proxy's contact normal
-            nx, ny, nz = ol[3], ol[4], ol[5]
-            k = self._stiffness[obj]
-            b = self._damping[obj]
-            vn = vx * nx + vy * ny + vz * nz
-            fx, fy, fz = k * ex - b * vn * nx, k * ey - b * vn * ny, k * ez - b * vn * nz
-            fn = fx * nx + fy * ny + fz * nz
-            if fn < 0.0:  # unilateral: damping must not pull the tool into the surface
-                fx, fy, fz = fx - fn * nx, fy - fn * ny, fz - fn * nz
-            self.contact_points[0] = (px - r * nx, py - r * ny, pz - r * nz)
-            self.contact_normals[0] = (nx, ny, nz)
-            self.contact_depths[0] = depth
-            self.contact_objects[0] = obj
-            nc = 1
-            self.penetration_depth = depth
-        # shaft: FCL cylinder on the proxy, penalty per contact
-        ax, ay, az = rl[2], rl[5], rl[8]
-        m = self._shaft_mid
-        cx, cy, cz = px + m * ax, py + m * ay, pz + m * az
-        h = 0.5 * self._shaft_len
-        rs = self.tool.shaft_radius
-        # shaft bounds (segment end points +- radius)
-        slo = (
-            min(cx - h * ax, cx + h * ax) - rs,
-            min(cy - h * ay, cy + h * ay) - rs,
-            min(cz - h * az, cz + h * az) - rs,
+        if code > kern.RENDERED:
+            sfx, sfy, sfz, stx, sty, stz, nc, depth_max = self._shaft_wrench(x, rot, v)
+        kern.finish_cycle(
+            x,
+            v,
+            dt,
+            sfx,
+            sfy,
+            sfz,
+            stx,
+            sty,
+            stz,
+            nc,
+            depth_max,
+            self._state,
+            self.wrench,
+            self.contact_normals,
+            self._params,
         )
-        shi = (
-            max(cx - h * ax, cx + h * ax) + rs,
-            max(cy - h * ay, cy + h * ay) + rs,
-            max(cz - h * az, cz + h * az) + rs,
-        )
-        placed = False
-        for i, kind, fobj, lo, hi in self._fcl_objects:
-            if lo is None:  # half-space: both segment ends above the plane by > radius?
-                o = self.scene.objects[i]
-                n0, n1, n2 = o.normal
-                dc = n0 * cx + n1 * cy + n2 * cz - o.offset
-                da = h * abs(n0 * ax + n1 * ay + n2 * az)
-                if dc - da > rs:
-                    continue
-            elif (
-                slo[0] > hi[0]
-                or slo[1] > hi[1]
-                or slo[2] > hi[2]
-                or shi[0] < lo[0]
-                or shi[1] < lo[1]
-                or shi[2] < lo[2]
-            ):
+        return self.wrench
+
+    def _shaft_wrench(self, x: np.ndarray, rot: np.ndarray, v: np.ndarray):
+        """Penalty wrench of the shaft (FCL cylinder on the proxy) against the objects whose
+        bounds it overlaps: (force xyz, torque xyz about the TCP, contacts, deepest)."""
+        self._shaft.setRotation(rot)
+        self._shaft.setTranslation(self._out[kern.O_SHAFT_CENTRE : kern.O_SHAFT_CENTRE + 3])
+        xx, xy, xz = x.tolist()
+        vx, vy, vz = v.tolist()
+        fx = fy = fz = tx = ty = tz = depth_max = 0.0
+        nc = int(self._state[kern.S_N_CONTACTS])  # the burr's row comes first
+        first = nc
+        for i, kind, fobj in self._fcl_objects:
+            if not self._shaft_hits[i]:
                 continue
-            if not placed:
-                self._shaft.setRotation(rot)
-                self._shaft.setTranslation(np.array((cx, cy, cz)))
-                placed = True
             if kind == 'mesh':
                 if not fcl.collide(self._shaft, fobj, self._req_bool, fcl.CollisionResult()):
                     continue
@@ -397,47 +411,5 @@ class Renderer:
                 self.contact_depths[nc] = d
                 self.contact_objects[nc] = i
                 nc += 1
-                if d > self.penetration_depth:
-                    self.penetration_depth = d
-        self.n_contacts = nc
-        self.in_contact = nc > 0
-        # passivity observer / controller on the linear port. The force is held (ZOH) over a
-        # cycle, so the energy the environment gave the device in the last cycle is exactly
-        # f_prev . (x - x_prev); the observer sums what the environment absorbed during a
-        # contact, and a negative sum is dissipated by damping in this cycle.
-        fp = self._f_prev
-        xp = self._x_prev
-        if self._have_prev:
-            self.energy -= fp[0] * (xx - xp[0]) + fp[1] * (xy - xp[1]) + fp[2] * (xz - xp[2])
-        self.passivity_damping = 0.0
-        if nc == 0:
-            self.energy = 0.0
-        elif st.passivity:
-            # predict the energy at the end of this cycle (force held, velocity v) and damp
-            # what would go negative: one step ahead of the observer
-            predicted = self.energy - (fx * vx + fy * vy + fz * vz) * dt
-            v2 = vx * vx + vy * vy + vz * vz
-            if predicted < 0.0 and v2 > 1e-12 and dt > 0.0:
-                alpha = min(-predicted / (v2 * dt), st.max_passivity_damping)
-                fx, fy, fz = fx - alpha * vx, fy - alpha * vy, fz - alpha * vz
-                self.passivity_damping = alpha
-                if burr:  # stay unilateral: the controller may remove force, never pull in
-                    nx, ny, nz = self.contact_normals[0]
-                    fn = fx * nx + fy * ny + fz * nz
-                    if fn < 0.0:
-                        fx, fy, fz = fx - fn * nx, fy - fn * ny, fz - fn * nz
-        fm = math.sqrt(fx * fx + fy * fy + fz * fz)
-        if fm > st.max_force:
-            s = st.max_force / fm
-            fx, fy, fz = fx * s, fy * s, fz * s
-        tm = math.sqrt(tx * tx + ty * ty + tz * tz)
-        if tm > st.max_torque:
-            s = st.max_torque / tm
-            tx, ty, tz = tx * s, ty * s, tz * s
-        w[0], w[1], w[2], w[3], w[4], w[5] = fx, fy, fz, tx, ty, tz
-        if not (math.isfinite(fm) and math.isfinite(tm)):
-            w[:] = 0.0
-        fp[0], fp[1], fp[2] = w[0], w[1], w[2]
-        xp[0], xp[1], xp[2] = xx, xy, xz
-        self._have_prev = True
-        return w
+                depth_max = max(depth_max, d)
+        return fx, fy, fz, tx, ty, tz, nc - first, depth_max
