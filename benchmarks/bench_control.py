@@ -12,8 +12,11 @@ messages out). As a script, with the workspace environment sourced::
 ``graph`` starts the INSTALLED control_node as its own process and either drives it from a
 small fake driver in this process (publishes leg_states at 1 kHz stamped with the system
 clock, measures when the matching current_command arrives) or, with ``--real-driver``, starts
-the installed driver_node (sim backend, real-time mode) and measures, in a probe subscriber,
-the delay from each leg_states stamp to the matching current_command's arrival.
+the installed driver_node (sim backend, real-time mode) and reads the driver's own measurement
+from /diagnostics: the delay from each leg_states stamp to the driver receiving the matching
+current_command (``command_latency_*``, per diagnostics window), next to the control node's
+share (stamp -> command published). This process then subscribes nothing at 1 kHz, so it
+adds no load to the graph it measures.
 """
 
 from __future__ import annotations
@@ -273,6 +276,8 @@ def _stop(proc):
 
 
 def bench_graph(seconds: float = 10.0, executor: str = 'events', real_driver: bool = False):
+    if real_driver:
+        return _bench_graph_real_driver(seconds, executor)
     import rclpy
     from rclpy.qos import QoSProfile
     from sensor_msgs.msg import JointState
@@ -281,122 +286,157 @@ def bench_graph(seconds: float = 10.0, executor: str = 'events', real_driver: bo
     from haptic_model import LEG_NAMES
 
     domain = random.randint(100, 200)
-    procs = []
     ctl = _start(CONTROL_EXE, domain, f'--executor={executor}', '--ros-args', '-p',
                  'strategy:=computed_torque_pi', '-p', 'reference_timeout:=10.0')
-    procs.append(ctl)
-    if real_driver:
-        procs.append(_start(DRIVER_EXE, domain, '--ros-args', '-p', 'mode:=realtime',
-                            '-p', 'backend:=sim'))
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx, domain_id=domain)
     node = rclpy.create_node('bench_control_graph', context=ctx)
     qos = QoSProfile(depth=10)
     sent = {}
     latencies = []
-    arrivals = []
 
     def on_cmd(msg):
         now = time.time_ns()
         key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
-        stamp_ns = key[0] * 1_000_000_000 + key[1]
-        if real_driver or key in sent:
-            latencies.append((now - stamp_ns) * 1e-9)
-        if key in state_seen:  # probe saw the leg_states: the control node's share
-            control_only.append((now - state_seen.pop(key)) * 1e-9)
-
-    state_seen = {}
-    control_only = []
-
-    def on_state(msg):
-        arrivals.append(time.perf_counter())
-        state_seen[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = time.time_ns()
+        if key in sent:
+            latencies.append((now - sent.pop(key)) * 1e-9)
 
     node.create_subscription(JointState, 'current_command', on_cmd, qos)
-    pub = None
-    if real_driver:
-        node.create_subscription(JointState, 'leg_states', on_state, qos)
-    else:
-        pub = node.create_publisher(JointState, 'leg_states', qos)
+    pub = node.create_publisher(JointState, 'leg_states', qos)
     ex = make_executor(ctx, 'events')
     ex.add_node(node)
-    device = _device()
-    legs = trajectory(device, 4000)
-    try:
-        # Wait for the graph to come up and the first answers (numba caches load, etc.).
-        deadline = time.monotonic() + 60
-        msg = JointState()
-        msg.name = list(LEG_NAMES)
-        msg.velocity = [0.0] * 6
-        msg.effort = [0.0] * 6
-        period = 1e-3
-        n = 0
-        warm = 2.0
-        start = time.perf_counter()
-        next_t = start
-        while time.monotonic() < deadline:
-            if latencies and time.perf_counter() - start > warm:
-                break
-            if pub is not None:
-                now = time.perf_counter()
-                if now >= next_t:
-                    stamp = time.time_ns()
-                    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp,
-                                                                            1_000_000_000)
-                    msg.position = legs[n % 4000].tolist()
-                    sent[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = stamp
-                    pub.publish(msg)
-                    n += 1
-                    next_t += period
-                    if now - next_t > 0.05:
-                        next_t = now
-            ex.spin_once(timeout_sec=0.0002)
-        latencies.clear()
-        arrivals.clear()
-        control_only.clear()
-        sent_before = n
-        t_end = time.perf_counter() + seconds
+    legs = trajectory(_device(), 4000)
+    msg = JointState()
+    msg.name = list(LEG_NAMES)
+    msg.velocity = [0.0] * 6
+    msg.effort = [0.0] * 6
+    n = 0
+    next_t = time.perf_counter()
+
+    def run_for(duration):
+        nonlocal n, next_t
+        t_end = time.perf_counter() + duration
         while time.perf_counter() < t_end:
-            if pub is not None:
-                now = time.perf_counter()
-                if now >= next_t:
-                    stamp = time.time_ns()
-                    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp,
-                                                                            1_000_000_000)
-                    msg.position = legs[n % 4000].tolist()
-                    sent[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = stamp
-                    pub.publish(msg)
-                    n += 1
-                    next_t += period
-                    if now - next_t > 0.05:
-                        next_t = now
-                ex.spin_once(timeout_sec=max(0.0, min(next_t - time.perf_counter(), 0.0005)))
-            else:
-                ex.spin_once(timeout_sec=0.01)
+            now = time.perf_counter()
+            if now >= next_t:
+                stamp = time.time_ns()
+                msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+                msg.position = legs[n % 4000].tolist()
+                sent[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = stamp
+                pub.publish(msg)
+                n += 1
+                next_t += 1e-3
+                if now - next_t > 0.05:
+                    next_t = now
+            ex.spin_once(timeout_sec=max(0.0, min(next_t - time.perf_counter(), 0.0005)))
+
+    try:
+        deadline = time.monotonic() + 60  # graph up, numba caches loaded, first answers
+        while not latencies and time.monotonic() < deadline:
+            run_for(0.1)
+        run_for(2.0)
+        latencies.clear()
+        sent_before = n
+        run_for(seconds)
     finally:
         ex.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
-        for proc in procs:
-            _stop(proc)
+        _stop(ctl)
     lat = np.array(latencies)
-    result = {'executor': executor, 'driver': 'real (sim, realtime)' if real_driver else 'fake',
-              'commands': int(lat.size)}
-    if pub is not None:
-        result['sent'] = n - sent_before
-        result['answered_fraction'] = lat.size / max(n - sent_before, 1)
-        result['rate_hz'] = lat.size / seconds
-    else:
-        result['leg_states_rate_hz'] = len(arrivals) / seconds
-        result['commands_rate_hz'] = lat.size / seconds
+    result = {'executor': executor, 'driver': 'fake (this process)', 'commands': int(lat.size),
+              'sent': n - sent_before, 'answered_fraction': lat.size / max(n - sent_before, 1)}
     if lat.size:
         result['latency_median_ms'] = 1e3 * float(np.median(lat))
         result['latency_p99_ms'] = 1e3 * float(np.percentile(lat, 99))
         result['latency_max_ms'] = 1e3 * float(lat.max())
-    if control_only:
-        share = np.array(control_only)
-        result['probe_leg_states_to_command_median_ms'] = 1e3 * float(np.median(share))
-        result['probe_leg_states_to_command_p99_ms'] = 1e3 * float(np.percentile(share, 99))
+    return result
+
+
+WINDOW_S = 5.0
+
+
+def _bench_graph_real_driver(seconds: float, executor: str) -> dict:
+    """Driver (sim, real time) and control as processes; their /diagnostics windows."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    import rclpy
+
+    from haptic_control.control_node import make_executor
+
+    domain = random.randint(100, 200)
+    ctl = _start(CONTROL_EXE, domain, f'--executor={executor}', '--ros-args', '-p',
+                 'strategy:=computed_torque_pi', '-p', 'reference_timeout:=10.0')
+    drv = None
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node('bench_control_graph', context=ctx)
+    windows = {'driver': [], 'control': []}
+
+    def on_diagnostics(msg):
+        for status in msg.status:
+            values = {kv.key: kv.value for kv in status.values}
+            if 'command_latency_median_s' in values:
+                windows['driver'].append(values)
+            elif 'command_latency_median_ms' in values:
+                windows['control'].append(values)
+
+    node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 50)
+    ex = make_executor(ctx, 'events')
+    ex.add_node(node)
+
+    def spin_for(duration):
+        t_end = time.monotonic() + duration
+        while time.monotonic() < t_end:
+            ex.spin_once(timeout_sec=0.05)
+
+    try:
+        spin_for(3.0)  # the control node compiles/loads its kernels first
+        # 5 s diagnostics windows: each p99 is over 5000 commands
+        drv = _start(DRIVER_EXE, domain, '--ros-args', '-p', 'mode:=realtime', '-p',
+                     'backend:=sim', '-p', f'diagnostics_period:={WINDOW_S}')
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not any(
+            float(w.get('commands_accepted', 0)) > 0 for w in windows['driver']
+        ):
+            spin_for(0.2)
+        spin_for(WINDOW_S + 0.5)  # one more window of warm-up
+        for w in windows.values():
+            w.clear()
+        spin_for(max(seconds, WINDOW_S) + 0.5)
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+        for proc in (drv, ctl):
+            if proc is not None:
+                _stop(proc)
+    drv_w = [w for w in windows['driver'] if float(w.get('commands_accepted', 0)) > 0]
+    ctl_w = windows['control']
+
+    def column(rows, key, scale=1.0):
+        return np.array([float(r[key]) * scale for r in rows if key in r])
+
+    result = {'executor': executor, 'driver': 'real (sim, realtime)', 'windows': len(drv_w)}
+    if drv_w:
+        med = column(drv_w, 'command_latency_median_s', 1e3)
+        p99 = column(drv_w, 'command_latency_p99_s', 1e3)
+        last = drv_w[-1]
+        result.update({
+            'latency_median_ms': float(np.median(med)),
+            'latency_p99_ms_median_window': float(np.median(p99)),
+            'latency_p99_ms_worst_window': float(p99.max()),
+            'latency_max_ms': float(column(drv_w, 'command_latency_max_s', 1e3).max()),
+            'driver_rate_hz': float(np.median(column(drv_w, 'rate_hz'))),
+            'late_answers': last.get('late_answers'),
+            'cycles': last.get('cycles'),
+            'commands_rejected': last.get('commands_rejected'),
+        })
+    if ctl_w:
+        result['control_stamp_to_command_published_median_ms'] = float(
+            np.median(column(ctl_w, 'command_latency_median_ms')))
+        result['control_stamp_to_command_published_p99_ms'] = float(
+            np.median(column(ctl_w, 'command_latency_p99_ms')))
+        result['control_compute_median_us'] = float(np.median(column(ctl_w, 'compute_median_us')))
     return result
 
 

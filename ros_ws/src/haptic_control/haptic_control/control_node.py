@@ -29,7 +29,8 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 
-from haptic_control.cdr import (
+from haptic_control.controller import STRATEGIES, Controller, ControllerConfig
+from haptic_driver.cdr import (
     JS_MALFORMED,
     JS_OK,
     CdrError,
@@ -37,8 +38,8 @@ from haptic_control.cdr import (
     RawTemplate,
     parse_wrench_stamped,
 )
-from haptic_control.controller import STRATEGIES, Controller, ControllerConfig
 from haptic_model import LEG_NAMES, DeviceModel, default_config_path
+from haptic_model.stats import SampleWindow
 
 BASE_FRAME = 'base'
 _BASE_BYTES = BASE_FRAME.encode()
@@ -122,24 +123,6 @@ def _descriptor(name: str, default: object, text: str, bounds) -> ParameterDescr
     return desc
 
 
-class _Ring:
-    """Fixed-size sample window for diagnostics (no allocation per sample)."""
-
-    def __init__(self, size: int = 4096) -> None:
-        self.data = np.zeros(size)
-        self.count = 0
-
-    def add(self, value: float) -> None:
-        self.data[self.count % self.data.shape[0]] = value
-        self.count += 1
-
-    def values(self) -> np.ndarray:
-        return self.data[: min(self.count, self.data.shape[0])]
-
-    def clear(self) -> None:
-        self.count = 0
-
-
 class ControlNode(Node):
     """Subscribes leg_states and servo_cf, publishes current_command and the measured_* topics."""
 
@@ -195,8 +178,12 @@ class ControlNode(Node):
         self._sample_time = -math.inf  # stamp of the latest processed leg_states [s]
 
         # Diagnostics.
-        self._arrivals = _Ring()
-        self._compute = _Ring()
+        self._arrivals = SampleWindow()
+        self._compute = SampleWindow()
+        # leg_states stamp -> current_command published [s]; only with wall-clock stamps (a
+        # real-time driver), not with simulated time
+        self._command_latency = SampleWindow()
+        self._wall_stamps = not self.get_parameter('use_sim_time').value
         self._last_arrival: float | None = None
         self._fk_iter_max = 0
         self._fk_residual_max = 0.0
@@ -319,6 +306,8 @@ class ControlNode(Node):
         if not ok:
             self._rejected_legs += 1
         self._cmd_pub.publish(self._cmd_raw.fill(sec, nanosec, ctrl.current_command.tolist()))
+        if self._wall_stamps:
+            self._command_latency.add(time.time() - (sec + nanosec * 1e-9))
         if ok:
             self._cp_pub.publish(self._cp_raw.fill(sec, nanosec, ctrl.tcp_pose.tolist()))
             self._last_cp_stamp = (sec, nanosec)
@@ -363,6 +352,8 @@ class ControlNode(Node):
             'compute_median_us': 1e6 * pct(compute, 50),
             'compute_p99_us': 1e6 * pct(compute, 99),
             'compute_max_us': 1e6 * float(compute.max()) if compute.size else 0.0,
+            'command_latency_median_ms': 1e3 * self._command_latency.percentile(50),
+            'command_latency_p99_ms': 1e3 * self._command_latency.percentile(99),
             'fk_iterations_max': self._fk_iter_max,
             'fk_residual_max_m': self._fk_residual_max,
             'fk_failures': stats.fk_failures,
@@ -388,6 +379,7 @@ class ControlNode(Node):
         self._diag_pub.publish(out)
         self._arrivals.clear()
         self._compute.clear()
+        self._command_latency.clear()
         self._fk_iter_max = 0
         self._fk_residual_max = 0.0
         self._measure_min = 1.0

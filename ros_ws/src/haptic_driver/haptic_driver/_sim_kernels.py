@@ -203,7 +203,9 @@ W_V_START = W_HAS_HAND + 1  # 6, TCP velocity and angular velocity at the period
 W_HAND_MASS = W_V_START + 6  # kg, hand mass riding on the TCP (times the grip)
 W_HAND_INERTIA = W_HAND_MASS + 1  # kg m^2, hand inertia (times the grip)
 W_SUBSTEPS = W_HAND_INERTIA + 1  # substeps in the period
-WORK_SIZE = W_SUBSTEPS + 1
+W_NEXT_SETPOINTS = W_SUBSTEPS + 1  # 6, set-points from substep W_SWITCH on [A]
+W_SWITCH = W_NEXT_SETPOINTS + 6  # substep at which W_NEXT_SETPOINTS apply (>= n: never)
+WORK_SIZE = W_SWITCH + 1
 # Layout of the packed index vector.
 X_SLIDE_DOF = 0  # 6
 X_ACTUATORS = 6  # 6
@@ -344,8 +346,9 @@ def period_outputs(qpos, qvel, site_xpos, ends, joints, fq, fd, tcp_offset, plat
 
 
 @numba.njit(**_JIT)
-def load_setpoints(setpoints, work, limit, clip):
-    """Copy the set-points into the work vector (clipped to +-limit); False if not finite."""
+def load_setpoints(setpoints, work, limit, clip, at):
+    """Copy the set-points into the work vector at ``at`` (W_SETPOINTS or W_NEXT_SETPOINTS),
+    clipped to +-limit; False if not finite."""
     for k in range(6):
         if not math.isfinite(setpoints[k]):
             return False
@@ -353,8 +356,17 @@ def load_setpoints(setpoints, work, limit, clip):
         value = setpoints[k]
         if clip:
             value = min(max(value, -limit), limit)
-        work[W_SETPOINTS + k] = value
+        work[at + k] = value
     return True
+
+
+@numba.njit(**_JIT)
+def switch_setpoints(work, j):
+    """At substep ``j`` == W_SWITCH the next set-points take over (a command that arrived
+    during the period applies from then on, as on a board)."""
+    if j == work[W_SWITCH]:
+        for k in range(6):
+            work[W_SETPOINTS + k] = work[W_NEXT_SETPOINTS + k]
 
 
 # Layout of the per-period output buffer of :func:`finish_period`.
@@ -484,6 +496,7 @@ def native_period_loop():
     def period_loop(model_address, data_address, qpos, qvel, ctrl, xfrc, work, index, n):
         for j in range(n):
             work[W_FRACTION] = j / n
+            switch_setpoints(work, j)
             substep(qpos, qvel, ctrl, xfrc, work, index)
             mj_step(model_address, data_address)
 

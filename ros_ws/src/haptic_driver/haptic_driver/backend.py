@@ -99,7 +99,10 @@ class DeviceBackend(abc.ABC):
     end (a simulator). The real-time driver then publishes that sample at the start of the next
     period, stamped with that time, rather than after the simulation has run: the sample is
     stamped with the time it describes, and nobody waits for the simulation. A real board
-    returns a sample taken now, which is published at once."""
+    returns a sample taken now, which is published at once. Such a backend also provides
+    ``exchange_with_update(setpoints, enabled, update_setpoints, update_after_s)``: the
+    driver waits for the answer to its sample, then has the period simulated with the
+    command switching at its arrival time (see SimBackend)."""
 
     @abc.abstractmethod
     def start(self) -> None:

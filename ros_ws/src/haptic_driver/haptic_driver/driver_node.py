@@ -77,13 +77,18 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 import rclpy.lifecycle
 from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
 import yaml
 
+from haptic_model.stats import SampleWindow
+
 from .backend import N_LEGS, BackendError, BoardTimeoutError, DeviceBackend, LegSample
+from .cdr import JS_OK, JointStateReader, RawTemplate
 from .safety import CommandGate
-from .timing import LoopPacer, PeriodMonitor
+from .timing import LoopPacer, PeriodMonitor, set_timer_slack
 
 LEG_NAMES = tuple(f'leg_{i + 1}' for i in range(N_LEGS))
 BACKENDS = ('sim', 'udp')
@@ -179,6 +184,11 @@ PARAMETERS: dict[str, tuple[Any, str, Any]] = {
                                       'control + recorder = 2, so no step goes unrecorded); '
                                       '0 = do not wait', _int(0, 100)),
     'diagnostics_period': (1.0, 'period of /diagnostics [s] (wall time)', _float(0.05, 60.0)),
+    'answer_wait': (0.0006, 'realtime, simulated device: after publishing a sample, wait at '
+                    'most this long for its answer before simulating the period (the command '
+                    'then applies from its arrival; a later one from the next period) [s]; '
+                    'shortened so the simulation still ends by the next deadline',
+                    _float(0.0, 0.01)),
     'busy_wait': (0.0002, 'realtime: busy-wait this long before each deadline [s]',
                   _float(0.0, 0.005)),
     'max_catch_up': (0.05, 'realtime: a loop late by more than this [s] restarts its '
@@ -363,11 +373,20 @@ class DriverNode(rclpy.lifecycle.Node):
         self._active = False
         self._gate: CommandGate | None = None
         self._pacer: LoopPacer | None = None
+        self._sim_wall_s = 0.0  # running estimate of one simulated period (real-time loop)
+        self._sim_wall_dev_s = 0.0
+        self._leg_states_raw = RawTemplate(
+            JointState(name=list(LEG_NAMES)), [('position', 6), ('velocity', 6), ('effort', 6)]
+        )
+        self._leg_values = [0.0] * 18
+        self._command_reader = JointStateReader(LEG_NAMES, need_positions=False)
         self._monitor: PeriodMonitor | None = None
         self._stats_lock = threading.Lock()
         self._counters = self._zero_counters()
         self._last_sample_ns: int | None = None
         self._lockstep = False
+        # real-time mode: sample stamp -> matching command received here [s] (executor thread)
+        self._command_latency = SampleWindow(16384)  # a 10 s diagnostics window at 1 kHz
         self._frame_id = 'base'
         self._max_steps = 0
         self._duration_ns = 0
@@ -499,14 +518,24 @@ class DriverNode(rclpy.lifecycle.Node):
         # moment still gets every sample (docs/interfaces.md: reliable, keep-last 1000).
         self._pubs['leg_states'] = self.create_publisher(JointState, 'leg_states', STREAM_DEPTH)
         if self._ground_truth is not None:
+            header = {'header': Header(frame_id=self._frame_id)}
+            self._pose_raw = RawTemplate(
+                PoseStamped(**header),
+                [f'pose.position.{a}' for a in 'xyz'] + [f'pose.orientation.{a}' for a in 'xyzw'],
+            )
+            self._wrench_raw = RawTemplate(
+                WrenchStamped(**header),
+                [f'wrench.force.{a}' for a in 'xyz'] + [f'wrench.torque.{a}' for a in 'xyz'],
+            )
             self._pubs['wrench'] = self.create_publisher(
                 WrenchStamped, 'sim/interaction_wrench', STREAM_DEPTH)
             self._pubs['pose'] = self.create_publisher(PoseStamped, 'sim/true_pose',
                                                        STREAM_DEPTH)
         if self._lockstep:
             self._pubs['clock'] = self.create_publisher(ClockMsg, '/clock', 10)
+        # raw: the command is read in place (haptic_driver.cdr), no rclpy message conversion
         self._command_sub = self.create_subscription(
-            JointState, 'current_command', self._on_command, 10
+            JointState, 'current_command', self._on_command, 10, raw=True
         )
         self._stop.clear()
         self.finished.clear()
@@ -575,19 +604,37 @@ class DriverNode(rclpy.lifecycle.Node):
 
     # -- commands (executor thread) ---------------------------------------------------------
 
-    def _on_command(self, msg: JointState) -> None:
+    def _on_command(self, data: bytes) -> None:
         gate = self._gate
         if gate is None:
             return
-        gate.submit(msg.name, msg.effort, _stamp_ns(msg.header.stamp) / _NS_PER_S)
-        if self._lockstep:
-            self._answer.set()  # wake the loop; it checks gate.answered() itself
+        received_s = time.time()
+        reader = self._command_reader
+        if reader.read(data) == JS_OK:  # the six legs in order: read in place
+            sec, nanosec = reader.stamp.tolist()
+            names, efforts = LEG_NAMES, reader.efforts
+        else:
+            # Any other layout (legs re-ordered or unnamed, wrong lengths, ...) takes the slow
+            # path, so that the validator can name the problem.
+            try:
+                msg = deserialize_message(data, JointState)
+            except Exception:  # noqa: BLE001 - rclpy raises several types for bad bytes
+                gate.reject_malformed()
+                return
+            sec, nanosec = msg.header.stamp.sec, msg.header.stamp.nanosec
+            names, efforts = msg.name, msg.effort
+        stamp_s = (sec * _NS_PER_S + nanosec) / _NS_PER_S
+        gate.submit(names, efforts, stamp_s, received_s)
+        self._answer.set()  # wake the loop; it checks the gate itself
+        if not self._lockstep:
+            self._command_latency.add(received_s - stamp_s)
 
     # -- device loop (its own thread) -------------------------------------------------------
 
     @staticmethod
     def _zero_counters() -> dict[str, int]:
-        return {'cycles': 0, 'backend_errors': 0, 'backend_timeouts': 0, 'republished': 0}
+        return {'cycles': 0, 'backend_errors': 0, 'backend_timeouts': 0, 'republished': 0,
+                'late_answers': 0}
 
     def _run_guarded(self, target: Callable[[], None]) -> None:
         try:
@@ -606,9 +653,14 @@ class DriverNode(rclpy.lifecycle.Node):
                     pass
             self.failed.set()
 
-    def _exchange(self, setpoints: np.ndarray, enabled: bool) -> LegSample | None:
+    def _exchange(self, setpoints: np.ndarray, enabled: bool,
+                  update: tuple[np.ndarray, float] | None = None) -> LegSample | None:
+        """One backend exchange; ``update`` = (set-points, seconds into the period) of a
+        command that arrived during the period (simulating backends only)."""
         assert self._backend is not None
         try:
+            if update is not None:
+                return self._backend.exchange_with_update(setpoints, enabled, *update)
             return self._backend.exchange(setpoints, enabled)
         except BoardTimeoutError as exc:
             self._counters['backend_timeouts'] += 1
@@ -629,6 +681,8 @@ class DriverNode(rclpy.lifecycle.Node):
         gate = self._gate
         period_ns = self.period_ns
         period_s = period_ns / _NS_PER_S
+        # Sleep to the deadline without the default 50 us timer slack (SCHED_FIFO has none).
+        set_timer_slack(1e-6)
         priority = self.param('realtime_priority')
         if priority > 0:
             try:
@@ -648,21 +702,26 @@ class DriverNode(rclpy.lifecycle.Node):
         first_ns: int | None = None
         steps = 0
         # A simulator's sample describes the end of the period it just ran: publish it when
-        # that time comes (the next deadline), before running the next period.
+        # that time comes (the next deadline), then simulate the period once its answer is in.
         deferred = bool(getattr(self._backend, 'advances_plant', False))
         pending: LegSample | None = None
+        self._sim_wall_s = 0.5 * period_s  # running mean of one simulated period's wall time
+        self._sim_wall_dev_s = 0.0  # and of its absolute deviation
         pacer.start()
         t_start = time.monotonic()
         while not self._stop.is_set():
             pacer.wait()
+            woke = time.monotonic()
             now_ns = time.time_ns()
+            active = self._active
             if deferred and pending is not None:
                 self._emit_sample(pending, now_ns)
                 steps += 1
                 pending = None
-            active = self._active
-            setpoints = gate.setpoints(now_ns / _NS_PER_S) if active else zeros
-            sample = self._exchange(setpoints, active)
+                sample = self._simulate_period(now_ns / _NS_PER_S, woke, active, zeros)
+            else:
+                setpoints = gate.setpoints(now_ns / _NS_PER_S) if active else zeros
+                sample = self._exchange(setpoints, active)
             if sample is None:
                 continue
             if deferred:
@@ -676,6 +735,47 @@ class DriverNode(rclpy.lifecycle.Node):
                 self._finish(f'{steps} cycles done, {time.monotonic() - t_start:.3f} s, '
                              f'pacer {pacer.statistics()}')
                 return
+
+    def _simulate_period(self, stamp_s: float, woke: float, active: bool,
+                         zeros: np.ndarray) -> LegSample | None:
+        """Simulate the period that starts at the sample just published (``stamp_s``, wall
+        clock; ``woke``: monotonic time of that deadline).
+
+        A board applies a command when it arrives, mid-period. So wait for the answer to the
+        sample -- at most ``answer_wait``, and no longer than still lets the simulation end by
+        the next deadline -- and let the set-points switch at its arrival time. While this
+        thread waits, the executor thread has a core to take the command (on 2 cores the
+        simulation used to run then, and delayed it). A later answer applies from the next
+        period on (counted in ``late_answers``)."""
+        gate = self._gate
+        assert gate is not None
+        held = gate.setpoints(stamp_s) if active else zeros
+        if not active:
+            return self._exchange(held, False)
+        period_s = self.period_ns / _NS_PER_S
+        # start no later than lets a slow simulated period (mean + 3 mean deviations) end by
+        # the next deadline
+        slow_s = self._sim_wall_s + 3.0 * self._sim_wall_dev_s
+        latest = woke + max(0.0, min(self.param('answer_wait'), period_s - slow_s - 2e-5))
+        received = gate.answer_received(stamp_s)
+        while received is None and not self._stop.is_set():
+            remaining = latest - time.monotonic()
+            if remaining <= 0.0:
+                break
+            self._answer.wait(remaining)
+            self._answer.clear()
+            received = gate.answer_received(stamp_s)
+        update = None
+        if received is None:
+            self._counters['late_answers'] += 1
+        else:
+            update = (gate.setpoints(received), received - stamp_s)
+        begin = time.monotonic()
+        sample = self._exchange(held, True, update)
+        error = time.monotonic() - begin - self._sim_wall_s
+        self._sim_wall_s += 0.05 * error
+        self._sim_wall_dev_s += 0.05 * (abs(error) - self._sim_wall_dev_s)
+        return sample
 
     def _emit_sample(self, sample: LegSample, now_ns: int) -> None:
         """Publish a real-time sample stamped ``now_ns`` and count the cycle."""
@@ -762,37 +862,26 @@ class DriverNode(rclpy.lifecycle.Node):
         self._pubs['clock'].publish(ClockMsg(clock=_stamp(t_ns)))
 
     def _publish_sample(self, sample: LegSample, t_ns: int) -> None:
-        stamp = _stamp(t_ns)
-        msg = JointState()
-        msg.header.stamp = stamp
-        msg.name = list(LEG_NAMES)
-        msg.position = sample.positions_m.tolist()
-        msg.velocity = sample.velocities_m_s.tolist()
-        msg.effort = sample.currents_a.tolist()
-        self._pubs['leg_states'].publish(msg)
+        # leg_states from a pre-serialised template: no rclpy message conversion between the
+        # deadline and the sample leaving (haptic_driver.cdr)
+        sec, nanosec = divmod(t_ns, _NS_PER_S)
+        values = self._leg_values
+        values[0:6] = sample.positions_m.tolist()
+        values[6:12] = sample.velocities_m_s.tolist()
+        values[12:18] = sample.currents_a.tolist()
+        self._pubs['leg_states'].publish(self._leg_states_raw.fill(sec, nanosec, values))
         truth = self._ground_truth
         if truth is None:
             return
-        frame = self._frame_id
         pose = truth.pose()
         if pose is not None:
-            p = PoseStamped()
-            p.header.stamp = stamp
-            p.header.frame_id = frame
             position, quat = pose
-            p.pose.position.x, p.pose.position.y, p.pose.position.z = position.tolist()
-            o = p.pose.orientation
-            o.x, o.y, o.z, o.w = quat.tolist()
-            self._pubs['pose'].publish(p)
+            self._pubs['pose'].publish(
+                self._pose_raw.fill(sec, nanosec, [*position.tolist(), *quat.tolist()])
+            )
         wrench = truth.wrench()
         if wrench is not None:
-            w = WrenchStamped()
-            w.header.stamp = stamp
-            w.header.frame_id = frame
-            values = wrench.tolist()
-            w.wrench.force.x, w.wrench.force.y, w.wrench.force.z = values[:3]
-            w.wrench.torque.x, w.wrench.torque.y, w.wrench.torque.z = values[3:]
-            self._pubs['wrench'].publish(w)
+            self._pubs['wrench'].publish(self._wrench_raw.fill(sec, nanosec, wrench.tolist()))
 
     # -- diagnostics (executor thread) ------------------------------------------------------
 
@@ -827,6 +916,12 @@ class DriverNode(rclpy.lifecycle.Node):
             values.update({f'pacer.{k}': v for k, v in self._pacer.statistics().items()})
         if self._last_sample_ns is not None:
             values['sample_time_s'] = self._last_sample_ns / _NS_PER_S
+        if not self._lockstep_mode():
+            latency = self._command_latency
+            values['command_latency_median_s'] = latency.percentile(50)
+            values['command_latency_p99_s'] = latency.percentile(99)
+            values['command_latency_max_s'] = float(latency.values().max(initial=0.0))
+            latency.clear()
         if self._gate is not None:
             values.update(self._gate.statistics())
             values['current_clamps'] = values['commands_clamped']

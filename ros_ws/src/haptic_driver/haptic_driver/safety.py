@@ -5,6 +5,7 @@ command passes three stages before it reaches the backend:
 
 1. :class:`CommandValidator` -- a command is rejected (counted by reason, never applied) when
 
+   * ``malformed``: its bytes are not a sensor_msgs/JointState (nothing else can be read);
    * ``wrong_length``: it does not carry exactly one effort per leg;
    * ``bad_names``: it names joints, but not a permutation of ``leg_1`` ... ``leg_6``
      (a correctly named command in another order is re-ordered, an unnamed one is taken in
@@ -42,6 +43,7 @@ import threading
 import numpy as np
 
 REJECTION_REASONS = (
+    'malformed',
     'wrong_length',
     'bad_names',
     'non_finite',
@@ -275,12 +277,20 @@ class CommandGate:
         self._lock = threading.Lock()
         self._sample_stamp_s: float | None = None
         self._answered_stamp_s: float | None = None
+        self._answered_received_s: float | None = None
 
     def set_sample_stamp(self, stamp_s: float) -> None:
         with self._lock:
             self._sample_stamp_s = stamp_s
 
-    def submit(self, names: Sequence[str], efforts: Sequence[float], stamp_s: float) -> Validation:
+    def submit(
+        self,
+        names: Sequence[str],
+        efforts: Sequence[float],
+        stamp_s: float,
+        received_s: float | None = None,
+    ) -> Validation:
+        """Check a command stamped ``stamp_s`` (received at ``received_s``, same clock)."""
         with self._lock:
             result = self.validator.check(names, efforts, stamp_s, self._sample_stamp_s)
             if result.accepted:
@@ -288,12 +298,26 @@ class CommandGate:
             if self._sample_stamp_s is not None and stamp_s == self._sample_stamp_s:
                 # Answers the newest sample (valid or not): lockstep may advance.
                 self._answered_stamp_s = stamp_s
+                self._answered_received_s = received_s
             return result
+
+    def reject_malformed(self) -> None:
+        """Count a command whose bytes could not be read (it answers nothing)."""
+        with self._lock:
+            self.validator.rejected['malformed'] += 1
 
     def answered(self, stamp_s: float) -> bool:
         """True when a command stamped ``stamp_s`` (valid or rejected) has arrived."""
         with self._lock:
             return self._answered_stamp_s == stamp_s
+
+    def answer_received(self, stamp_s: float) -> float | None:
+        """When the answer to the sample ``stamp_s`` was received (``received_s`` given to
+        :meth:`submit`), or None: not answered (yet), or no time given."""
+        with self._lock:
+            if self._answered_stamp_s != stamp_s:
+                return None
+            return self._answered_received_s
 
     def setpoints(self, t_s: float) -> np.ndarray:
         with self._lock:

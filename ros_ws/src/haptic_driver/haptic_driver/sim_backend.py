@@ -10,6 +10,7 @@ the last period -- true TCP pose and the wrench the tool exerted on the hand -- 
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 from pathlib import Path
 import time
 
@@ -106,16 +107,37 @@ class SimBackend(DeviceBackend):
             self.sim = SimulatedDevice(*self._args)
 
     def exchange(self, current_setpoints_a: np.ndarray, enabled: bool) -> LegSample:
+        return self.exchange_with_update(current_setpoints_a, enabled)
+
+    def exchange_with_update(
+        self,
+        current_setpoints_a: np.ndarray,
+        enabled: bool,
+        update_setpoints_a: np.ndarray | None = None,
+        update_after_s: float = 0.0,
+    ) -> LegSample:
+        """:meth:`exchange`, with a command that arrived ``update_after_s`` into the period:
+        ``update_setpoints_a`` apply from then on (rounded up to a simulation timestep), as a
+        board applies a command when it arrives. The real-time driver simulates the period
+        once the answer to its sample is in (or at the latest start that still ends in
+        time), so the plant sees the command when a real device would."""
         sim = self.sim
         if sim is None or self._closed:
             raise BackendStateError('exchange() before start() or after close()')
         setpoints = np.asarray(current_setpoints_a, dtype=np.float64)
-        valid = setpoints.shape == (N_LEGS,) and bool(np.all(np.isfinite(setpoints)))
+        update = None if update_setpoints_a is None else np.asarray(update_setpoints_a, float)
+        invalid = next((given for given, values in ((current_setpoints_a, setpoints),
+                                                    (update_setpoints_a, update))
+                        if values is not None and not _finite_legs(values)), None)
+        valid = invalid is None and math.isfinite(update_after_s)
         begin = time.perf_counter()
         if not valid or not enabled:
             sample = sim.step(np.zeros(N_LEGS), self.period_s, enabled=False)
-        else:
+        elif update is None:
             sample = sim.step(setpoints, self.period_s, enabled=True)
+        else:
+            sample = sim.step(setpoints, self.period_s, enabled=True,
+                              then_setpoints_a=update, then_after_s=update_after_s)
         wall = time.perf_counter() - begin
         self._wall_s += wall
         self._worst_wall_s = max(self._worst_wall_s, wall)
@@ -140,8 +162,8 @@ class SimBackend(DeviceBackend):
         if not valid:
             self._invalid += 1
             raise InvalidSetpointError(
-                f'set-points must be {N_LEGS} finite currents, got {current_setpoints_a!r}; '
-                'the period ran with the amplifiers disabled')
+                f'set-points must be {N_LEGS} finite currents, got {invalid!r} (update after '
+                f'{update_after_s!r} s); the period ran with the amplifiers disabled')
         if not enabled:
             self._disabled_periods += 1
         return leg
@@ -161,6 +183,10 @@ class SimBackend(DeviceBackend):
             'disabled_periods': self._disabled_periods,
             'max_closure_error_m': self._worst_closure,
         }
+
+
+def _finite_legs(values: np.ndarray) -> bool:
+    return values.shape == (N_LEGS,) and bool(np.all(np.isfinite(values)))
 
 
 __all__ = ['SimBackend', 'SimTruth']

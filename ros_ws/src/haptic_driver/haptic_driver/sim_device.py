@@ -377,22 +377,39 @@ class SimulatedDevice:
     # -- one control period ---------------------------------------------------------------------
 
     def step(self, current_setpoints_a: np.ndarray, period_s: float = 1e-3,
-             enabled: bool = True) -> SimSample:
-        """Hold the set-points [A] for ``period_s`` (a multiple of the timestep); sample."""
+             enabled: bool = True, *, then_setpoints_a: np.ndarray | None = None,
+             then_after_s: float = 0.0) -> SimSample:
+        """Hold the set-points [A] for ``period_s`` (a multiple of the timestep); sample.
+
+        With ``then_setpoints_a``, those take over ``then_after_s`` into the period (rounded up
+        to a timestep): a command that arrives during the period applies from then on.
+        """
         mujoco = self._mujoco
         model, data = self.model, self.data
         h = model.opt.timestep
         n = round(period_s / h)
         if n < 1 or abs(n * h - period_s) > 1e-9 * period_s:
             raise ValueError(f'period {period_s} s is not a multiple of the timestep {h} s')
+        work = self._work
+        limit, clip = self.plant.max_current, self.config.clip_setpoints
         setpoints = np.asarray(current_setpoints_a, dtype=np.float64)
         if setpoints.shape != (N_LEGS,) or not kern.load_setpoints(
-            setpoints, self._work, self.plant.max_current, self.config.clip_setpoints
+            setpoints, work, limit, clip, kern.W_SETPOINTS
         ):
             raise ValueError(f'set-points must be 6 finite currents, got {setpoints!r}')
+        work[kern.W_SWITCH] = n  # never
+        if then_setpoints_a is not None:
+            later = np.asarray(then_setpoints_a, dtype=np.float64)
+            if later.shape != (N_LEGS,) or not kern.load_setpoints(
+                later, work, limit, clip, kern.W_NEXT_SETPOINTS
+            ):
+                raise ValueError(f'set-points must be 6 finite currents, got {later!r}')
+            if not math.isfinite(then_after_s):
+                raise ValueError(f'then_after_s must be finite, got {then_after_s!r}')
+            work[kern.W_SWITCH] = min(max(math.ceil(then_after_s / h - 1e-9), 0), n)
         has_hand = self.motion is not None
         qpos, qvel, ctrl, xfrc = data.qpos, data.qvel, data.ctrl, data.xfrc_applied
-        work, ints = self._work, self._ints
+        ints = self._ints
         if has_hand:
             start = self._state_start
             end = self.motion.intended_state(self.time_s + period_s)
@@ -413,6 +430,7 @@ class SimulatedDevice:
             fraction, substep, mj_step = kern.W_FRACTION, kern.substep, mujoco.mj_step
             for j in range(n):
                 work[fraction] = j / n
+                kern.switch_setpoints(work, j)
                 substep(qpos, qvel, ctrl, xfrc, work, ints)
                 mj_step(model, data)
         self._steps += n

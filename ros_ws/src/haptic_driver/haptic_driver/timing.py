@@ -21,6 +21,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 import math
+import sys
 import time
 
 import numpy as np
@@ -131,6 +132,24 @@ class PeriodMonitor:
 
     def reset(self) -> None:
         self._count = 0
+
+
+_PR_SET_TIMERSLACK = 29  # linux/prctl.h
+
+
+def set_timer_slack(slack_s: float) -> bool:
+    """Set the calling thread's timer slack (Linux; normal threads default to 50 us, by which
+    every sleep may overshoot). True when set; False where not supported."""
+    if not sys.platform.startswith('linux'):
+        return False
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        nanoseconds = max(1, round(slack_s * 1e9))
+        return libc.prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(nanoseconds), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
 
 
 class LoopPacer:

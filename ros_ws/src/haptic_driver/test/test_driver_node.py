@@ -338,3 +338,63 @@ def test_sim_backend_ground_truth(harness_factory):
     q = poses[-1].pose.orientation
     assert math.isclose(q.x**2 + q.y**2 + q.z**2 + q.w**2, 1.0, rel_tol=1e-6)
     assert 0.0 < h.states[-1].position[0] < 0.13
+
+
+class PlantToyBackend(ToyBackend):
+    """A ToyBackend that 'simulates' the coming period (like the simulator): the real-time
+    driver waits for the answer and passes it as a mid-period update."""
+
+    advances_plant = True
+
+    def __init__(self, period_s):
+        super().__init__(period_s)
+        self.updates = []
+
+    def exchange_with_update(self, current_setpoints_a, enabled, update_setpoints_a=None,
+                             update_after_s=0.0):
+        with self.lock:
+            self.updates.append((None if update_setpoints_a is None
+                                 else np.array(update_setpoints_a), update_after_s))
+        return self.exchange(current_setpoints_a, enabled)
+
+
+def test_realtime_simulated_period_takes_the_answer_on_arrival(harness_factory):
+    # 200 Hz: the period is 5 ms; wait up to 4 ms for each answer (a loaded machine).
+    h = harness_factory({**REALTIME, 'answer_wait': 0.004}, backend=PlantToyBackend)
+    _answer_every_state(h, [0.5, 0.0, 0.0, 0.0, 0.0, -0.5])
+    assert h.spin_until(lambda: sum(u is not None for u, _ in h.backend.updates) >= 20)
+    with h.backend.lock:
+        updates = list(h.backend.updates)
+        calls = list(h.backend.calls)
+    answered = [(u, after) for u, after in updates if u is not None]
+    for u, after in answered:
+        np.testing.assert_array_equal(u, [0.5, 0.0, 0.0, 0.0, 0.0, -0.5])
+        assert 0.0 <= after <= 0.004 + 0.002  # arrival time into the period, before cut-off
+    # once commands flow, the set-points held at a period's start are the previous answer's
+    held_after_answers = [sp for (sp, en), (u, _) in zip(calls[-len(updates):], updates,
+                                                         strict=True) if u is not None]
+    assert any(np.allclose(sp, [0.5, 0, 0, 0, 0, -0.5]) for sp in held_after_answers[1:])
+    assert h.spin_until(lambda: h.diagnostics and 'late_answers' in h.diag_values())
+
+
+def test_realtime_simulated_period_without_answer_runs_after_the_wait(harness_factory):
+    h = harness_factory({**REALTIME, 'answer_wait': 0.001}, backend=PlantToyBackend)
+    assert h.spin_until(lambda: h.diagnostics and int(h.diag_values()['late_answers']) >= 5)
+    assert h.backend.updates == []  # nobody answers: every period ran without an update
+    assert len(h.backend.calls) >= 5
+
+
+def test_malformed_and_reordered_commands_over_the_wire(harness_factory):
+    h = harness_factory(REALTIME)
+    raw_pub = h.peer.create_publisher(JointState, 'current_command', 10)
+    # the first states arrive in a burst after discovery: wait for the stream to be current
+    assert h.spin_until(lambda: len(h.states) >= 20)
+    raw_pub.publish(b'\x00\x01\x00\x00garbage')  # not a JointState
+    # legs named in another order: read the slow way and re-ordered
+    stamp = h.states[-1].header.stamp
+    h.command([6.0, 5.0, 4.0, 3.0, 2.0, 1.0], stamp, names=list(reversed(LEGS)))
+    assert h.spin_until(lambda: h.diagnostics and int(
+        h.diag_values().get('commands_rejected.malformed', 0)) == 1)
+    assert h.spin_until(lambda: any(
+        np.allclose(sp, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]) for sp, _ in h.backend.last_calls(20))
+    )

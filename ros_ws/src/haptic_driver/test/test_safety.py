@@ -216,3 +216,15 @@ def test_gate_is_thread_safe():
     for t in threads:
         t.join()
     assert gate.statistics()['commands_accepted'] == 8000
+
+
+def test_gate_remembers_when_the_answer_arrived_and_counts_malformed():
+    gate = CommandGate(LEGS, TIMEOUT, FADE, 8.0)
+    gate.set_sample_stamp(0.001)
+    assert gate.answer_received(0.001) is None
+    gate.submit(LEGS, [1.0] * 6, 0.001, received_s=0.0013)
+    assert gate.answer_received(0.001) == 0.0013
+    assert gate.answer_received(0.002) is None  # answers only its own sample
+    gate.reject_malformed()
+    stats = gate.statistics()
+    assert stats['commands_rejected.malformed'] == 1 and stats['commands_rejected'] == 1

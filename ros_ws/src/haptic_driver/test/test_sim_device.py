@@ -449,3 +449,41 @@ def test_sim_backend_lifecycle(device, plant):
         backend.exchange(np.zeros(6), True)
     with pytest.raises(BackendConfigError):
         SimBackend(device, SimConfig(), period_s=1.5e-4)
+
+
+def test_mid_period_update_equals_two_half_periods(device, plant):
+    """Set-points that change 0.5 ms into a 1 ms period act as two 0.5 ms periods would."""
+    hold = gravity_currents(device, plant)
+    change = hold + np.array([0.8, -0.8, 0.5, -0.5, 0.3, -0.3])
+    config = SimConfig(current_noise_std_a=0.0)
+    split = SimulatedDevice(device, config, None, None, seed=0)
+    halves = SimulatedDevice(device, config, None, None, seed=0)
+    for _ in range(5):
+        a = split.step(hold, PERIOD, then_setpoints_a=change, then_after_s=0.5 * PERIOD)
+        halves.step(hold, 0.5 * PERIOD)
+        b = halves.step(change, 0.5 * PERIOD)
+    np.testing.assert_array_equal(a.true_positions_m, b.true_positions_m)
+    np.testing.assert_array_equal(a.true_currents_a, b.true_currents_a)
+    # the switch rounds up to the next timestep; 0 applies from the start, >= period never
+    start = SimulatedDevice(device, config, None, None, seed=0)
+    whole = SimulatedDevice(device, config, None, None, seed=0)
+    never = SimulatedDevice(device, config, None, None, seed=0)
+    np.testing.assert_array_equal(
+        start.step(hold, PERIOD, then_setpoints_a=change, then_after_s=0.0).true_currents_a,
+        whole.step(change, PERIOD).true_currents_a)
+    assert np.array_equal(
+        never.step(hold, PERIOD, then_setpoints_a=change, then_after_s=2 * PERIOD)
+        .true_currents_a, SimulatedDevice(device, config, None, None, seed=0)
+        .step(hold, PERIOD).true_currents_a)
+    with pytest.raises(ValueError, match='finite'):
+        split.step(hold, PERIOD, then_setpoints_a=np.full(6, np.nan), then_after_s=0.0)
+
+
+def test_sim_backend_exchange_with_update(device, plant):
+    with SimBackend.from_config_files(device, CONFIG_DIR / 'driver.yaml') as backend:
+        hold = gravity_currents(device, plant)
+        sample = backend.exchange_with_update(hold, True, hold + 0.5, 0.0004)
+        assert sample.sequence == 1
+        with pytest.raises(InvalidSetpointError, match='update after'):
+            backend.exchange_with_update(hold, True, np.full(6, np.inf), 0.0004)
+        assert np.all(backend.last_truth.true_currents_a == 0.0)  # that period ran disabled

@@ -165,3 +165,16 @@ def test_pacer_real_clock_mean_rate():
     s = period_statistics(stamps, 0.002)
     assert 0.002 * 100 - 0.001 <= stamps[-1] - stamps[0] < 0.002 * 100 + 0.05
     assert s.rate_hz > 400
+
+
+def test_timer_slack_can_be_set_on_linux():
+    import sys
+    import threading
+
+    from haptic_driver.timing import set_timer_slack
+
+    result = []
+    thread = threading.Thread(target=lambda: result.append(set_timer_slack(1e-6)))
+    thread.start()
+    thread.join()
+    assert result == [sys.platform.startswith('linux')]

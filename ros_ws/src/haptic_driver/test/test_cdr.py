@@ -11,7 +11,7 @@ from geometry_msgs.msg import PoseStamped, WrenchStamped  # noqa: E402
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
-from haptic_control.cdr import (  # noqa: E402
+from haptic_driver.cdr import (  # noqa: E402
     CdrError,
     RawTemplate,
     parse_joint_state,
@@ -95,7 +95,7 @@ def test_truncated_messages_raise():
     (NAMES, 6, 0, 2),
 ])
 def test_compiled_joint_state_reader(frame, names, n_pos, n_eff, expected):
-    from haptic_control.cdr import JointStateReader
+    from haptic_driver.cdr import JointStateReader
 
     msg = JointState()
     msg.header.stamp.sec, msg.header.stamp.nanosec = 1234, 999_999_999
@@ -113,3 +113,35 @@ def test_compiled_joint_state_reader(frame, names, n_pos, n_eff, expected):
         np.testing.assert_array_equal(reader.efforts, msg.effort)
     assert reader.read(data[:10]) == 1
     assert reader.read(data[:-8]) in (1, 2)
+
+
+def test_joint_state_template_with_three_sequences_round_trips():
+    """leg_states: position, velocity and effort are three separate runs in the stream."""
+    msg = JointState()
+    msg.name = NAMES
+    tpl = RawTemplate(msg, [('position', 6), ('velocity', 6), ('effort', 6)])
+    values = [0.001 * k - 0.007 for k in range(18)]
+    data = tpl.fill(7, 1_000, values)
+    out = deserialize_message(data, JointState)
+    assert (out.header.stamp.sec, out.header.stamp.nanosec) == (7, 1_000)
+    assert list(out.name) == NAMES
+    assert list(out.position) == values[:6]
+    assert list(out.velocity) == values[6:12]
+    assert list(out.effort) == values[12:]
+    # the same bytes as rclpy's own serialisation of that message
+    assert data == serialize_message(out)
+
+
+@pytest.mark.parametrize(('n_pos', 'expected'), [(0, 0), (6, 0), (3, 0)])
+def test_command_reader_needs_no_positions(n_pos, expected):
+    from haptic_driver.cdr import JointStateReader
+
+    msg = JointState()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 5, 6
+    msg.name = NAMES
+    msg.position = [1.0] * n_pos
+    msg.effort = [0.25 * i for i in range(6)]
+    reader = JointStateReader(NAMES, need_positions=False)
+    assert reader.read(serialize_message(msg)) == expected
+    np.testing.assert_array_equal(reader.efforts, msg.effort)
+    assert JointStateReader(NAMES).read(serialize_message(msg)) == (0 if n_pos == 6 else 2)

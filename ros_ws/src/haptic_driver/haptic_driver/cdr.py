@@ -1,9 +1,10 @@
-"""Fast CDR (XCDR1, little endian) read/write of the node's fixed-layout messages.
+"""Fast CDR (XCDR1, little endian) read/write of the stack's fixed-layout messages.
 
 rclpy's Python <-> C message conversion costs 15-35 us per message (measured in
-benchmarks/bench_control.py), more than the whole control computation. The node therefore
-subscribes ``leg_states``/``servo_cf`` with ``raw=True`` and parses the few fields it needs
-here, and publishes pre-serialised templates in which only the numbers are overwritten
+benchmarks/bench_control.py), more than the whole control computation, and it sits on the
+latency path driver -> control -> driver. The driver and the control node therefore subscribe
+their inputs with ``raw=True`` and parse the few fields they need here, and publish
+pre-serialised templates in which only the numbers are overwritten
 (``Publisher.publish(bytes)``). Offsets are found by serialising the template with sentinel
 values through rclpy itself, so the layout always matches the installed typesupport; the tests
 round-trip every message through ``rclpy.serialization.deserialize_message``.
@@ -30,13 +31,14 @@ class RawTemplate:
     """A serialised message whose stamp and float fields are patched in place.
 
     ``fields`` are attribute paths of float (float64) fields, or ``'effort'``-style sequence
-    fields given as ``(path, length)``; their values must be laid out contiguously in the
-    CDR stream (true for the geometry messages and one double sequence), which is checked.
+    fields given as ``(path, length)``. Values are written in that order; fields that lie
+    next to each other in the CDR stream are written with one ``pack_into`` (a JointState's
+    position, velocity and effort sequences are three runs, the geometry messages one).
     """
 
     def __init__(self, message, fields) -> None:
         sentinels = []
-        for k, field in enumerate(fields):
+        for field in fields:
             if isinstance(field, tuple):
                 path, length = field
                 values = [_sentinel(len(sentinels) + j) for j in range(length)]
@@ -46,7 +48,6 @@ class RawTemplate:
                 value = _sentinel(len(sentinels))
                 _set(message, field, value)
                 sentinels.append(value)
-            del k
         data = serialize_message(message)
         offsets = []
         for value in sentinels:
@@ -55,22 +56,30 @@ class RawTemplate:
             if at < 0 or data.find(needle, at + 1) >= 0:
                 raise CdrError('could not locate a field in the serialised template')
             offsets.append(at)
-        self.offset = offsets[0]
-        if offsets != [self.offset + 8 * j for j in range(len(offsets))]:
-            raise CdrError('template fields are not contiguous doubles')
         if data[:2] != _HEADER_LE:
             raise CdrError('template is not little-endian CDR')
+        # runs of adjacent doubles: (offset, first value, count)
+        runs = []
+        for k, at in enumerate(offsets):
+            if runs and at == runs[-1][0] + 8 * runs[-1][2]:
+                runs[-1][2] += 1
+            else:
+                runs.append([at, k, 1])
         self.count = len(offsets)
         self.buffer = bytearray(data)
-        self._pack = struct.Struct(f'<{self.count}d').pack_into
+        self._runs = [
+            (struct.Struct(f'<{n}d').pack_into, at, first, first + n) for at, first, n in runs
+        ]
         # Zero the sentinels.
-        self._pack(self.buffer, self.offset, *([0.0] * self.count))
+        for pack, at, first, end in self._runs:
+            pack(self.buffer, at, *([0.0] * (end - first)))
 
     def fill(self, sec: int, nanosec: int, values) -> bytes:
         """Bytes of the message with this stamp and these ``count`` values."""
         buf = self.buffer
         _STAMP.pack_into(buf, 4, sec, nanosec)
-        self._pack(buf, self.offset, *values)
+        for pack, at, first, end in self._runs:
+            pack(buf, at, *values[first:end])
         return bytes(buf)
 
 
@@ -186,11 +195,14 @@ def _align4(pos):
 
 
 @numba.njit(cache=True, nogil=True)
-def joint_state_into(data, names, name_lengths, positions, efforts, stamp, scratch):
+def joint_state_into(data, names, name_lengths, positions, efforts, stamp, scratch,
+                     need_positions):
     """Parse a JointState (uint8 array) into ``positions``/``efforts`` (6,) and ``stamp`` (2,).
 
     ``names`` (6, L) uint8 and ``name_lengths`` (6,) are the expected leg names (an empty name
-    list is accepted too). Returns JS_OK, JS_MALFORMED or JS_BAD_LAYOUT.
+    list is accepted too). Without ``need_positions`` (a current command) the position
+    sequence may have any length and is not read. Returns JS_OK, JS_MALFORMED or
+    JS_BAD_LAYOUT.
     """
     n = data.shape[0]
     if n < 16 or data[0] != 0 or data[1] != 1:
@@ -237,7 +249,7 @@ def joint_state_into(data, names, name_lengths, positions, efforts, stamp, scrat
             pos += (-(pos - 4)) % 8
         if pos + 8 * count > n:
             return JS_BAD_LAYOUT
-        if seq != 1:
+        if seq == 0 and need_positions or seq == 2:
             if count != 6:
                 status = JS_BAD_LAYOUT
             elif seq == 0:
@@ -249,9 +261,11 @@ def joint_state_into(data, names, name_lengths, positions, efforts, stamp, scrat
 
 
 class JointStateReader:
-    """Preallocated parser of leg_states for the six named legs."""
+    """Preallocated parser of a JointState of the six named legs: leg_states (positions and
+    efforts) or, with ``need_positions=False``, a current command (efforts)."""
 
-    def __init__(self, names) -> None:
+    def __init__(self, names, need_positions: bool = True) -> None:
+        self._need_positions = need_positions
         encoded = [name.encode() for name in names]
         width = max(len(e) for e in encoded)
         self._names = np.zeros((len(encoded), width), dtype=np.uint8)
@@ -265,7 +279,8 @@ class JointStateReader:
 
     def read(self, data: bytes) -> int:
         return joint_state_into(np.frombuffer(data, _U8), self._names, self._lengths,
-                                self.positions, self.efforts, self.stamp, self._scratch)
+                                self.positions, self.efforts, self.stamp, self._scratch,
+                                self._need_positions)
 
 
 _U8 = np.dtype(np.uint8)
