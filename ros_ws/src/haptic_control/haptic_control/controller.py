@@ -46,6 +46,11 @@ REJECT_REFERENCE = 'reference_nonfinite'
 REJECT_BAD_DT = 'bad_period'
 
 
+GAIN_PERIOD_TOLERANCE = 0.05
+"""Relative change of the sample period that recomputes the period-dependent filter gains
+(the integration step itself always uses the measured period)."""
+
+
 @dataclass
 class ControllerConfig:
     """Tunable values (the ROS parameters of control_node, same names, SI units)."""
@@ -228,7 +233,9 @@ class Controller:
         self._set_period(1e-3)
 
     def _set_period(self, dt: float) -> None:
-        """Gains that depend on the sample period (recomputed only when it changes)."""
+        """Gains that depend on the sample period (recomputed only when it changes by more
+        than GAIN_PERIOD_TOLERANCE: wall-clock stamps jitter by microseconds, and a float
+        difference of two ~1.8e9 s stamps by 0.2 us, which cost 12 us a cycle)."""
         p, c = self._params, self.config
         p[k.P_DT] = dt
         p[k.P_CURRENT_ALPHA] = lowpass_alpha(c.current_filter_hz, dt)
@@ -318,7 +325,8 @@ class Controller:
             self._ramp(k.W_PI, self._target_pi, ramp)
 
         p = self._params
-        if dt != self._gain_dt:
+        p[k.P_DT] = dt
+        if abs(dt - self._gain_dt) > GAIN_PERIOD_TOLERANCE * self._gain_dt:
             self._set_period(dt)
         p[k.P_EST_RESET] = 0.0 if estimator.initialised else 1.0
         status = k.fused_step(self._vec, self._geo, self._inert, self._poses, estimator.state,

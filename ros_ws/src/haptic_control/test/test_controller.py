@@ -314,3 +314,25 @@ def test_bad_config_rejected(device):
     with pytest.raises(ValueError, match='singularity'):
         ctrl.update_config(singularity_low=0.5, singularity_high=0.1)
     assert ctrl.config.strategy == 'computed_torque_pi'
+
+
+def test_filter_gains_follow_the_period_only_when_it_really_changes(device, posed):
+    """Wall-clock stamps (~1.8e9 s) jitter: the integration step follows the measured period,
+    the period-dependent gains are recomputed only beyond GAIN_PERIOD_TOLERANCE."""
+    from haptic_control.controller import GAIN_PERIOD_TOLERANCE
+
+    _, legs = posed
+    ctrl = make(device, strategy='computed_torque_pi')
+    t = 1.8e9
+    gains = None
+    for n in range(50):
+        t += PERIOD * (1.0 + 0.02 * math.sin(n))  # +-2 % jitter
+        ctrl.step(t, legs, np.zeros(6))
+        if gains is None:
+            gains = ctrl._params[k.P_EST_G]
+        assert ctrl._params[k.P_EST_G] == gains  # not recomputed
+        assert ctrl._params[k.P_DT] == pytest.approx(PERIOD, rel=0.03)  # measured step
+    t += 2 * PERIOD * (1.0 + GAIN_PERIOD_TOLERANCE)  # a real change: 2 ms samples
+    ctrl.step(t, legs, np.zeros(6))
+    assert ctrl._params[k.P_EST_G] != gains
+    assert ctrl._gain_dt == pytest.approx(2 * PERIOD * (1.0 + GAIN_PERIOD_TOLERANCE), rel=1e-4)
