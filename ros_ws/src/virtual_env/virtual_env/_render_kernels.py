@@ -13,7 +13,7 @@ import math
 
 from numba import njit
 
-from .geometry import closest, solve_proxy
+from .geometry import nearest_in, solve_proxy
 
 # state vector (float64) held by the Renderer between cycles
 S_PROXY = 0  # 3: proxy (burr centre) position, m
@@ -100,6 +100,8 @@ def begin_cycle(
     whose bounds the shaft overlaps (to be checked with FCL). Returns the number of hits + 2
     when RENDERED, so ``>= RENDERED``.
     """
+    geo = (hs, spheres, boxes, tris, fnorm, blo, bhi, bchild, bstart, bcount, border, obj_hs,
+           obj_sp, obj_bx, obj_tri)  # fmt: skip
     for i in range(3):
         if not (math.isfinite(x[i]) and math.isfinite(v[i])):
             return REJECTED
@@ -117,27 +119,7 @@ def begin_cycle(
     tol = prm[P_TOLERANCE]
     xx, xy, xz = x[0], x[1], x[2]
     if state[S_INITIALISED] == 0.0:
-        d, _, _, _, _ = closest(
-            xx,
-            xy,
-            xz,
-            hs,
-            spheres,
-            boxes,
-            tris,
-            fnorm,
-            blo,
-            bhi,
-            bchild,
-            bstart,
-            bcount,
-            border,
-            reach,
-            obj_hs,
-            obj_sp,
-            obj_bx,
-            obj_tri,
-        )
+        d = nearest_in(xx, xy, xz, geo, reach)[0]
         if d - r < 0.0:
             # started inside an object: no force until the burr is free (safe start)
             state[S_WAITING_FREE] = 1.0
@@ -163,22 +145,8 @@ def begin_cycle(
         int(prm[P_MAX_ITERATIONS]),
         out,
         features,
-        hs,
-        spheres,
-        boxes,
-        tris,
-        fnorm,
-        blo,
-        bhi,
-        bchild,
-        bstart,
-        bcount,
-        border,
+        geo,
         reach,
-        obj_hs,
-        obj_sp,
-        obj_bx,
-        obj_tri,
     )
     px, py, pz = out[0], out[1], out[2]
     state[S_PROXY], state[S_PROXY + 1], state[S_PROXY + 2] = px, py, pz

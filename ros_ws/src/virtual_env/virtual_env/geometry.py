@@ -344,6 +344,15 @@ def closest(
     return d, nx, ny, nz, obj
 
 
+@njit(cache=True, inline='always')
+def nearest_in(px, py, pz, geo, reach):
+    """:func:`nearest` with the scene arrays packed in one tuple (calls between kernels)."""
+    (hs, spheres, boxes, tris, fnorm, blo, bhi, bchild, bstart, bcount, border, obj_hs, obj_sp,
+     obj_bx, obj_tri) = geo  # fmt: skip
+    return nearest(px, py, pz, hs, spheres, boxes, tris, fnorm, blo, bhi, bchild, bstart, bcount,
+                   border, reach, obj_hs, obj_sp, obj_bx, obj_tri)  # fmt: skip
+
+
 MAX_PLANES = 6  # constraint planes of the direct (multi-contact god-object) solution
 MAX_REFINEMENTS = 3  # re-linearisations of the planes at a candidate held off the surface
 
@@ -437,22 +446,8 @@ def solve_proxy(
     max_iter,
     out,
     features,
-    hs,
-    spheres,
-    boxes,
-    tris,
-    fnorm,
-    blo,
-    bhi,
-    bchild,
-    bstart,
-    bcount,
-    border,
+    geo,
     reach,
-    obj_hs,
-    obj_sp,
-    obj_bx,
-    obj_tri,
 ):
     """Move the proxy (burr centre) from the free position ``p0`` towards the device TCP ``x``.
 
@@ -471,8 +466,11 @@ def solve_proxy(
     Either way the proxy moves less than ``s_max`` (< r) per step between free positions, so
     its centre stays on the free side: thin walls and cusps cannot be popped through.
     Unfinished motion continues in the next cycle.
+    ``geo`` is the scene: (hs, spheres, boxes, tris, fnorm, blo, bhi, bchild, bstart, bcount,
+    border, obj_hs, obj_sp, obj_bx, obj_tri) as :func:`nearest` takes them; ``reach`` as there.
     Writes out = [px, py, pz, nx, ny, nz, object, clearance, iterations, features touched].
     """
+    hs, spheres, boxes, tris, fnorm = geo[0], geo[1], geo[2], geo[3], geo[4]
     px, py, pz = p0[0], p0[1], p0[2]
     x0, x1, x2 = x[0], x[1], x[2]
     it = 0
@@ -498,27 +496,7 @@ def solve_proxy(
     if k == 0 and ux * ux + uy * uy + uz * uz <= s_max * s_max:
         # free motion: x is within s_max of a free proxy, so on the free side (>= r - s_max
         # from every surface); one query within reach tells whether the burr fits there
-        d, nx, ny, nz, obj, kind, idx = nearest(
-            x0,
-            x1,
-            x2,
-            hs,
-            spheres,
-            boxes,
-            tris,
-            fnorm,
-            blo,
-            bhi,
-            bchild,
-            bstart,
-            bcount,
-            border,
-            reach,
-            obj_hs,
-            obj_sp,
-            obj_bx,
-            obj_tri,
-        )
+        d, nx, ny, nz, obj, kind, idx = nearest_in(x0, x1, x2, geo, reach)
         if d >= r - tol:
             cx, cy, cz = x0, x1, x2
             fd, fnx, fny, fnz, fobj, fkind, fidx = d, nx, ny, nz, obj, kind, idx
@@ -531,27 +509,7 @@ def solve_proxy(
             try_direct = True
     elif k == 0:
         far = 4.0 * reach
-        d, nx, ny, nz, obj, kind, idx = nearest(
-            x0,
-            x1,
-            x2,
-            hs,
-            spheres,
-            boxes,
-            tris,
-            fnorm,
-            blo,
-            bhi,
-            bchild,
-            bstart,
-            bcount,
-            border,
-            far,
-            obj_hs,
-            obj_sp,
-            obj_bx,
-            obj_tri,
-        )
+        d, nx, ny, nz, obj, kind, idx = nearest_in(x0, x1, x2, geo, far)
         if obj >= 0 and d < far:
             cx, cy, cz = x0 - d * nx, x1 - d * ny, x2 - d * nz  # nearest surface point
             if (px - cx) * nx + (py - cy) * ny + (pz - cz) * nz < 0.0:
@@ -570,27 +528,7 @@ def solve_proxy(
         if mask < 0 or ex * ex + ey * ey + ez * ez > s_max * s_max:
             mask = accepted_mask
             break
-        d2, mx, my, mz, obj2, kind2, idx2 = nearest(
-            qx,
-            qy,
-            qz,
-            hs,
-            spheres,
-            boxes,
-            tris,
-            fnorm,
-            blo,
-            bhi,
-            bchild,
-            bstart,
-            bcount,
-            border,
-            reach,
-            obj_hs,
-            obj_sp,
-            obj_bx,
-            obj_tri,
-        )
+        d2, mx, my, mz, obj2, kind2, idx2 = nearest_in(qx, qy, qz, geo, reach)
         if d2 >= r - tol:
             cx, cy, cz = qx, qy, qz
             fd, fnx, fny, fnz, fobj, fkind, fidx = d2, mx, my, mz, obj2, kind2, idx2
@@ -629,27 +567,7 @@ def solve_proxy(
             s = min(L, step) / L
             qx, qy, qz = px + ux * s, py + uy * s, pz + uz * s
             for _ in range(6):
-                d, nx, ny, nz, obj = closest(
-                    qx,
-                    qy,
-                    qz,
-                    hs,
-                    spheres,
-                    boxes,
-                    tris,
-                    fnorm,
-                    blo,
-                    bhi,
-                    bchild,
-                    bstart,
-                    bcount,
-                    border,
-                    reach,
-                    obj_hs,
-                    obj_sp,
-                    obj_bx,
-                    obj_tri,
-                )
+                d, nx, ny, nz, obj, _, _ = nearest_in(qx, qy, qz, geo, reach)
                 if d >= r - tol:
                     break
                 push = r - d + 0.5 * tol
@@ -661,27 +579,7 @@ def solve_proxy(
                 step *= 0.5
                 if step < 4.0 * tol:
                     break
-        fd, fnx, fny, fnz, fobj, fkind, fidx = nearest(
-            px,
-            py,
-            pz,
-            hs,
-            spheres,
-            boxes,
-            tris,
-            fnorm,
-            blo,
-            bhi,
-            bchild,
-            bstart,
-            bcount,
-            border,
-            reach,
-            obj_hs,
-            obj_sp,
-            obj_bx,
-            obj_tri,
-        )
+        fd, fnx, fny, fnz, fobj, fkind, fidx = nearest_in(px, py, pz, geo, reach)
     # features for the next cycle: the planes the proxy rests on, and the nearest feature if
     # it touches
     features[:, 0] = -1
