@@ -47,3 +47,6 @@ control_node:
     max_period: 0.05                # s, a longer gap between leg_states resets the estimator
     diagnostics_period: 1.0         # s, /diagnostics
     device_config: ''               # empty: the installed config/device.yaml
+    realtime_priority: 5            # SCHED_FIFO of the whole process with wall-clock time (the
+                                    #   driver's communication_priority); ignored with
+                                    #   use_sim_time; 0 = normal scheduling

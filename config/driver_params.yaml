@@ -26,6 +26,10 @@ driver_node:
     busy_wait: 0.0002             # s busy-waited before each real-time deadline
     max_catch_up: 0.05            # s: later than this the loop restarts its schedule
     realtime_priority: 10         # SCHED_FIFO priority of the device loop; 0 = normal
+    communication_priority: 5     # SCHED_FIFO of the executor and DDS threads (real time); give
+                                  #   control_node the same realtime_priority; 0 = normal
+    answer_wait: 0.0006           # s, sim in real time: wait this long at most for the answer
+                                  #   to a sample before simulating the period
     executor: events              # events | single_threaded
     udp:
       board_host: 127.0.0.1

@@ -38,6 +38,7 @@ from haptic_driver.cdr import (
     RawTemplate,
     parse_wrench_stamped,
 )
+from haptic_driver.timing import set_fifo_priority
 from haptic_model import LEG_NAMES, DeviceModel, default_config_path
 from haptic_model.stats import SampleWindow
 
@@ -97,8 +98,12 @@ NODE_ONLY = {
                       'stamp equals the previous measured_cp stamp', None),
     'sync_timeout': (0.05, 's wall time, longest wait for the matching servo_cf', (0.0, 5.0)),
     'diagnostics_period': (1.0, 's, period of /diagnostics', (0.05, 60.0)),
+    'realtime_priority': (5, 'SCHED_FIFO priority of the whole process (DDS threads included), '
+                          'set at start, with wall-clock time only (ignored with '
+                          "use_sim_time); match the driver's communication_priority; "
+                          '0 = normal scheduling', (0, 99)),
 }
-_READ_ONLY = {'device_config'}
+_READ_ONLY = {'device_config', 'realtime_priority'}  # take effect at start only
 
 
 def _descriptor(name: str, default: object, text: str, bounds) -> ParameterDescriptor:
@@ -405,6 +410,19 @@ def spin(node: ControlNode, executor, until=None) -> None:
         node.poll()
 
 
+def _set_realtime_priority(node: ControlNode) -> None:
+    """Real-time graphs: the whole process at SCHED_FIFO ``realtime_priority``, so that a cycle
+    runs as soon as leg_states arrives, not after whatever else shares the cores."""
+    priority = int(node.get_parameter('realtime_priority').value)
+    if priority <= 0 or node.get_parameter('use_sim_time').value:
+        return
+    try:
+        set_fifo_priority(priority, whole_process=True)
+    except (OSError, AttributeError) as exc:
+        node.get_logger().warning(
+            f'SCHED_FIFO priority {priority} not permitted ({exc}); normal scheduling')
+
+
 def main(args=None) -> int:
     rclpy.init(args=args)
     node = None
@@ -412,6 +430,7 @@ def main(args=None) -> int:
         node = ControlNode()
         node.get_logger().info(
             f'ready: strategy {node.controller.config.strategy}, kernels compiled')
+        _set_realtime_priority(node)
         kind = 'events'
         for arg in sys.argv:
             if arg.startswith('--executor='):

@@ -52,7 +52,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 import math
-import os
 from pathlib import Path
 import sys
 import threading
@@ -88,7 +87,7 @@ from haptic_model.stats import SampleWindow
 from .backend import N_LEGS, BackendError, BoardTimeoutError, DeviceBackend, LegSample
 from .cdr import JS_OK, JointStateReader, RawTemplate
 from .safety import CommandGate
-from .timing import LoopPacer, PeriodMonitor, set_timer_slack
+from .timing import LoopPacer, PeriodMonitor, set_fifo_priority, set_timer_slack
 
 LEG_NAMES = tuple(f'leg_{i + 1}' for i in range(N_LEGS))
 BACKENDS = ('sim', 'udp')
@@ -195,6 +194,11 @@ PARAMETERS: dict[str, tuple[Any, str, Any]] = {
                      'schedule instead of catching up in a burst', _float(0.0, 10.0)),
     'realtime_priority': (10, 'realtime: SCHED_FIFO priority of the loop thread; 0 = normal '
                           'scheduling (a warning is logged when not permitted)', _int(0, 99)),
+    'communication_priority': (5, 'realtime: SCHED_FIFO priority of the other threads '
+                               '(executor, DDS), set at start, so that commands are received '
+                               'while other nodes run; keep it below realtime_priority and '
+                               "give the controller's process the same (control_node "
+                               'realtime_priority); 0 = normal scheduling', _int(0, 99)),
     'executor': ('events', "executor of main(): 'events' (rclpy EventsExecutor, spin_once) or "
                  "'single_threaded'", None),
     'udp.board_host': ('127.0.0.1', 'udp: board IP address or host name', None),
@@ -686,7 +690,7 @@ class DriverNode(rclpy.lifecycle.Node):
         priority = self.param('realtime_priority')
         if priority > 0:
             try:
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+                set_fifo_priority(priority)
             except (OSError, AttributeError) as exc:
                 self.get_logger().warning(
                     f'SCHED_FIFO priority {priority} not permitted ({exc}); running with '
@@ -995,6 +999,15 @@ def main(args: list[str] | None = None) -> int:
             node.get_logger().error(
                 f"unknown executor '{executor_name}' (expected one of {', '.join(EXECUTORS)})")
             return 2
+        priority = node.param('communication_priority')
+        if priority > 0 and node.param('mode') == 'realtime':
+            # before start(): the loop thread inherits this, then raises its own priority
+            try:
+                set_fifo_priority(priority, whole_process=True)
+            except (OSError, AttributeError) as exc:
+                node.get_logger().warning(
+                    f'SCHED_FIFO priority {priority} for the communication threads not '
+                    f'permitted ({exc}); running with normal scheduling')
         if node.param('autostart') and not node.start():
             node.get_logger().error('start-up failed (see above); exiting')
             return 1

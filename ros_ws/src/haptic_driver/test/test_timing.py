@@ -178,3 +178,37 @@ def test_timer_slack_can_be_set_on_linux():
     thread.start()
     thread.join()
     assert result == [sys.platform.startswith('linux')]
+
+
+def test_fifo_priority_for_the_whole_process_reaches_every_thread():
+    """In a child process (never make the test runner real-time): every thread it has, and
+    one started afterwards, ends up SCHED_FIFO at the priority."""
+    import os
+    import subprocess
+    import sys
+
+    code = """
+import os, threading, time
+from haptic_driver.timing import set_fifo_priority
+stop = threading.Event()
+threading.Thread(target=stop.wait, daemon=True).start()
+try:
+    set_fifo_priority(3, whole_process=True)
+except PermissionError:
+    print('not permitted'); raise SystemExit(0)
+late = threading.Thread(target=stop.wait, daemon=True)
+late.start()
+tasks = [int(t) for t in os.listdir('/proc/self/task')]
+print(len(tasks), sorted({(os.sched_getscheduler(t), os.sched_getparam(t).sched_priority)
+                          for t in tasks}))
+stop.set()
+"""
+    if not sys.platform.startswith('linux'):
+        return
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         timeout=60, env=dict(os.environ), check=True).stdout.strip()
+    if out == 'not permitted':
+        return
+    count, policies = out.split(' ', 1)
+    assert int(count) >= 3
+    assert policies == f'[({os.SCHED_FIFO}, 3)]'

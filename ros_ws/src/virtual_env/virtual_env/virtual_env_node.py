@@ -17,6 +17,7 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParam
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -438,8 +439,14 @@ def main(args=None):
         rclpy.logging.get_logger('virtual_env').fatal(f'cannot start: {exc}')
         rclpy.try_shutdown()
         sys.exit(1)
+    # EventsExecutor: two 1 kHz subscriptions cost the SingleThreadedExecutor of rclpy.spin()
+    # most of a core here; spin_once in a loop, since its spin() never runs callbacks in the
+    # Jazzy wheels.
+    executor = EventsExecutor()
+    executor.add_node(node)
     try:
-        rclpy.spin(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RCLError:
@@ -448,6 +455,7 @@ def main(args=None):
         if node.context.ok():
             raise
     finally:
+        executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
 
