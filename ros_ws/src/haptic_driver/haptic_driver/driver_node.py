@@ -111,10 +111,6 @@ def _stamp(ns: int) -> TimeMsg:
     return TimeMsg(sec=ns // _NS_PER_S, nanosec=ns % _NS_PER_S)
 
 
-def _stamp_ns(stamp: TimeMsg) -> int:
-    return stamp.sec * _NS_PER_S + stamp.nanosec
-
-
 def _float(lo: float, hi: float) -> list[FloatingPointRange]:
     return [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
 
@@ -379,6 +375,7 @@ class DriverNode(rclpy.lifecycle.Node):
         self._pacer: LoopPacer | None = None
         self._sim_wall_s = 0.0  # running estimate of one simulated period (real-time loop)
         self._sim_wall_dev_s = 0.0
+        self._answer_wait_s = 0.0
         self._leg_states_raw = RawTemplate(
             JointState(name=list(LEG_NAMES)), [('position', 6), ('velocity', 6), ('effort', 6)]
         )
@@ -711,6 +708,7 @@ class DriverNode(rclpy.lifecycle.Node):
         pending: LegSample | None = None
         self._sim_wall_s = 0.5 * period_s  # running mean of one simulated period's wall time
         self._sim_wall_dev_s = 0.0  # and of its absolute deviation
+        self._answer_wait_s = self.param('answer_wait')  # fixed while configured
         pacer.start()
         t_start = time.monotonic()
         while not self._stop.is_set():
@@ -760,7 +758,7 @@ class DriverNode(rclpy.lifecycle.Node):
         # start no later than lets a slow simulated period (mean + 3 mean deviations) end by
         # the next deadline
         slow_s = self._sim_wall_s + 3.0 * self._sim_wall_dev_s
-        latest = woke + max(0.0, min(self.param('answer_wait'), period_s - slow_s - 2e-5))
+        latest = woke + max(0.0, min(self._answer_wait_s, period_s - slow_s - 2e-5))
         received = gate.answer_received(stamp_s)
         while received is None and not self._stop.is_set():
             remaining = latest - time.monotonic()
