@@ -296,54 +296,6 @@ def nearest(
     return best, bnx, bny, bnz, bobj, bkind, bidx
 
 
-@njit(cache=True)
-def closest(
-    px,
-    py,
-    pz,
-    hs,
-    spheres,
-    boxes,
-    tris,
-    fnorm,
-    blo,
-    bhi,
-    bchild,
-    bstart,
-    bcount,
-    border,
-    reach,
-    obj_hs,
-    obj_sp,
-    obj_bx,
-    obj_tri,
-):
-    """Distance from p to the nearest surface (negative inside a primitive), the unit normal
-    pointing from that surface towards p, and the index of its object (see :func:`nearest`)."""
-    d, nx, ny, nz, obj, _, _ = nearest(
-        px,
-        py,
-        pz,
-        hs,
-        spheres,
-        boxes,
-        tris,
-        fnorm,
-        blo,
-        bhi,
-        bchild,
-        bstart,
-        bcount,
-        border,
-        reach,
-        obj_hs,
-        obj_sp,
-        obj_bx,
-        obj_tri,
-    )
-    return d, nx, ny, nz, obj
-
-
 @njit(cache=True, inline='always')
 def nearest_in(px, py, pz, geo, reach):
     """:func:`nearest` with the scene arrays packed in one tuple (calls between kernels)."""

@@ -291,7 +291,7 @@ class Renderer:
 
     def clearance(self, point) -> tuple[float, np.ndarray, int]:
         """Burr clearance at a centre ``point``: (distance - radius, unit normal, object)."""
-        d, nx, ny, nz, obj = geometry.closest(
+        d, nx, ny, nz, obj, _, _ = geometry.nearest(
             float(point[0]), float(point[1]), float(point[2]), *self._geo
         )
         return d - self.tool.burr_radius, np.array([nx, ny, nz]), int(obj)
