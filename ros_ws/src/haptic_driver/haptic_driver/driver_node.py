@@ -376,6 +376,7 @@ class DriverNode(rclpy.lifecycle.Node):
         self._sim_wall_s = 0.0  # running estimate of one simulated period (real-time loop)
         self._sim_wall_dev_s = 0.0
         self._answer_wait_s = 0.0
+        self._period_s = 0.001
         self._leg_states_raw = RawTemplate(
             JointState(name=list(LEG_NAMES)), [('position', 6), ('velocity', 6), ('effort', 6)]
         )
@@ -708,7 +709,8 @@ class DriverNode(rclpy.lifecycle.Node):
         pending: LegSample | None = None
         self._sim_wall_s = 0.5 * period_s  # running mean of one simulated period's wall time
         self._sim_wall_dev_s = 0.0  # and of its absolute deviation
-        self._answer_wait_s = self.param('answer_wait')  # fixed while configured
+        self._answer_wait_s = self.param('answer_wait')  # parameters are fixed while configured
+        self._period_s = period_s
         pacer.start()
         t_start = time.monotonic()
         while not self._stop.is_set():
@@ -754,11 +756,10 @@ class DriverNode(rclpy.lifecycle.Node):
         held = gate.setpoints(stamp_s) if active else zeros
         if not active:
             return self._exchange(held, False)
-        period_s = self.period_ns / _NS_PER_S
         # start no later than lets a slow simulated period (mean + 3 mean deviations) end by
         # the next deadline
         slow_s = self._sim_wall_s + 3.0 * self._sim_wall_dev_s
-        latest = woke + max(0.0, min(self._answer_wait_s, period_s - slow_s - 2e-5))
+        latest = woke + max(0.0, min(self._answer_wait_s, self._period_s - slow_s - 2e-5))
         received = gate.answer_received(stamp_s)
         while received is None and not self._stop.is_set():
             remaining = latest - time.monotonic()

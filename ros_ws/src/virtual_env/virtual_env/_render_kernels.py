@@ -55,6 +55,10 @@ SHAFT_BOUNDED = 1.0
 
 REJECTED, WAITING_FREE, RENDERED = 0, 1, 2
 
+# begin_cycle takes the scene arrays one by one because Python calls it: numba's dispatcher
+# types array arguments on its fast path, a tuple of arrays on its slower generic one. Between
+# kernels they travel as one tuple (geometry.nearest_in).
+
 
 @njit(cache=True)
 def begin_cycle(
