@@ -95,6 +95,10 @@ def begin_cycle(
     obj_sp,
     obj_bx,
     obj_tri,
+    vlabels,
+    vcount,
+    vitems,
+    vmeta,
 ):
     """Proxy and burr force for the TCP ``x`` (3,), ``rot`` (3, 3), velocity ``v`` (3,).
 
@@ -105,7 +109,7 @@ def begin_cycle(
     when RENDERED, so ``>= RENDERED``.
     """
     geo = (hs, spheres, boxes, tris, fnorm, blo, bhi, bchild, bstart, bcount, border, obj_hs,
-           obj_sp, obj_bx, obj_tri)  # fmt: skip
+           obj_sp, obj_bx, obj_tri, vlabels, vcount, vitems, vmeta)  # fmt: skip
     for i in range(3):
         if not (math.isfinite(x[i]) and math.isfinite(v[i])):
             return REJECTED

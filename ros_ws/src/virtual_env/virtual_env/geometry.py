@@ -12,6 +12,8 @@ import math
 from numba import njit
 import numpy as np
 
+from ._voxel_kernels import VM_OBJ_BASE, voxel_feature_distance, voxel_label, voxel_nearest
+
 FAR = 1.0e9
 
 
@@ -140,8 +142,9 @@ def _box_dist2(px, py, pz, lo, hi, i):
     return dx * dx + dy * dy + dz * dz
 
 
-# Feature kinds of the nearest-feature query (with an index into the kind's array)
-HALFSPACE, SPHERE, BOX, TRIANGLE = 0, 1, 2, 3
+# Feature kinds of the nearest-feature query (with an index into the kind's array; a voxel's
+# index is its linear index in the volume)
+HALFSPACE, SPHERE, BOX, TRIANGLE, VOXEL = 0, 1, 2, 3, 4
 
 
 @njit(cache=True, inline='always')
@@ -215,6 +218,15 @@ def feature_distance(px, py, pz, kind, index, hs, spheres, boxes, tris, fnorm):
 
 
 @njit(cache=True)
+def feature_distance_in(px, py, pz, kind, index, geo):
+    """:func:`feature_distance` for any kind, voxels included, with the scene as one tuple; a
+    removed voxel is FAR away."""
+    if kind == VOXEL:
+        return voxel_feature_distance(px, py, pz, index, geo[15], geo[18])
+    return feature_distance(px, py, pz, kind, index, geo[0], geo[1], geo[2], geo[3], geo[4])
+
+
+@njit(cache=True)
 def nearest(
     px,
     py,
@@ -235,10 +247,16 @@ def nearest(
     obj_sp,
     obj_bx,
     obj_tri,
+    vlabels,
+    vcount,
+    vitems,
+    vmeta,
 ):
-    """Nearest feature of p: (distance (negative inside a primitive), unit normal from the
-    surface towards p, object index, feature kind, feature index). Triangles further than
-    ``reach`` are not seen: without one nearer, (reach, 0, 0, 1, -1, -1, -1) stands for 'far'."""
+    """Nearest feature of p: (distance (negative inside a primitive or a solid voxel), unit
+    normal from the surface towards p, object index, feature kind, feature index). Triangles
+    and voxels further than ``reach`` are not seen: without one nearer,
+    (reach, 0, 0, 1, -1, -1, -1) stands for 'far'. A voxel's object index is the volume's
+    tissue pseudo-object (``vmeta``'s base + label - 1, see :mod:`._voxel_kernels`)."""
     best = FAR
     bnx, bny, bnz = 0.0, 0.0, 1.0
     bobj = bkind = bidx = -1
@@ -291,6 +309,10 @@ def nearest(
         if tbest >= 0 and math.sqrt(tb2) < best:
             d, nx, ny, nz = _triangle_distance(px, py, pz, tris, fnorm, tbest)
             best, bnx, bny, bnz, bobj, bkind, bidx = d, nx, ny, nz, obj_tri[tbest], TRIANGLE, tbest
+    d, nx, ny, nz, lin = voxel_nearest(px, py, pz, vlabels, vcount, vitems, vmeta, reach)
+    if d < best:
+        obj = int(vmeta[VM_OBJ_BASE]) + voxel_label(lin, vlabels) - 1
+        best, bnx, bny, bnz, bobj, bkind, bidx = d, nx, ny, nz, obj, VOXEL, lin
     if best >= FAR:
         return reach, 0.0, 0.0, 1.0, -1, -1, -1
     return best, bnx, bny, bnz, bobj, bkind, bidx
@@ -300,9 +322,10 @@ def nearest(
 def nearest_in(px, py, pz, geo, reach):
     """:func:`nearest` with the scene arrays packed in one tuple (calls between kernels)."""
     (hs, spheres, boxes, tris, fnorm, blo, bhi, bchild, bstart, bcount, border, obj_hs, obj_sp,
-     obj_bx, obj_tri) = geo  # fmt: skip
+     obj_bx, obj_tri, vlabels, vcount, vitems, vmeta) = geo  # fmt: skip
     return nearest(px, py, pz, hs, spheres, boxes, tris, fnorm, blo, bhi, bchild, bstart, bcount,
-                   border, reach, obj_hs, obj_sp, obj_bx, obj_tri)  # fmt: skip
+                   border, reach, obj_hs, obj_sp, obj_bx, obj_tri, vlabels, vcount, vitems,
+                   vmeta)  # fmt: skip
 
 
 MAX_PLANES = 6  # constraint planes of the direct (multi-contact god-object) solution
@@ -419,10 +442,11 @@ def solve_proxy(
     its centre stays on the free side: thin walls and cusps cannot be popped through.
     Unfinished motion continues in the next cycle.
     ``geo`` is the scene: (hs, spheres, boxes, tris, fnorm, blo, bhi, bchild, bstart, bcount,
-    border, obj_hs, obj_sp, obj_bx, obj_tri) as :func:`nearest` takes them; ``reach`` as there.
+    border, obj_hs, obj_sp, obj_bx, obj_tri, vlabels, vcount, vitems, vmeta) as :func:`nearest`
+    takes them; ``reach`` as there. A feature that no longer exists (a voxel removed by the
+    drill since last cycle) is dropped from the warm start.
     Writes out = [px, py, pz, nx, ny, nz, object, clearance, iterations, features touched].
     """
-    hs, spheres, boxes, tris, fnorm = geo[0], geo[1], geo[2], geo[3], geo[4]
     px, py, pz = p0[0], p0[1], p0[2]
     x0, x1, x2 = x[0], x[1], x[2]
     it = 0
@@ -433,9 +457,9 @@ def solve_proxy(
     for i in range(features.shape[0]):
         if features[i, 0] < 0:
             continue
-        d, nx, ny, nz = feature_distance(
-            px, py, pz, features[i, 0], features[i, 1], hs, spheres, boxes, tris, fnorm
-        )
+        d, nx, ny, nz = feature_distance_in(px, py, pz, features[i, 0], features[i, 1], geo)
+        if d >= 0.5 * FAR:
+            continue
         planes[k, 0], planes[k, 1], planes[k, 2] = nx, ny, nz
         planes[k, 3] = nx * px + ny * py + nz * pz - d + r
         pkind[k], pidx[k] = features[i, 0], features[i, 1]
@@ -491,9 +515,7 @@ def solve_proxy(
             # vertex curves away from them): re-linearise them at the candidate and solve again
             refinements += 1
             for i in range(k):
-                d, nx, ny, nz = feature_distance(
-                    qx, qy, qz, pkind[i], pidx[i], hs, spheres, boxes, tris, fnorm
-                )
+                d, nx, ny, nz = feature_distance_in(qx, qy, qz, pkind[i], pidx[i], geo)
                 planes[i, 0], planes[i, 1], planes[i, 2] = nx, ny, nz
                 planes[i, 3] = nx * qx + ny * qy + nz * qz - d + r
             accepted_mask = mask

@@ -19,6 +19,12 @@ Scheme (see the package README section):
 
 The numeric part of a cycle runs in two numba kernels (:mod:`._render_kernels`) around the FCL
 query, which stays in Python.
+
+* Drilling - a scene's voxel tooth (:class:`tissue.VolumeObject`) is part of the same proxy
+  query (each solid voxel a ball, :mod:`._voxel_kernels`); its carved state and the drill are
+  ``Renderer.tooth`` (:class:`drilling.ToothState`), and a third kernel
+  (:func:`._drill_kernels.drill_step`) cuts between the two. The shaft meets the voxels in
+  :func:`._voxel_kernels.shaft_contact` instead of FCL.
 """
 
 from __future__ import annotations
@@ -29,9 +35,13 @@ import math
 import fcl
 import numpy as np
 
+from . import _drill_kernels as dkern
 from . import _render_kernels as kern
+from . import _voxel_kernels as vkern
 from . import geometry
-from .scene import Box, HalfSpace, Mesh, Scene, Sphere
+from .drilling import CuttingModel, ToothState
+from .scene import Box, HalfSpace, Mesh, Scene, SceneFormatError, Sphere
+from .tissue import TISSUES, VolumeObject
 
 
 @dataclass(frozen=True)
@@ -83,11 +93,16 @@ class Renderer:
     """
 
     def __init__(
-        self, scene: Scene, tool: Tool | None = None, settings: RenderSettings | None = None
+        self,
+        scene: Scene,
+        tool: Tool | None = None,
+        settings: RenderSettings | None = None,
+        cutting: CuttingModel | None = None,
     ):
         self.scene = scene
         self.tool = tool if tool is not None else Tool()
         self.settings = settings if settings is not None else RenderSettings()
+        self.cutting = cutting if cutting is not None else CuttingModel()
         r = self.tool.burr_radius
         self._s_max = 0.5 * r
         self._reach = r + self._s_max + 1e-6
@@ -102,6 +117,7 @@ class Renderer:
         self.contact_normals = np.zeros((MAX_CONTACTS, 3))
         self.contact_depths = np.zeros(MAX_CONTACTS)
         self.contact_objects = np.full(MAX_CONTACTS, -1, dtype=np.int64)
+        self._shaft_res = np.zeros(8)
         self.reset()
         self._warm_up()
 
@@ -114,6 +130,9 @@ class Renderer:
             far, far, 0.001, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0.0, scratch, np.zeros(6),
             self.contact_normals, self._params,
         )  # fmt: skip
+        if self.tooth is not None:  # compiles the drill kernels without touching the tooth
+            dkern.score_cycle(self.wrench, self._state, self.contact_objects,
+                              self.tooth.forbidden, np.zeros(dkern.DRILL_STATE_SIZE))  # fmt: skip
         self.reset()
         self.clearance(far)
 
@@ -136,8 +155,19 @@ class Renderer:
     # ------------------------------------------------------------------ set-up
     def _build_geometry(self, scene: Scene) -> None:
         hs, sp, bx, tris, obj_hs, obj_sp, obj_bx, obj_tri = [], [], [], [], [], [], [], []
+        self.tooth: ToothState | None = None
+        self._volume_index = -1
+        n_obj = len(scene.objects)
+        forbidden = [int(o.forbidden) for o in scene.objects] + [0] * len(TISSUES)
         for i, o in enumerate(scene.objects):
-            if isinstance(o, HalfSpace):
+            if isinstance(o, VolumeObject):
+                if self.tooth is not None:
+                    raise SceneFormatError(f'{scene.source}: at most one volume per scene')
+                # tissues are pseudo-objects n_obj .. n_obj + 3 (stiffness, damping, contacts)
+                self.tooth = ToothState(o, n_obj, np.array(forbidden), self.cutting,
+                                        self.tool.burr_radius)  # fmt: skip
+                self._volume_index = i
+            elif isinstance(o, HalfSpace):
                 hs.append([*o.normal, o.offset])
                 obj_hs.append(i)
             elif isinstance(o, Sphere):
@@ -177,8 +207,17 @@ class Renderer:
                 np.zeros(0, np.int64),
             )
         self._tris = t
-        self._stiffness = np.array([o.stiffness for o in scene.objects])
-        self._damping = np.array([o.damping for o in scene.objects])
+        tissues = [
+            (t.stiffness, t.damping)
+            for t in (self.tooth.object.tissues if self.tooth is not None else ())
+        ]
+        self._stiffness = np.array([o.stiffness for o in scene.objects] + [k for k, _ in tissues])
+        self._damping = np.array([o.damping for o in scene.objects] + [b for _, b in tissues])
+        if self.tooth is not None:
+            ts = self.tooth
+            voxels = (ts.labels, ts.brick_count, ts.brick_items, ts.vmeta)
+        else:
+            voxels = vkern.empty_voxel_arrays()
         self._geo = (
             self._hs,
             self._sp,
@@ -191,7 +230,10 @@ class Renderer:
             self._obj_sp,
             self._obj_bx,
             self._obj_tri,
+            *voxels,
         )
+        # the same scene as one tuple, for the drill kernel (reach taken out)
+        self._geo_tuple = self._geo[:11] + self._geo[12:]
 
     def _build_fcl(self, scene: Scene) -> None:
         tool = self.tool
@@ -212,6 +254,12 @@ class Renderer:
                 obj = fcl.CollisionObject(fcl.Sphere(o.radius), fcl.Transform(np.array(o.center)))
                 lo, hi = o.center - o.radius, o.center + o.radius
                 kind = 'sphere'
+            elif isinstance(o, VolumeObject):
+                v = o.volume
+                lo = v.origin - 0.5 * v.spacing
+                hi = v.origin + (np.array(v.shape) - 0.5) * v.spacing
+                bounds.append([kern.SHAFT_BOUNDED, *lo, *hi])
+                continue  # the shaft meets the voxels in _voxel_kernels.shaft_contact
             elif isinstance(o, Box):
                 obj = fcl.CollisionObject(
                     fcl.Box(*o.size),
@@ -334,6 +382,16 @@ class Renderer:
             return None
         if code == kern.WAITING_FREE:
             return self.wrench
+        tooth = self.tooth
+        if tooth is not None:
+            dkern.drill_step(
+                x, rot, v, dt, self._state, self._out, self.wrench, self.contact_points,
+                self.contact_depths, self.contact_objects, tooth.dstate, tooth.dprm,
+                tooth.tissue_table, tooth.labels, tooth.slot, tooth.brick_count,
+                tooth.brick_items, tooth.vmeta, tooth.rigid_vmeta, tooth.ev_lin, tooth.ev_lab,
+                tooth.ev_head, tooth.removed, tooth.dirty, tooth.stack, self._params,
+                self._geo_tuple, self._reach,
+            )  # fmt: skip
         sfx = sfy = sfz = stx = sty = stz = depth_max = 0.0
         nc = 0
         if code > kern.RENDERED:
@@ -355,6 +413,9 @@ class Renderer:
             self.contact_normals,
             self._params,
         )
+        if tooth is not None:
+            dkern.score_cycle(self.wrench, self._state, self.contact_objects, tooth.forbidden,
+                              tooth.dstate)  # fmt: skip
         return self.wrench
 
     def _shaft_wrench(self, x: np.ndarray, rot: np.ndarray, v: np.ndarray):
@@ -412,4 +473,37 @@ class Renderer:
                 self.contact_objects[nc] = i
                 nc += 1
                 depth_max = max(depth_max, d)
+        if self.tooth is not None and self._shaft_hits[self._volume_index] and nc < MAX_CONTACTS:
+            f, t, d = self._shaft_voxel_wrench(x, rot, v, nc)
+            if d > 0.0:
+                fx, fy, fz = fx + f[0], fy + f[1], fz + f[2]
+                tx, ty, tz = tx + t[0], ty + t[1], tz + t[2]
+                nc += 1
+                depth_max = max(depth_max, d)
         return fx, fy, fz, tx, ty, tz, nc - first, depth_max
+
+    def _shaft_voxel_wrench(self, x, rot, v, row):
+        """Penalty of the shaft against the tooth's voxels: one contact at the depth-weighted
+        centre of the overlapping voxels, along their mean normal, as deep as the deepest, with
+        the deepest voxel's tissue stiffness and damping. Fills contact row ``row``."""
+        ts, res, tool = self.tooth, self._shaft_res, self.tool
+        p = self._state[kern.S_PROXY : kern.S_PROXY + 3]
+        n = vkern.shaft_contact(
+            p[0], p[1], p[2], rot[0, 2], rot[1, 2], rot[2, 2], tool.shaft_start,
+            tool.shaft_length, tool.shaft_radius, ts.labels, ts.brick_count, ts.brick_items,
+            ts.vmeta, res,
+        )  # fmt: skip
+        if n == 0:
+            return None, None, 0.0
+        nrm = res[0:3]
+        d = float(res[3])
+        lab = int(res[7])
+        k, b = ts.tissue_table[lab, 0], ts.tissue_table[lab, 1]
+        f = max(k * d - b * float(nrm @ v), 0.0) * nrm
+        q = res[4:7] + (0.5 * ts.volume.spacing) * nrm  # on the voxels' surface
+        t = np.cross(q - x, f)
+        self.contact_points[row] = q
+        self.contact_normals[row] = nrm
+        self.contact_depths[row] = d
+        self.contact_objects[row] = len(self.scene.objects) + lab - 1
+        return f, t, d

@@ -22,12 +22,25 @@ A scene file (YAML, SI units) looks like::
       - {name: ball, type: sphere, radius: 0.005, pose: {position: [0, 0, 0.1]},
          stiffness: 1.0e4, damping: 5.0}
 
-Every object may also carry ``color: [r, g, b, a]`` (0..1) for the markers.
+Every object may also carry ``color: [r, g, b, a]`` (0..1) for the markers and
+``forbidden: true`` (a contact the drilling score counts as an error, e.g. the gingiva).
+
+A removable, labelled voxel tooth (:mod:`virtual_env.tissue`, at most one per scene)::
+
+      - name: tooth
+        type: volume
+        procedural: molar            # the shipped molar's layered volume, or:
+        # file: scan.npz             # .npz (labels, spacing, origin) / .npy / .nrrd
+        # spacing: 1.0e-4            # m: .npy (required) or override; procedural voxel edge
+        # origin: [0, 0, 0]          # m, centre of voxel (0, 0, 0): .npy (required) or override
+        pose: {position: [0, 0, 0.2018528]}   # translation only (the grid stays axis-aligned)
+        tissues:                     # optional, per tissue: stiffness, damping, hardness,
+          caries: {hardness: 1.0e8}  # threshold_force (defaults: tissue.DEFAULT_TISSUES)
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 import math
 from pathlib import Path
 
@@ -60,6 +73,7 @@ DEFAULT_COLORS = {
     'box': (0.9, 0.55, 0.55, 1.0),
     'sphere': (0.5, 0.7, 0.9, 1.0),
     'mesh': (0.95, 0.93, 0.85, 1.0),
+    'volume': (0.96, 0.94, 0.86, 1.0),
 }
 
 
@@ -79,6 +93,7 @@ class SceneObject:
     stiffness: float
     damping: float
     color: tuple[float, float, float, float]
+    forbidden: bool = field(default=False, kw_only=True)  # counted by the drilling score
 
 
 @dataclass(frozen=True)
@@ -123,13 +138,14 @@ class Scene:
     objects: tuple[SceneObject, ...]
 
 
-_COMMON_KEYS = {'name', 'type', 'stiffness', 'damping', 'color'}
+_COMMON_KEYS = {'name', 'type', 'stiffness', 'damping', 'color', 'forbidden'}
 _TYPE_KEYS = {
     'halfspace': {'normal', 'offset'},
     'plane': {'normal', 'offset'},
     'box': {'size', 'pose'},
     'sphere': {'radius', 'pose'},
     'mesh': {'file', 'scale', 'pose'},
+    'volume': {'file', 'procedural', 'spacing', 'origin', 'pose', 'tissues'},
 }
 _REQUIRED = {
     'halfspace': {'normal', 'offset'},
@@ -137,6 +153,7 @@ _REQUIRED = {
     'box': {'size'},
     'sphere': {'radius'},
     'mesh': {'file'},
+    'volume': set(),
 }
 MESH_SUFFIXES = ('.stl', '.obj', '.ply')
 
@@ -276,13 +293,24 @@ def _parse_object(src: str, base_dir: Path, i: int, spec) -> SceneObject:
     unknown = set(spec) - _COMMON_KEYS - _TYPE_KEYS[kind]
     if unknown:
         raise SceneFormatError(f'{src}: {where} ({kind}): unknown key(s) {sorted(unknown)}')
-    missing = (_REQUIRED[kind] | {'stiffness', 'damping'}) - set(spec)
+    contact = {'stiffness', 'damping'} if kind != 'volume' else set()  # volume: per tissue
+    missing = (_REQUIRED[kind] | contact) - set(spec)
     if missing:
         raise SceneFormatError(f'{src}: {where} ({kind}): missing key(s) {sorted(missing)}')
     name = str(spec.get('name', f'{kind}_{i}'))
     where = f'{where} ({name})'
-    stiffness = _number(src, f'{where}.stiffness', spec['stiffness'], positive=True)
-    damping = _number(src, f'{where}.damping', spec['damping'], low=0.0)
+    if kind == 'volume':
+        unknown = {'stiffness', 'damping'} & set(spec)
+        if unknown:
+            raise SceneFormatError(
+                f'{src}: {where}: a volume takes stiffness and damping per tissue '
+                f'("tissues"), not {sorted(unknown)}'
+            )
+    stiffness = _number(src, f'{where}.stiffness', spec.get('stiffness', 1.0), positive=True)
+    damping = _number(src, f'{where}.damping', spec.get('damping', 0.0), low=0.0)
+    forbidden = spec.get('forbidden', False)
+    if not isinstance(forbidden, bool):
+        raise SceneFormatError(f'{src}: {where}.forbidden must be true or false')
     color = spec.get('color', DEFAULT_COLORS['halfspace' if kind == 'plane' else kind])
     c = _vector(src, f'{where}.color', color, 4)
     if np.any(c < 0.0) or np.any(c > 1.0):
@@ -292,6 +320,7 @@ def _parse_object(src: str, base_dir: Path, i: int, spec) -> SceneObject:
         'stiffness': stiffness,
         'damping': damping,
         'color': tuple(float(v) for v in c),
+        'forbidden': forbidden,
     }
     if kind in ('halfspace', 'plane'):
         normal = _vector(src, f'{where}.normal', spec['normal'])
@@ -301,6 +330,10 @@ def _parse_object(src: str, base_dir: Path, i: int, spec) -> SceneObject:
         offset = _number(src, f'{where}.offset', spec['offset'])
         return HalfSpace(**common, normal=_frozen(normal / norm), offset=offset / norm)
     pose = _pose(src, where, spec.get('pose'))
+    if kind == 'volume':
+        from .tissue import parse_volume_object  # tissue imports this module
+
+        return parse_volume_object(src, base_dir, where, spec, common, pose)
     if kind == 'box':
         size = _vector(src, f'{where}.size', spec['size'])
         if np.any(size <= 0.0):
@@ -340,6 +373,8 @@ def parse_scene(data, source: str, base_dir: Path, default_name: str = 'scene') 
     names = [o.name for o in parsed]
     if len(set(names)) != len(names):
         raise SceneFormatError(f'{source}: object names must be unique, got {names}')
+    if sum(type(o).__name__ == 'VolumeObject' for o in parsed) > 1:
+        raise SceneFormatError(f'{source}: at most one volume (voxel tooth) per scene')
     return Scene(name=str(data.get('name', default_name)), source=source, objects=parsed)
 
 

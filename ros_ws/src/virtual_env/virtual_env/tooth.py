@@ -34,17 +34,10 @@ def _superellipsoid_radius(d: np.ndarray) -> np.ndarray:
     return 1.0 / ((ax**p + ay**p) ** (q / p) + az**q) ** (1.0 / q)
 
 
-def make_molar(subdivisions: int = 5) -> tuple[np.ndarray, np.ndarray]:
-    """Return ``(vertices (n, 3) float64 [m], faces (m, 3) int64)`` of a molar crown.
-
-    The crown is centred at the origin in x and y; z = 0 is the star centre, the cusp tips
-    lie at :func:`occlusal_height` above it. ``subdivisions=5`` gives 20480 triangles.
-    """
-    import trimesh  # local import: trimesh is only needed to build the icosphere
-
-    sphere = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
-    d = np.asarray(sphere.vertices, dtype=np.float64)
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
+def molar_radius(d: np.ndarray) -> np.ndarray:
+    """Distance [m] from the star centre to the crown surface along unit directions ``d``
+    (n, 3). The mesh of :func:`make_molar` has its vertices on this surface; the volumetric
+    tooth (:mod:`virtual_env.tissue`) is the solid it bounds."""
     r = _superellipsoid_radius(d)
     top = np.clip(d[:, 2], 0.0, None)  # occlusal weight: 0 on the sides and below
     # Cusps: four Gaussian bumps over the corners of the occlusal table.
@@ -56,8 +49,21 @@ def make_molar(subdivisions: int = 5) -> tuple[np.ndarray, np.ndarray]:
     fossa = np.exp(-(d[:, 0] ** 2 + d[:, 1] ** 2) / (2.0 * 0.35**2))
     grooves = np.exp(-(d[:, 1] ** 2) / (2.0 * 0.16**2)) + np.exp(-(d[:, 0] ** 2) / (2.0 * 0.16**2))
     relief = CUSP_HEIGHT * bumps - FOSSA_DEPTH * fossa - 0.25 * FOSSA_DEPTH * grooves
-    r = r + relief * top**2
-    vertices = d * r[:, None]
+    return r + relief * top**2
+
+
+def make_molar(subdivisions: int = 5) -> tuple[np.ndarray, np.ndarray]:
+    """Return ``(vertices (n, 3) float64 [m], faces (m, 3) int64)`` of a molar crown.
+
+    The crown is centred at the origin in x and y; z = 0 is the star centre, the cusp tips
+    lie at :func:`occlusal_height` above it. ``subdivisions=5`` gives 20480 triangles.
+    """
+    import trimesh  # local import: trimesh is only needed to build the icosphere
+
+    sphere = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
+    d = np.asarray(sphere.vertices, dtype=np.float64)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    vertices = d * molar_radius(d)[:, None]
     faces = np.asarray(sphere.faces, dtype=np.int64)
     return vertices, faces
 
