@@ -198,16 +198,17 @@ def voxel_label(lin, labels):
 
 @njit(cache=True, inline='always')
 def _mark_dirty(dirty, i, j, k):
-    """Display chunks whose marching-cubes cells use voxel (i, j, k): its own and, on a chunk's
-    first layer, the neighbour below (cells span a voxel and the next one)."""
+    """Display chunks whose marching-cubes cells use voxel (i, j, k). The mesher pads the
+    volume by one empty layer, so the voxel is sample i + 1, used by the cells whose lower
+    corners are i and i + 1: chunks i // MESH_CHUNK and (i + 1) // MESH_CHUNK."""
     ci, cj, ck = i // MESH_CHUNK, j // MESH_CHUNK, k // MESH_CHUNK
-    ai = 1 if (i % MESH_CHUNK == 0 and ci > 0) else 0
-    aj = 1 if (j % MESH_CHUNK == 0 and cj > 0) else 0
-    ak = 1 if (k % MESH_CHUNK == 0 and ck > 0) else 0
+    ai = 1 if ((i + 1) % MESH_CHUNK == 0 and ci + 1 < dirty.shape[0]) else 0
+    aj = 1 if ((j + 1) % MESH_CHUNK == 0 and cj + 1 < dirty.shape[1]) else 0
+    ak = 1 if ((k + 1) % MESH_CHUNK == 0 and ck + 1 < dirty.shape[2]) else 0
     for a in range(ai + 1):
         for b in range(aj + 1):
             for c in range(ak + 1):
-                dirty[ci - a, cj - b, ck - c] = 1
+                dirty[ci + a, cj + b, ck + c] = 1
 
 
 @njit(cache=True)

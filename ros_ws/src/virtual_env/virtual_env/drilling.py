@@ -112,7 +112,8 @@ class ToothState:
         self.vmeta[vk.VM_ACTIVE] = 1.0
         self.rigid_vmeta = self.vmeta.copy()
         self.rigid_vmeta[vk.VM_ACTIVE] = 0.0
-        self.chunks_shape = tuple((n + vk.MESH_CHUNK - 1) // vk.MESH_CHUNK for n in v.shape)
+        # display chunks: MESH_CHUNK cells of the volume padded by one empty voxel (surface_mesh)
+        self.chunks_shape = tuple(n // vk.MESH_CHUNK + 1 for n in v.shape)
         self.dirty = np.ones(self.chunks_shape, dtype=np.uint8)
         self.ev_lin = np.zeros(EVENT_RING, dtype=np.int64)
         self.ev_lab = np.zeros(EVENT_RING, dtype=np.uint8)
