@@ -21,8 +21,10 @@ import math
 from numba import njit
 
 from . import _render_kernels as rk
-from ._voxel_kernels import VM_H, VM_OBJ_BASE, remove_near
+from ._voxel_kernels import VM_OBJ_BASE, cut_sphere
 from .geometry import nearest_in
+
+TOUCH = 1e-6  # m, a rigid object this close to the burr counts as touched (cuts stop short)
 
 # tissue table columns (rows = labels 0..4; row 0 unused)
 T_STIFFNESS = 0  # N/m
@@ -63,14 +65,15 @@ D_REMOVED_CYCLE = 16  # voxels removed this cycle
 D_FORCE_STEP_MAX = 17  # N, largest change of the output force between cycles while cutting
 D_F_PREV = 18  # 3: output force of the previous cycle
 D_CUTTING_PREV = 21
-DRILL_STATE_SIZE = 22
+D_FORBIDDEN_TOUCH = 22  # 1 when the burr on the tooth also touches a forbidden rigid object
+DRILL_STATE_SIZE = 23
 
 
 @njit(cache=True)
 def drill_step(
     x, rot, v, dt, state, out, wrench, contact_points, contact_depths, contact_objects, dstate,
-    dprm, tissue, labels, slot, count, items, vmeta, rigid_vmeta, ev_lin, ev_lab, ev_head,
-    removed, dirty, stack, prm, geo, reach,
+    dprm, tissue, labels, vrad, slot, count, items, vmeta, rigid_vmeta, ev_lin, ev_lab, ev_head,
+    removed, dirty, stack, forbidden, prm, geo, reach,
 ):  # fmt: skip
     """Cut and re-render the burr after :func:`_render_kernels.begin_cycle` returned RENDERED.
 
@@ -81,6 +84,7 @@ def drill_step(
     dstate[D_CUTTING] = 0.0
     dstate[D_FEED] = 0.0
     dstate[D_REMOVED_CYCLE] = 0.0
+    dstate[D_FORBIDDEN_TOUCH] = 0.0
     if dprm[DP_ON] != 0.0:
         dstate[D_DRILL_TIME] += dt
     obj = int(out[6])
@@ -103,27 +107,31 @@ def drill_step(
     dstate[D_VOXEL_CONTACT] = 1.0
     r = prm[rk.P_BURR_RADIUS]
     tol = prm[rk.P_TOLERANCE]
-    h = vmeta[VM_H]
     px, py, pz = state[rk.S_PROXY], state[rk.S_PROXY + 1], state[rk.S_PROXY + 2]
     ex, ey, ez = x[0] - px, x[1] - py, x[2] - pz
     depth = math.sqrt(ex * ex + ey * ey + ez * ez)
     n_removed = 0
+    geo_rigid = (geo[0], geo[1], geo[2], geo[3], geo[4], geo[5], geo[6], geo[7], geo[8],
+                 geo[9], geo[10], geo[11], geo[12], geo[13], geo[14], geo[15], geo[16],
+                 geo[17], geo[18], rigid_vmeta)  # fmt: skip
+    # the burr rests on the tooth and maybe on a rigid object too (the nearest feature is only
+    # one of them): the score counts a forbidden object touched either way
+    d_rigid, _, _, _, o_rigid, _, _ = nearest_in(px, py, pz, geo_rigid, reach)
+    if o_rigid >= 0 and d_rigid - r <= TOUCH and forbidden[o_rigid] != 0:
+        dstate[D_FORBIDDEN_TOUCH] = 1.0
     excess = k * depth - tissue[lab, T_THRESHOLD]
     if dprm[DP_ON] != 0.0 and excess > 0.0 and depth > 1e-9:
         q = dprm[DP_WEAR] * excess * dprm[DP_OMEGA] * r / tissue[lab, T_HARDNESS]  # m^3/s
         feed = min(q / (math.pi * r * r), dprm[DP_MAX_FEED])
         s = min(feed * dt, depth)
         cx, cy, cz = px + s * ex / depth, py + s * ey / depth, pz + s * ez / depth
-        geo_rigid = (geo[0], geo[1], geo[2], geo[3], geo[4], geo[5], geo[6], geo[7], geo[8],
-                     geo[9], geo[10], geo[11], geo[12], geo[13], geo[14], geo[15], geo[16],
-                     geo[17], rigid_vmeta)  # fmt: skip
         if nearest_in(cx, cy, cz, geo_rigid, reach)[0] < r - tol:
             dstate[D_BLOCKED] += 1.0  # the jaw/gingiva is in the way: it is not removable
         elif s > 0.0:
             before = removed[3]
-            n_removed = remove_near(
-                cx, cy, cz, r + 0.5 * h, labels, slot, count, items, vmeta, ev_lin, ev_lab,
-                ev_head, removed, dirty, stack,
+            n_removed = cut_sphere(
+                cx, cy, cz, r, labels, vrad, slot, count, items, vmeta, ev_lin, ev_lab, ev_head,
+                removed, dirty, stack,
             )  # fmt: skip
             if removed[3] > before and dstate[D_EXPOSED] == 0.0:
                 dstate[D_EXPOSED] = 1.0
@@ -181,7 +189,7 @@ def score_cycle(wrench, state, contact_objects, forbidden, dstate):
             dstate[D_FORCE_STEP_MAX] = g
     dstate[D_F_PREV], dstate[D_F_PREV + 1], dstate[D_F_PREV + 2] = fx, fy, fz
     dstate[D_CUTTING_PREV] = dstate[D_CUTTING]
-    hit = False
+    hit = dstate[D_FORBIDDEN_TOUCH] != 0.0
     for i in range(int(state[rk.S_N_CONTACTS])):
         o = contact_objects[i]
         if 0 <= o < forbidden.shape[0] and forbidden[o] != 0:

@@ -96,6 +96,7 @@ def begin_cycle(
     obj_bx,
     obj_tri,
     vlabels,
+    vrad,
     vcount,
     vitems,
     vmeta,
@@ -109,7 +110,7 @@ def begin_cycle(
     when RENDERED, so ``>= RENDERED``.
     """
     geo = (hs, spheres, boxes, tris, fnorm, blo, bhi, bchild, bstart, bcount, border, obj_hs,
-           obj_sp, obj_bx, obj_tri, vlabels, vcount, vitems, vmeta)  # fmt: skip
+           obj_sp, obj_bx, obj_tri, vlabels, vrad, vcount, vitems, vmeta)  # fmt: skip
     for i in range(3):
         if not (math.isfinite(x[i]) and math.isfinite(v[i])):
             return REJECTED

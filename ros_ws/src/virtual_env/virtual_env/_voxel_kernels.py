@@ -1,10 +1,14 @@
 """Numba kernels of the voxel tooth: surface lists, nearest solid voxel, removal.
 
-The solid is the set of voxels with a label > 0; each solid voxel is a ball of radius h/2 at
-its centre for the burr's distance queries (h the voxel edge), so the burr's clearance is
-``|p - q| - h/2`` to the nearest solid voxel centre ``q``. A 1 mm burr resting on voxels
-spaced 0.1 mm sits in dips of at most r - sqrt(r^2 - h^2/2) = 2.4 um: the staircase is
-not felt as steps. Only surface voxels (solid, with an empty 6-neighbour or the grid edge)
+The solid is the set of voxels with a label > 0; each solid voxel is a ball at its centre
+``q`` for the burr's distance queries, of radius ``rho`` (``vrad``): h/2 for an intact voxel
+(h the voxel edge), so the burr's clearance is ``|p - q| - rho`` to the nearest voxel. A 1 mm
+burr resting on voxels spaced 0.1 mm sits in dips of at most r - sqrt(r^2 - h^2/2) = 2.4 um:
+the staircase is not felt as steps. Cutting shaves the balls the burr advances into
+(``rho = |c - q| - r``, so the burr at ``c`` just touches them) and removes a voxel once its
+ball has shrunk to -h/2, when the burr's surface has swept through the whole cell: removal is
+continuous at sub-voxel depth, and the burr never loses contact because a whole voxel
+vanished under it. Only surface voxels (solid, with an empty 6-neighbour or the grid edge)
 can be nearest to a point outside the solid, so the queries visit only those, kept in
 per-brick lists (bricks of 8^3 voxels) that the removal updates incrementally.
 
@@ -33,9 +37,11 @@ VMETA_SIZE = 6
 
 
 def empty_voxel_arrays():
-    """Voxel arrays of a scene without a volume (queries find nothing)."""
+    """Voxel arrays of a scene without a volume (queries find nothing): labels, radii, brick
+    counts, brick items, meta."""
     labels = np.zeros((1, 1, 1), np.uint8)
-    return labels, np.zeros(1, np.int32), np.zeros((1, 1, 3), np.int16), np.zeros(VMETA_SIZE)
+    return (labels, np.zeros((1, 1, 1), np.float32), np.zeros(1, np.int32),
+            np.zeros((1, 1, 3), np.int16), np.zeros(VMETA_SIZE))  # fmt: skip
 
 
 @njit(cache=True, inline='always')
@@ -104,7 +110,7 @@ def build_surface(labels, slot, count, items):
 
 
 @njit(cache=True)
-def voxel_nearest(px, py, pz, labels, count, items, vmeta, reach):
+def voxel_nearest(px, py, pz, labels, vrad, count, items, vmeta, reach):
     """Nearest solid voxel ball to p within ``reach``: (distance, unit normal from the voxel
     towards p, linear voxel index); (FAR, 0, 0, 1, -1) when none. The distance is negative
     when p lies inside a solid voxel (started inside the tooth)."""
@@ -115,10 +121,10 @@ def voxel_nearest(px, py, pz, labels, count, items, vmeta, reach):
     fx, fy, fz = (px - ox) / h, (py - oy) / h, (pz - oz) / h
     ci, cj, ck = int(math.floor(fx + 0.5)), int(math.floor(fy + 0.5)), int(math.floor(fz + 0.5))
     inside = _solid(labels, ci, cj, ck)
-    lim = reach + 0.5 * h
-    best2 = lim * lim
+    best = reach  # clearance of the best voxel so far
     if inside:
-        best2 = FAR
+        best = FAR
+    lim = reach + 0.5 * h
     g = lim / h
     i0 = max(int(math.floor(fx - g)), 0)
     j0 = max(int(math.floor(fy - g)), 0)
@@ -147,34 +153,36 @@ def voxel_nearest(px, py, pz, labels, count, items, vmeta, reach):
                     lo = c * BRICK
                     hi = min(lo + BRICK - 1, nz - 1)
                     dz = max(lo - fz, 0.0, fz - hi)
-                    if (dx * dx + dy * dy + dz * dz) * h * h >= best2:
+                    lim = best + 0.5 * h  # no ball is larger than h/2
+                    if (dx * dx + dy * dy + dz * dz) * h * h >= lim * lim:
                         continue
                     for s in range(m):
-                        ex = fx - items[brick, s, 0]
-                        ey = fy - items[brick, s, 1]
-                        ez = fz - items[brick, s, 2]
+                        i, j, k = items[brick, s, 0], items[brick, s, 1], items[brick, s, 2]
+                        ex, ey, ez = fx - i, fy - j, fz - k
                         d2 = (ex * ex + ey * ey + ez * ez) * h * h
-                        if d2 < best2:
-                            best2 = d2
-                            bi, bj, bk = items[brick, s, 0], items[brick, s, 1], items[brick, s, 2]
+                        lim = best + vrad[i, j, k]
+                        if lim > 0.0 and d2 < lim * lim:
+                            best = math.sqrt(d2) - vrad[i, j, k]
+                            bi, bj, bk = i, j, k
     if bi < 0:
         if inside:
             return -0.5 * h, 0.0, 0.0, 1.0, (ci * ny + cj) * nz + ck
         return FAR, 0.0, 0.0, 1.0, -1
-    d = math.sqrt(best2)
     qx, qy, qz = ox + bi * h, oy + bj * h, oz + bk * h
+    ex, ey, ez = px - qx, py - qy, pz - qz
+    d = math.sqrt(ex * ex + ey * ey + ez * ez)
     if d > 1e-15:
-        ux, uy, uz = (px - qx) / d, (py - qy) / d, (pz - qz) / d
+        ux, uy, uz = ex / d, ey / d, ez / d
     else:
         ux, uy, uz = 0.0, 0.0, 1.0
     lin = (bi * ny + bj) * nz + bk
     if inside:
         return -d - 0.5 * h, ux, uy, uz, lin
-    return d - 0.5 * h, ux, uy, uz, lin
+    return d - vrad[bi, bj, bk], ux, uy, uz, lin
 
 
 @njit(cache=True, inline='always')
-def voxel_feature_distance(px, py, pz, lin, labels, vmeta):
+def voxel_feature_distance(px, py, pz, lin, labels, vrad, vmeta):
     """Distance and unit normal of the voxel ball ``lin``; FAR when it has been removed."""
     ny, nz = labels.shape[1], labels.shape[2]
     i = lin // (ny * nz)
@@ -186,8 +194,8 @@ def voxel_feature_distance(px, py, pz, lin, labels, vmeta):
     ex, ey, ez = px - (vmeta[0] + i * h), py - (vmeta[1] + j * h), pz - (vmeta[2] + k * h)
     d = math.sqrt(ex * ex + ey * ey + ez * ez)
     if d > 1e-15:
-        return d - 0.5 * h, ex / d, ey / d, ez / d
-    return -0.5 * h, 0.0, 0.0, 1.0
+        return d - vrad[i, j, k], ex / d, ey / d, ez / d
+    return -vrad[i, j, k], 0.0, 0.0, 1.0
 
 
 @njit(cache=True, inline='always')
@@ -212,19 +220,21 @@ def _mark_dirty(dirty, i, j, k):
 
 
 @njit(cache=True)
-def remove_near(
-    cx, cy, cz, radius, labels, slot, count, items, vmeta, ev_lin, ev_lab, ev_head, removed,
-    dirty, stack,
+def cut_sphere(
+    cx, cy, cz, radius, labels, vrad, slot, count, items, vmeta, ev_lin, ev_lab, ev_head,
+    removed, dirty, stack,
 ):  # fmt: skip
-    """Remove every solid voxel whose centre is closer than ``radius`` to c; keeps the surface
-    lists, counts ``removed[label]``, logs (index, label) in the event ring and marks display
-    chunks dirty. Visits the surface voxels near c and then the voxels they expose (so it
-    also works when c is deep in the solid). Returns the number removed."""
+    """Cut the solid with a sphere of ``radius`` at c: every voxel ball it overlaps shrinks to
+    just touch it; a voxel whose ball shrinks to -h/2 (the sphere's surface has passed its
+    whole cell) is removed. Keeps the surface lists, counts ``removed[label]``, logs (index,
+    label) in the event ring and marks display chunks dirty. Visits the surface voxels near c
+    and then those that removals expose. Returns the number removed."""
     ox, oy, oz, h = vmeta[0], vmeta[1], vmeta[2], vmeta[VM_H]
     nx, ny, nz = labels.shape[0], labels.shape[1], labels.shape[2]
     fx, fy, fz = (cx - ox) / h, (cy - oy) / h, (cz - oz) / h
-    g = radius / h
+    g = (radius + 0.5 * h) / h  # reach of the sphere plus an intact ball, grid units
     g2 = g * g
+    gone = -0.5 * h + 1e-12
     i0 = max(int(math.floor(fx - g)), 0)
     j0 = max(int(math.floor(fy - g)), 0)
     k0 = max(int(math.floor(fz - g)), 0)
@@ -258,6 +268,14 @@ def remove_near(
         lab = labels[i, j, k]
         if lab == 0:
             continue
+        ex, ey, ez = (fx - i) * h, (fy - j) * h, (fz - k) * h
+        rho = math.sqrt(ex * ex + ey * ey + ez * ez) - radius
+        if rho >= vrad[i, j, k]:
+            continue  # not overlapped
+        if rho > gone:
+            vrad[i, j, k] = rho  # shaved: the sphere touches it
+            continue
+        vrad[i, j, k] = 0.5 * h  # (an intact ball if it is ever restored)
         if slot[i, j, k] >= 0:
             _drop_surface(labels, slot, count, items, i, j, k)
         labels[i, j, k] = 0
@@ -295,7 +313,7 @@ def remove_near(
 
 @njit(cache=True)
 def shaft_contact(
-    px, py, pz, ax, ay, az, start, length, radius, labels, count, items, vmeta, res
+    px, py, pz, ax, ay, az, start, length, radius, labels, vrad, count, items, vmeta, res
 ):  # fmt: skip
     """Solid voxel balls overlapping the shaft, a cylinder of ``radius`` along the unit axis a
     from ``p + start a`` to ``p + length a``. Writes res = [depth-weighted mean normal (from
@@ -334,7 +352,7 @@ def shaft_contact(
                         continue
                     cx, cy, cz = sx + t * ax - qx, sy + t * ay - qy, sz + t * az - qz
                     dist = math.sqrt(cx * cx + cy * cy + cz * cz)
-                    d = lim - dist
+                    d = radius + vrad[i, j, k] - dist
                     if d <= 0.0 or dist < 1e-12:
                         continue
                     n += 1

@@ -13,11 +13,12 @@ score per session, :func:`score.drilling_score`) and a before/after figure per s
   left within reach (:func:`chase_remaining_caries`). The hand moves its aim at <= 10 mm/s
   and pushes the burr with at most ``push_force`` (1 N, the clinical range). Nothing but the
   caries' own labels guides it, so it works on any labelled volume.
-* ``too_deep``: the same cavity, then the trainee keeps drilling straight down through the
-  cavity floor until the pulp is exposed (or a time limit).
+* ``too_deep``: continuing from that cavity, the trainee keeps drilling straight down through
+  the cavity floor until the pulp is exposed (or a time limit); its score covers both parts.
 
 The hand model: the TCP is held at most ``push_force / k`` beyond the proxy towards the aim
-(a hand that presses the burr with a bounded force); when the rendered force exceeds
+(a hand that presses the burr with a bounded force), its lateral part first (a hand that
+keeps the burr on the line of its aim); when the rendered force exceeds
 ``yield_force`` (the shaft meets a wall of the cavity) the hand eases off, moving its aim
 back to the burr.
 """
@@ -51,7 +52,7 @@ class Trainee:
     yield_force: float = 3.0  # N, the hand backs off (aim back to the burr) above this
     hand_speed: float = 0.010  # m/s, fastest motion of the aim
     target_timeout: float = 1.0  # s, give a caries target up after this long
-    time_limit: float = 120.0  # s, whole excavation
+    time_limit: float = 300.0  # s, whole excavation
     burr_speed: float = 200_000 * RPM  # rad/s
 
 
@@ -77,7 +78,18 @@ class ScriptedHand:
         e = self.aim - p
         L = float(np.linalg.norm(e))
         reach = self.t.push_force / self.k
-        self.tcp = self.aim.copy() if L <= reach else p + e * (reach / L)
+        if L <= reach:
+            self.tcp = self.aim.copy()
+        else:
+            # the hand holds the line of its aim first (laterally stiff), then pushes along it:
+            # the burr cuts back towards the aim's vertical instead of sliding down a cusp
+            lat = np.array([e[0], e[1], 0.0])
+            n_lat = float(np.linalg.norm(lat))
+            if n_lat > reach:
+                lat *= reach / n_lat
+                n_lat = reach
+            vert = np.sign(e[2]) * min(abs(e[2]), math.sqrt(max(reach**2 - n_lat**2, 0.0)))
+            self.tcp = p + lat + np.array([0.0, 0.0, vert])
         v = (self.tcp - self.tcp_prev) / self.dt
         self.tcp_prev = self.tcp.copy()
         w = self.r.render(self.tcp, EYE, v, self.dt)
@@ -103,6 +115,8 @@ def _move_to(hand: ScriptedHand, goal: np.ndarray, tol: float = 2e-5, timeout: f
     t0 = hand.r.tooth.time
     while hand.r.tooth.time - t0 < timeout:
         hand.step(goal)
+        if hand.yielded:
+            return False
         if float(np.linalg.norm(hand.r.proxy - goal)) <= tol:
             return True
     return False
@@ -145,9 +159,14 @@ def prepare_cavity(hand: ScriptedHand, log=None) -> None:
         left = _caries_centres(r)
         if not np.any(np.hypot(left[:, 0] - x, left[:, 1] - y) <= 0.5 * pitch + h):
             continue  # an earlier cut took this column's caries
-        _move_to(hand, np.array([hand.r.proxy[0], hand.r.proxy[1], z_safe]), tol=2e-4)
+        for _ in range(3):  # straight up, even if the hand had to ease off on the way
+            if _move_to(hand, np.array([hand.r.proxy[0], hand.r.proxy[1], z_safe]), tol=2e-4):
+                break
         _move_to(hand, np.array([x, y, z_safe]), tol=2e-4)
-        _move_to(hand, np.array([x, y, z]), timeout=tr.target_timeout * 8)
+        if not _move_to(hand, np.array([x, y, z]), timeout=tr.target_timeout * 8):
+            # deflected (the burr slid down a cusp and the shaft met the wall, or stuck):
+            # back out along the shaft before the next column
+            _move_to(hand, hand.r.proxy + np.array([0.0, 0.0, 0.3e-3]), tol=2e-4, timeout=0.5)
         if log and n % 10 == 0:
             share = drilling_score(tooth)['caries_removed_share']
             log(f'  t = {tooth.time:5.1f} s: column {n + 1}/{len(columns)}, caries removed '
@@ -200,11 +219,20 @@ def drill_down_until_exposure(hand: ScriptedHand, seconds: float = 30.0) -> None
     r.tooth.set_drill(False)
 
 
-def run_session(kind: str, scene: str = 'drill_tooth', trainee: Trainee | None = None,
-                burr_radius: float = 0.0005, log=None) -> tuple[Renderer, dict]:  # fmt: skip
-    """One scripted session (``class_1`` or ``too_deep``); returns the renderer and score."""
-    if kind not in ('class_1', 'too_deep'):
-        raise ValueError(f'unknown session {kind!r} (class_1, too_deep)')
+def _score(r: Renderer, kind: str, tr: Trainee, burr_radius: float) -> dict:
+    score = drilling_score(r.tooth)
+    score['session'] = kind
+    score['burr_radius_m'] = burr_radius
+    score['push_force_n'] = tr.push_force
+    score['burr_speed_rpm'] = tr.burr_speed / RPM
+    return score
+
+
+def run_sessions(scene: str = 'drill_tooth', trainee: Trainee | None = None,
+                 burr_radius: float = 0.0005, log=None, on_class_1=None):  # fmt: skip
+    """Both scripted sessions on one tooth: the class I cavity (scored, then
+    ``on_class_1(renderer, score)``), then the too-deep drilling that continues from it.
+    Returns ``(renderer, {'class_1': score, 'too_deep': score})``."""
     tr = trainee if trainee is not None else Trainee()
     tool = Tool(burr_radius=burr_radius, shaft_radius=0.6 * burr_radius)
     r = Renderer(resolve_scene(scene), tool)
@@ -214,16 +242,14 @@ def run_session(kind: str, scene: str = 'drill_tooth', trainee: Trainee | None =
     hand.hold(HOME, 0.01)
     prepare_cavity(hand, log)
     chase_remaining_caries(hand)
-    if kind == 'too_deep':
-        drill_down_until_exposure(hand)
-    # lift off
+    hand.hold(r.proxy + np.array([0.0, 0.0, 0.004]), 0.5)  # lift off
+    scores = {'class_1': _score(r, 'class_1', tr, burr_radius)}
+    if on_class_1 is not None:
+        on_class_1(r, scores['class_1'])
+    drill_down_until_exposure(hand)
     hand.hold(r.proxy + np.array([0.0, 0.0, 0.004]), 0.5)
-    score = drilling_score(r.tooth)
-    score['session'] = kind
-    score['burr_radius_m'] = burr_radius
-    score['push_force_n'] = tr.push_force
-    score['burr_speed_rpm'] = tr.burr_speed / RPM
-    return r, score
+    scores['too_deep'] = _score(r, 'too_deep', tr, burr_radius)
+    return r, scores
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -233,14 +259,17 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    metrics = {}
-    for kind in ('class_1', 'too_deep'):
-        print(f'drilling session {kind} ...', flush=True)
-        r, score = run_session(kind, args.scene, log=lambda s: print(s, flush=True))
-        metrics[kind] = score
-        plot_cavity(r.tooth, out / f'cavity_{kind}.png', title=f'{kind}: {_summary(score)}')
-        print(f'  {_summary(score)}', flush=True)
-    (out / 'metrics.json').write_text(json.dumps(metrics, indent=2, sort_keys=True) + '\n')
+    print('drilling session: class I cavity, then too deep ...', flush=True)
+
+    def picture(r, score):
+        plot_cavity(r.tooth, out / 'cavity_class_1.png', title=f'class_1: {_summary(score)}')
+        print(f'  class_1: {_summary(score)}', flush=True)
+
+    r, scores = run_sessions(args.scene, log=lambda s: print(s, flush=True), on_class_1=picture)
+    deep = _summary(scores['too_deep'])
+    plot_cavity(r.tooth, out / 'cavity_too_deep.png', title=f'too_deep: {deep}')
+    print(f'  too_deep: {deep}', flush=True)
+    (out / 'metrics.json').write_text(json.dumps(scores, indent=2, sort_keys=True) + '\n')
     print(f'{out / "metrics.json"}, {out}/cavity_*.png')
     return 0
 

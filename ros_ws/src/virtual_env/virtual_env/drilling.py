@@ -101,6 +101,7 @@ class ToothState:
         self.model = model if model is not None else CuttingModel()
         v = self.volume
         self.labels = v.labels.copy()
+        self.radii = np.full(v.shape, 0.5 * v.spacing, dtype=np.float32)  # voxel balls, m
         self.slot = np.full(v.shape, -1, dtype=np.int16)
         nb = [(n + vk.BRICK - 1) // vk.BRICK for n in v.shape]
         self.brick_count = np.zeros(nb[0] * nb[1] * nb[2], dtype=np.int32)
@@ -164,6 +165,7 @@ class ToothState:
     def reset(self) -> None:
         """Restore the original volume (bit for bit) and zero the session's counters."""
         self.labels[...] = self.volume.labels
+        self.radii[...] = np.float32(0.5 * self.volume.spacing)
         self._after_labels_changed()
         self.removed[:] = 0
         self.dstate[:] = 0.0
@@ -217,6 +219,7 @@ class ToothState:
         return {
             'labels_original': int(self.volume.labels.nbytes),
             'labels_current': int(self.labels.nbytes),
+            'voxel_radii': int(self.radii.nbytes),
             'surface_slots': int(self.slot.nbytes),
             'surface_lists': int(self.brick_items.nbytes + self.brick_count.nbytes),
             'event_ring': int(self.ev_lin.nbytes + self.ev_lab.nbytes),
@@ -260,6 +263,7 @@ class ToothState:
             np.savez_compressed(
                 path,
                 labels=self.labels,
+                radii=self.radii,
                 original_shape=np.array(self.volume.shape),
                 spacing=np.float64(self.volume.spacing),
                 origin=np.asarray(self.volume.origin),
@@ -277,13 +281,14 @@ class ToothState:
             raise VolumeFileError(f'{path}: tooth state file does not exist')
         try:
             with np.load(path, allow_pickle=False) as data:
-                need = {'labels', 'spacing', 'origin', 'removed', 'dstate'}
+                need = {'labels', 'radii', 'spacing', 'origin', 'removed', 'dstate'}
                 missing = need - set(data.files)
                 if missing:
                     raise VolumeFormatError(
                         f'{path}: not a tooth state: missing {sorted(missing)}'
                     )
                 labels = np.asarray(data['labels'])
+                radii = np.asarray(data['radii'])
                 spacing = float(data['spacing'])
                 origin = np.asarray(data['origin'], dtype=np.float64)
                 removed = np.asarray(data['removed'])
@@ -298,6 +303,10 @@ class ToothState:
                 f'{path}: labels {labels.shape} {labels.dtype} do not fit this tooth '
                 f'{v.shape} uint8'
             )
+        if radii.shape != v.shape or radii.dtype != np.float32 or not np.all(
+            np.abs(radii) <= 0.5 * v.spacing + 1e-9
+        ):
+            raise VolumeFormatError(f'{path}: voxel radii missing, of another shape or invalid')
         if abs(spacing - v.spacing) > 1e-12 or np.abs(origin - v.origin).max() > 1e-9:
             raise VolumeFormatError(f'{path}: the state belongs to a tooth placed elsewhere')
         grown = (labels != EMPTY) & (labels != v.labels)
@@ -308,6 +317,7 @@ class ToothState:
         if removed.shape != (N_LABELS,) or dstate.shape != (dk.DRILL_STATE_SIZE,):
             raise VolumeFormatError(f'{path}: counters of another version of the state')
         self.labels[...] = labels
+        self.radii[...] = radii
         self._after_labels_changed()
         self.removed[:] = removed
         self.dstate[:] = dstate

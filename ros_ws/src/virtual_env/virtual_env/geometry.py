@@ -222,7 +222,7 @@ def feature_distance_in(px, py, pz, kind, index, geo):
     """:func:`feature_distance` for any kind, voxels included, with the scene as one tuple; a
     removed voxel is FAR away."""
     if kind == VOXEL:
-        return voxel_feature_distance(px, py, pz, index, geo[15], geo[18])
+        return voxel_feature_distance(px, py, pz, index, geo[15], geo[16], geo[19])
     return feature_distance(px, py, pz, kind, index, geo[0], geo[1], geo[2], geo[3], geo[4])
 
 
@@ -248,6 +248,7 @@ def nearest(
     obj_bx,
     obj_tri,
     vlabels,
+    vrad,
     vcount,
     vitems,
     vmeta,
@@ -309,7 +310,7 @@ def nearest(
         if tbest >= 0 and math.sqrt(tb2) < best:
             d, nx, ny, nz = _triangle_distance(px, py, pz, tris, fnorm, tbest)
             best, bnx, bny, bnz, bobj, bkind, bidx = d, nx, ny, nz, obj_tri[tbest], TRIANGLE, tbest
-    d, nx, ny, nz, lin = voxel_nearest(px, py, pz, vlabels, vcount, vitems, vmeta, reach)
+    d, nx, ny, nz, lin = voxel_nearest(px, py, pz, vlabels, vrad, vcount, vitems, vmeta, reach)
     if d < best:
         obj = int(vmeta[VM_OBJ_BASE]) + voxel_label(lin, vlabels) - 1
         best, bnx, bny, bnz, bobj, bkind, bidx = d, nx, ny, nz, obj, VOXEL, lin
@@ -322,9 +323,9 @@ def nearest(
 def nearest_in(px, py, pz, geo, reach):
     """:func:`nearest` with the scene arrays packed in one tuple (calls between kernels)."""
     (hs, spheres, boxes, tris, fnorm, blo, bhi, bchild, bstart, bcount, border, obj_hs, obj_sp,
-     obj_bx, obj_tri, vlabels, vcount, vitems, vmeta) = geo  # fmt: skip
+     obj_bx, obj_tri, vlabels, vrad, vcount, vitems, vmeta) = geo  # fmt: skip
     return nearest(px, py, pz, hs, spheres, boxes, tris, fnorm, blo, bhi, bchild, bstart, bcount,
-                   border, reach, obj_hs, obj_sp, obj_bx, obj_tri, vlabels, vcount, vitems,
+                   border, reach, obj_hs, obj_sp, obj_bx, obj_tri, vlabels, vrad, vcount, vitems,
                    vmeta)  # fmt: skip
 
 
@@ -442,9 +443,9 @@ def solve_proxy(
     its centre stays on the free side: thin walls and cusps cannot be popped through.
     Unfinished motion continues in the next cycle.
     ``geo`` is the scene: (hs, spheres, boxes, tris, fnorm, blo, bhi, bchild, bstart, bcount,
-    border, obj_hs, obj_sp, obj_bx, obj_tri, vlabels, vcount, vitems, vmeta) as :func:`nearest`
-    takes them; ``reach`` as there. A feature that no longer exists (a voxel removed by the
-    drill since last cycle) is dropped from the warm start.
+    border, obj_hs, obj_sp, obj_bx, obj_tri, vlabels, vrad, vcount, vitems, vmeta) as
+    :func:`nearest` takes them; ``reach`` as there. A feature that no longer exists (a voxel
+    removed by the drill since last cycle) is dropped from the warm start.
     Writes out = [px, py, pz, nx, ny, nz, object, clearance, iterations, features touched].
     """
     px, py, pz = p0[0], p0[1], p0[2]

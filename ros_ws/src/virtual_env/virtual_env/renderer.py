@@ -215,7 +215,7 @@ class Renderer:
         self._damping = np.array([o.damping for o in scene.objects] + [b for _, b in tissues])
         if self.tooth is not None:
             ts = self.tooth
-            voxels = (ts.labels, ts.brick_count, ts.brick_items, ts.vmeta)
+            voxels = (ts.labels, ts.radii, ts.brick_count, ts.brick_items, ts.vmeta)
         else:
             voxels = vkern.empty_voxel_arrays()
         self._geo = (
@@ -387,9 +387,10 @@ class Renderer:
             dkern.drill_step(
                 x, rot, v, dt, self._state, self._out, self.wrench, self.contact_points,
                 self.contact_depths, self.contact_objects, tooth.dstate, tooth.dprm,
-                tooth.tissue_table, tooth.labels, tooth.slot, tooth.brick_count,
+                tooth.tissue_table, tooth.labels, tooth.radii, tooth.slot, tooth.brick_count,
                 tooth.brick_items, tooth.vmeta, tooth.rigid_vmeta, tooth.ev_lin, tooth.ev_lab,
-                tooth.ev_head, tooth.removed, tooth.dirty, tooth.stack, self._params,
+                tooth.ev_head, tooth.removed, tooth.dirty, tooth.stack, tooth.forbidden,
+                self._params,
                 self._geo_tuple, self._reach,
             )  # fmt: skip
         sfx = sfy = sfz = stx = sty = stz = depth_max = 0.0
@@ -490,8 +491,8 @@ class Renderer:
         p = self._state[kern.S_PROXY : kern.S_PROXY + 3]
         n = vkern.shaft_contact(
             p[0], p[1], p[2], rot[0, 2], rot[1, 2], rot[2, 2], tool.shaft_start,
-            tool.shaft_length, tool.shaft_radius, ts.labels, ts.brick_count, ts.brick_items,
-            ts.vmeta, res,
+            tool.shaft_length, tool.shaft_radius, ts.labels, ts.radii, ts.brick_count,
+            ts.brick_items, ts.vmeta, res,
         )  # fmt: skip
         if n == 0:
             return None, None, 0.0
@@ -500,7 +501,7 @@ class Renderer:
         lab = int(res[7])
         k, b = ts.tissue_table[lab, 0], ts.tissue_table[lab, 1]
         f = max(k * d - b * float(nrm @ v), 0.0) * nrm
-        q = res[4:7] + (0.5 * ts.volume.spacing) * nrm  # on the voxels' surface
+        q = res[4:7] + (0.5 * ts.volume.spacing) * nrm  # about on the voxels' surface
         t = np.cross(q - x, f)
         self.contact_points[row] = q
         self.contact_normals[row] = nrm
