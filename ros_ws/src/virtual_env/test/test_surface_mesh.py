@@ -1,0 +1,77 @@
+"""Dirty-chunk display meshes: closed, the tooth's volume, only changed chunks re-meshed."""
+
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from virtual_env import _voxel_kernels as vk
+from virtual_env.renderer import Renderer
+from virtual_env.scene import resolve_scene
+from virtual_env.surface_mesh import SurfaceMesher
+
+
+@pytest.fixture(scope='module')
+def tooth():
+    return Renderer(resolve_scene('drill_tooth')).tooth
+
+
+def combined(meshes):
+    verts, faces, off = [], [], 0
+    for m in meshes:
+        if not m.empty:
+            verts.append(m.vertices.astype(np.float64))
+            faces.append(m.triangles.astype(np.int64) + off)
+            off += len(m.vertices)
+    return np.vstack(verts), np.vstack(faces)
+
+
+def signed_volume(v, f):
+    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    return float(np.einsum('ij,ij->i', a, np.cross(b, c)).sum() / 6.0)
+
+
+def cut(tooth, centre, radius):
+    return vk.cut_sphere(*centre, radius, tooth.labels, tooth.radii, tooth.slot,
+                         tooth.brick_count, tooth.brick_items, tooth.vmeta, tooth.ev_lin,
+                         tooth.ev_lab, tooth.ev_head, tooth.removed, tooth.dirty,
+                         tooth.stack)  # fmt: skip
+
+
+def test_chunks_stitch_into_a_closed_surface_of_the_tooth_volume(tooth):
+    tooth.reset()
+    mesher = SurfaceMesher(tooth, smooth=False)
+    meshes = mesher.update()
+    assert len(meshes) == int(np.prod(tooth.chunks_shape))  # all dirty after a reset
+    v, f = combined(meshes)
+    # weld the chunks' shared vertices, then every edge is shared by an even number of faces
+    v, inv = np.unique(np.round(v, 9), axis=0, return_inverse=True)
+    f = inv.ravel()[f]
+    edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    counts = Counter(map(tuple, edges))
+    assert all(c % 2 == 0 for c in counts.values())
+    # outward triangles; marching cubes at 0.5 on the occupancy encloses one voxel per voxel
+    n_solid = int(np.count_nonzero(tooth.labels))
+    assert signed_volume(v, f) == pytest.approx(n_solid * tooth.volume.voxel_volume, rel=2e-3)
+
+
+def test_only_the_cut_chunks_are_remeshed(tooth):
+    tooth.reset()
+    mesher = SurfaceMesher(tooth)
+    mesher.update()
+    assert mesher.update() == []
+    top = tooth.volume.origin + np.array(tooth.volume.shape) * tooth.volume.spacing
+    centre = np.array([0.0, 0.0, top[2] - 1.9e-3])  # the fossa floor
+    n = cut(tooth, centre, 0.7e-3)  # removes the voxels swept through: within 0.65 mm
+    assert 500 < n < 1500  # about 1 mm^3
+    updates = mesher.update()
+    assert 1 <= len(updates) <= 8
+    chunk = np.array(tooth.volume.shape) // vk.MESH_CHUNK + 1
+    assert all(np.all(np.array(m.chunk_id) < chunk) for m in updates)
+    assert all(m.version == 2 for m in updates)
+    # the new surface runs round the cut: some vertices lie on its sphere
+    v = np.vstack([m.vertices for m in updates if not m.empty])
+    d = np.linalg.norm(v - centre, axis=1)
+    assert np.any(np.abs(d - 0.65e-3) < tooth.volume.spacing)
+    assert all(m.tissue.shape == (len(m.vertices),) for m in updates)
+    assert {int(t) for m in updates for t in m.tissue} <= {1, 2, 3, 4}
