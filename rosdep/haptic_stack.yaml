@@ -37,3 +37,10 @@ python3-numba:
   debian:
     pip:
       packages: [numba]
+python3-pynrrd:
+  ubuntu:
+    pip:
+      packages: [pynrrd]
+  debian:
+    pip:
+      packages: [pynrrd]

@@ -3,12 +3,15 @@
 <package format="3">
   <name>virtual_env</name>
   <version>0.1.0</version>
-  <description>Virtual environment node: FCL collision of a dental drill with meshes, publishes the reference wrench.</description>
+  <description>Virtual environment node: god-object rendering of a dental drill against meshes and a removable voxel tooth (drilling), publishes the reference wrench.</description>
   <maintainer email="haptics@example.com">Haptic stack maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
@@ -17,6 +20,10 @@
   <exec_depend>python3-fcl</exec_depend>
   <exec_depend>python3-trimesh</exec_depend>
   <exec_depend>python3-numba</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-skimage</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-pynrrd</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

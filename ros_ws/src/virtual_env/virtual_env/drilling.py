@@ -225,6 +225,19 @@ class ToothState:
             'event_ring': int(self.ev_lin.nbytes + self.ev_lab.nbytes),
         }
 
+    def adopt(self, other: ToothState) -> None:
+        """Take over the carved state and counters of ``other`` (the same tooth, e.g. the
+        renderer was rebuilt for a new burr); raises ValueError for another tooth."""
+        if other.volume is not self.volume:
+            raise ValueError('adopt: the states belong to different teeth')
+        self.labels[...] = other.labels
+        self.radii[...] = other.radii
+        self._after_labels_changed()
+        self.removed[:] = other.removed
+        self.dstate[:] = other.dstate
+        self.dprm[dk.DP_ON] = other.dprm[dk.DP_ON]
+        self.dprm[dk.DP_OMEGA] = other.dprm[dk.DP_OMEGA]
+
     # ---------------------------------------------------------------- events
     def drain_events(self, max_events: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Removal events since the last drain, oldest first: (voxel centres (n, 3) float64 m,
@@ -247,10 +260,11 @@ class ToothState:
     def events_pending(self) -> int:
         return int(self.ev_head[0]) - self._ev_read
 
-    def take_dirty_chunks(self) -> list[tuple[int, int, int]]:
-        """Display chunks changed since the last call (and clears the marks)."""
-        idx = np.argwhere(self.dirty)
-        self.dirty[...] = 0
+    def take_dirty_chunks(self, max_chunks: int | None = None) -> list[tuple[int, int, int]]:
+        """Display chunks changed since the last call, at most ``max_chunks`` (their marks are
+        cleared; the rest stay marked for the next call)."""
+        idx = np.argwhere(self.dirty)[:max_chunks]
+        self.dirty[tuple(idx.T)] = 0
         return [tuple(int(v) for v in c) for c in idx]
 
     # ---------------------------------------------------------------- files

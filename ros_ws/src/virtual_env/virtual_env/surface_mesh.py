@@ -50,9 +50,10 @@ class SurfaceMesher:
         self.smooth = smooth
         self.versions = np.zeros(tooth.chunks_shape, dtype=np.int64)
 
-    def update(self) -> list[ChunkMesh]:
-        """Meshes of the chunks changed since the last call (all of them after a reset)."""
-        return [self.mesh_chunk(c) for c in self.tooth.take_dirty_chunks()]
+    def update(self, max_chunks: int | None = None) -> list[ChunkMesh]:
+        """Meshes of the chunks changed since the last call (all of them after a reset), at
+        most ``max_chunks``; the others follow in the next calls."""
+        return [self.mesh_chunk(c) for c in self.tooth.take_dirty_chunks(max_chunks)]
 
     def mesh_all(self) -> list[ChunkMesh]:
         """Every non-empty chunk, without touching the dirty marks (for a late joiner)."""

@@ -2,6 +2,13 @@
 
 Thin layer over :class:`virtual_env.renderer.Renderer`: it translates messages, parameters and
 timing; all geometry and force computation is ROS-free.
+
+With a voxel tooth in the scene (``drill_tooth``) it also runs the drill: the ``drill`` and
+``burr_speed`` parameters and the ``drill`` service (std_srvs/SetBool) switch it,
+``reset_tooth``/``save_tooth``/``load_tooth`` (std_srvs/Trigger, the file is the
+``tooth_state_file`` parameter) manage the carved state, ``removal_events``
+(sensor_msgs/PointCloud2) carries the removed voxels at a bounded rate, ``tooth_mesh``
+(visualization_msgs/MarkerArray) the re-meshed chunks, and /diagnostics the trainee's score.
 """
 
 from __future__ import annotations
@@ -13,7 +20,12 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PoseStamped, TwistStamped, WrenchStamped
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
@@ -21,8 +33,12 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import PointCloud2, PointField
+from std_msgs.msg import ColorRGBA
+from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
+from .drilling import RPM, CuttingModel, removal_cloud_data
 from .renderer import Renderer, RenderSettings, Tool
 from .scene import (
     Box,
@@ -34,9 +50,14 @@ from .scene import (
     quaternion_to_matrix,
     resolve_scene,
 )
+from .score import TISSUE_COLORS, drilling_score
+from .surface_mesh import SurfaceMesher
+from .tissue import VolumeError, VolumeObject
 
 TOOL_PARAMS = ('burr_radius', 'shaft_radius', 'shaft_length')
 SETTING_PARAMS = ('max_force', 'max_torque', 'passivity', 'max_passivity_damping')
+CUTTING_PARAMS = ('vibration_amplitude',)  # drilling: CuttingModel fields set at run time
+MESH_CHUNKS_PER_UPDATE = 24  # re-meshed chunks per tooth_mesh message (a 1 mm^3 cut: 4-8)
 
 
 def _float_range(low: float, high: float) -> list[FloatingPointRange]:
@@ -81,6 +102,7 @@ class VirtualEnvNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_timer(1.0 / self.get_parameter('diagnostics_rate').value, self._diagnostics)
         self.create_timer(1.0 / self.get_parameter('marker_rate').value, self._contact_markers)
+        self._init_drilling()
         self._publish_scene()
         self.get_logger().info(
             f'scene {self.renderer.scene.name!r} '
@@ -148,6 +170,53 @@ class VirtualEnvNode(Node):
                 'Cap of the passivity controller damping [N s/m].',
                 _float_range(0.0, 5000.0),
             ),
+            # ---- drilling (scenes with a voxel tooth; see _init_drilling)
+            (
+                'drill',
+                False,
+                'Drill on (the burr cuts the voxel tooth) or off; also the drill service.',
+                None,
+            ),
+            (
+                'burr_speed',
+                200_000 * RPM,
+                'Burr speed [rad/s] (20944 = 200 000 rpm, an electric high-speed handpiece); '
+                'the removal rate grows with it.',
+                _float_range(0.0, 1e5),
+            ),
+            (
+                'vibration_amplitude',
+                0.0,
+                'Spindle vibration felt while cutting [N] along the contact normal (0 = off).',
+                _float_range(0.0, 10.0),
+            ),
+            (
+                'tooth_state_file',
+                'tooth_state.npz',
+                'File of the save_tooth/load_tooth services (.npz; relative to the working '
+                'directory).',
+                None,
+            ),
+            (
+                'removal_events_rate',
+                30.0,
+                'Rate of removal_events messages [Hz] (read at start).',
+                _float_range(1.0, 200.0),
+            ),
+            (
+                'removal_events_max_points',
+                20000,
+                'Most removed voxels per removal_events message; the rest follow in the next '
+                '(read at start).',
+                None,
+            ),
+            (
+                'mesh_rate',
+                15.0,
+                'Rate of tooth_mesh updates of the re-meshed chunks [Hz] (read at start; 0 = '
+                'no meshes).',
+                _float_range(0.0, 60.0),
+            ),
             (
                 'twist_timeout',
                 0.05,
@@ -171,12 +240,16 @@ class VirtualEnvNode(Node):
             desc = ParameterDescriptor(description=text)
             if fr is not None:
                 desc.floating_point_range = fr
-            if name in ('frame_id', 'diagnostics_rate', 'marker_rate'):
+            if name == 'removal_events_max_points':
+                desc.integer_range = [IntegerRange(from_value=1, to_value=1_000_000, step=1)]
+            if name in ('frame_id', 'diagnostics_rate', 'marker_rate', 'removal_events_rate',
+                        'removal_events_max_points', 'mesh_rate'):  # fmt: skip
                 desc.read_only = True
             self.declare_parameter(name, default, desc)
 
     def _param_values(self, overrides: dict | None = None) -> dict:
-        values = {n: self.get_parameter(n).value for n in TOOL_PARAMS + SETTING_PARAMS}
+        names = TOOL_PARAMS + SETTING_PARAMS + CUTTING_PARAMS
+        values = {n: self.get_parameter(n).value for n in names}
         values.update(overrides or {})
         return values
 
@@ -189,13 +262,23 @@ class VirtualEnvNode(Node):
             passivity=bool(values['passivity']),
             max_passivity_damping=float(values['max_passivity_damping']),
         )
-        return Renderer(scene if scene is not None else resolve_scene(scene_name), tool, settings)
+        cutting = CuttingModel(vibration_amplitude=float(values['vibration_amplitude']))
+        return Renderer(scene if scene is not None else resolve_scene(scene_name), tool, settings,
+                        cutting)  # fmt: skip
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         changed = {p.name: p.value for p in params}
         if 'twist_timeout' in changed:
             self.twist_timeout = float(changed['twist_timeout'])
-        if not set(changed) & ({'scene'} | set(TOOL_PARAMS) | set(SETTING_PARAMS)):
+        if 'drill' in changed or 'burr_speed' in changed:
+            on = bool(changed.get('drill', self.get_parameter('drill').value))
+            speed = float(changed.get('burr_speed', self.get_parameter('burr_speed').value))
+            if not (math.isfinite(speed) and 0.0 <= speed <= 1e5):
+                return SetParametersResult(successful=False, reason=f'bad burr_speed {speed!r}')
+            if self.renderer.tooth is not None:
+                self.renderer.tooth.set_drill(on, speed)
+        rebuild = {'scene'} | set(TOOL_PARAMS) | set(SETTING_PARAMS) | set(CUTTING_PARAMS)
+        if not set(changed) & rebuild:
             return SetParametersResult(successful=True)
         scene_name = changed.get('scene', self.get_parameter('scene').value)
         keep = None if 'scene' in changed else self.renderer.scene
@@ -206,7 +289,14 @@ class VirtualEnvNode(Node):
                 f'parameter change refused, keeping scene {self.renderer.scene.name!r}: {exc}'
             )
             return SetParametersResult(successful=False, reason=str(exc))
+        old = self.renderer
+        if keep is not None and old.tooth is not None and renderer.tooth is not None:
+            renderer.tooth.adopt(old.tooth)  # same scene, new burr or settings: keep the cavity
+        elif renderer.tooth is not None:
+            renderer.tooth.set_drill(bool(self.get_parameter('drill').value),
+                                     float(self.get_parameter('burr_speed').value))  # fmt: skip
         self.renderer = renderer
+        self._new_mesher()
         self._publish_scene()
         self.get_logger().info(f'scene {renderer.scene.name!r} loaded')
         return SetParametersResult(successful=True)
@@ -304,7 +394,7 @@ class VirtualEnvNode(Node):
             'passivity_damping': f'{r.passivity_damping:.3g}',
         }
         st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
-        msg = DiagnosticArray(status=[st])
+        msg = DiagnosticArray(status=[st] + self._drilling_status())
         msg.header.stamp = self.get_clock().now().to_msg()
         self.pub_diag.publish(msg)
         self._reset_window()
@@ -361,6 +451,192 @@ class VirtualEnvNode(Node):
             scene_markers(self.renderer.scene, self.frame_id, self.get_clock().now().to_msg())
         )
 
+    # ------------------------------------------------------------------ drilling
+    # Everything of the drill lives below and in _init_drilling; the renderer does the work
+    # (virtual_env.drilling, _drill_kernels), this only translates.
+    def _init_drilling(self) -> None:
+        self.events_max = int(self.get_parameter('removal_events_max_points').value)
+        self.events_published = 0
+        self.pub_events = self.create_publisher(
+            PointCloud2, 'removal_events', QoSProfile(depth=100)
+        )
+        self.pub_mesh = self.create_publisher(MarkerArray, 'tooth_mesh', QoSProfile(depth=100))
+        self.create_service(SetBool, 'drill', self._on_drill)
+        self.create_service(Trigger, 'reset_tooth', self._on_reset_tooth)
+        self.create_service(Trigger, 'save_tooth', self._on_save_tooth)
+        self.create_service(Trigger, 'load_tooth', self._on_load_tooth)
+        self.create_service(Trigger, 'resend_tooth_mesh', self._on_resend_mesh)
+        self.create_timer(1.0 / self.get_parameter('removal_events_rate').value,
+                          self._publish_removal_events)  # fmt: skip
+        self._mesh_rate = float(self.get_parameter('mesh_rate').value)
+        if self._mesh_rate > 0.0:
+            self.create_timer(1.0 / self._mesh_rate, self._publish_mesh_updates)
+        tooth = self.renderer.tooth
+        if tooth is not None:
+            tooth.set_drill(bool(self.get_parameter('drill').value),
+                            float(self.get_parameter('burr_speed').value))  # fmt: skip
+        self._new_mesher()
+
+    def _new_mesher(self) -> None:
+        tooth = self.renderer.tooth
+        # every chunk starts dirty: the whole tooth goes out on tooth_mesh, MESH_CHUNKS_PER_UPDATE
+        # chunks per update (a second or so), then only what the drill changes
+        self._mesher = SurfaceMesher(tooth) if tooth is not None and self._mesh_rate > 0 else None
+
+    def _no_tooth(self) -> str | None:
+        if self.renderer.tooth is None:
+            return f'scene {self.renderer.scene.name!r} has no voxel tooth (use drill_tooth)'
+        return None
+
+    def _on_drill(self, request: SetBool.Request, response: SetBool.Response):
+        problem = self._no_tooth()
+        if problem:
+            response.success, response.message = False, problem
+            return response
+        result = self.set_parameters([Parameter('drill', value=bool(request.data))])[0]
+        response.success = result.successful
+        response.message = f'drill {"on" if request.data else "off"}' if result.successful \
+            else result.reason
+        return response
+
+    def _on_reset_tooth(self, request: Trigger.Request, response: Trigger.Response):
+        problem = self._no_tooth()
+        if problem:
+            response.success, response.message = False, problem
+            return response
+        self.renderer.tooth.reset()
+        self.renderer.reset()
+        self._after_tooth_replaced()
+        response.success, response.message = True, 'tooth restored to its original volume'
+        return response
+
+    def _on_save_tooth(self, request: Trigger.Request, response: Trigger.Response):
+        problem = self._no_tooth()
+        path = str(self.get_parameter('tooth_state_file').value)
+        if not problem:
+            try:
+                self.renderer.tooth.save(path)
+            except VolumeError as exc:
+                problem = str(exc)
+        response.success = problem is None
+        response.message = problem or f'tooth state saved to {path}'
+        return response
+
+    def _on_load_tooth(self, request: Trigger.Request, response: Trigger.Response):
+        problem = self._no_tooth()
+        path = str(self.get_parameter('tooth_state_file').value)
+        if not problem:
+            try:
+                self.renderer.tooth.load(path)  # keeps the current state on any error
+            except VolumeError as exc:
+                problem = str(exc)
+        if problem:
+            self.get_logger().error(f'load_tooth refused, tooth kept: {problem}')
+        else:
+            self.renderer.reset()
+            self._after_tooth_replaced()
+        response.success = problem is None
+        response.message = problem or f'tooth state loaded from {path}'
+        return response
+
+    def _on_resend_mesh(self, request: Trigger.Request, response: Trigger.Response):
+        """A late joiner of tooth_mesh (volatile) asks for the whole tooth again."""
+        problem = self._no_tooth() or (None if self._mesher else 'tooth meshes are off')
+        if not problem:
+            self.renderer.tooth.dirty[...] = 1
+        response.success = problem is None
+        response.message = problem or 'every chunk of the tooth follows on tooth_mesh'
+        return response
+
+    def _after_tooth_replaced(self) -> None:
+        # events of the replaced state are not removals of this one; the state's chunks are
+        # all dirty again (ToothState marks them), so the whole tooth follows on tooth_mesh
+        self.renderer.tooth.drain_events()
+
+    def _publish_removal_events(self) -> None:
+        tooth = self.renderer.tooth
+        if tooth is None or tooth.events_pending == 0:
+            return
+        points, labels = tooth.drain_events(self.events_max)
+        msg = PointCloud2()
+        msg.header.frame_id = self.frame_id
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.height, msg.width = 1, len(points)
+        msg.fields = [
+            PointField(name='x', offset=0, datatype=PointField.FLOAT32, count=1),
+            PointField(name='y', offset=4, datatype=PointField.FLOAT32, count=1),
+            PointField(name='z', offset=8, datatype=PointField.FLOAT32, count=1),
+            PointField(name='tissue', offset=12, datatype=PointField.UINT8, count=1),
+        ]
+        msg.is_bigendian = False
+        msg.point_step = 16
+        msg.row_step = 16 * len(points)
+        msg.is_dense = True
+        msg.data = removal_cloud_data(points, labels)
+        self.pub_events.publish(msg)
+        self.events_published += len(points)
+
+    def _publish_mesh_updates(self) -> None:
+        if self._mesher is None:
+            return
+        updates = self._mesher.update(MESH_CHUNKS_PER_UPDATE)
+        if updates:
+            self.pub_mesh.publish(MarkerArray(markers=self._chunk_markers(updates, ns='tooth')))
+
+    def _chunk_markers(self, meshes, ns: str) -> list[Marker]:
+        """One TRIANGLE_LIST marker per chunk (id = the chunk's linear index), coloured per
+        vertex by tissue; an empty chunk becomes a DELETE of its marker."""
+        shape = self._mesher.tooth.chunks_shape
+        stamp = self.get_clock().now().to_msg()
+        colors = {k: ColorRGBA(r=c[0], g=c[1], b=c[2], a=1.0) for k, c in TISSUE_COLORS.items()}
+        grey = ColorRGBA(r=0.7, g=0.7, b=0.7, a=1.0)
+        out = []
+        for m in meshes:
+            mk = Marker(ns=ns, id=int(np.ravel_multi_index(m.chunk_id, shape)))
+            mk.header.frame_id = self.frame_id
+            mk.header.stamp = stamp
+            if m.empty:
+                mk.action = Marker.DELETE
+                out.append(mk)
+                continue
+            mk.action = Marker.ADD
+            mk.type = Marker.TRIANGLE_LIST
+            mk.pose.orientation.w = 1.0
+            mk.scale.x = mk.scale.y = mk.scale.z = 1.0
+            mk.color.a = 1.0
+            tri = m.triangles.ravel()
+            mk.points = [Point(x=a, y=b, z=c) for a, b, c in m.vertices[tri].tolist()]
+            mk.colors = [colors.get(t, grey) for t in m.tissue[tri].tolist()]
+            out.append(mk)
+        return out
+
+    def _drilling_status(self) -> list[DiagnosticStatus]:
+        tooth = self.renderer.tooth
+        if tooth is None:
+            return []
+        score = drilling_score(tooth)
+        st = DiagnosticStatus(name='virtual_env: drilling', hardware_id='virtual_env')
+        st.level = DiagnosticStatus.WARN if score['pulp_exposed'] else DiagnosticStatus.OK
+        st.message = ('PULP EXPOSED' if score['pulp_exposed'] else
+                      ('cutting' if tooth.cutting else ('drill on' if tooth.drill_on
+                                                        else 'drill off')))  # fmt: skip
+        values = {
+            'drill_on': str(tooth.drill_on),
+            'burr_speed_rpm': f'{tooth.burr_speed / RPM:.0f}',
+            'touched_tissue': tooth.touched_tissue or 'none',
+            'removal_events_published': str(self.events_published),
+            'removal_events_dropped': str(tooth.events_dropped),
+        }
+        for k, v in score.items():
+            if isinstance(v, dict):
+                values.update({f'{k}.{t}': f'{x:.4g}' for t, x in v.items()})
+            elif isinstance(v, float):
+                values[k] = f'{v:.6g}'
+            else:
+                values[k] = str(v)
+        st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        return [st]
+
 
 def scene_markers(scene: Scene, frame_id: str, stamp) -> MarkerArray:
     """Markers of the scene objects (meshes as triangle lists)."""
@@ -389,6 +665,8 @@ def scene_markers(scene: Scene, frame_id: str, stamp) -> MarkerArray:
             p = o.center
             m.pose.position = Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
             m.scale.x = m.scale.y = m.scale.z = 2.0 * o.radius
+        elif isinstance(o, VolumeObject):
+            continue  # the node adds the voxel tooth's chunk meshes (ns 'tooth')
         elif isinstance(o, Mesh):
             m.type = Marker.TRIANGLE_LIST
             m.scale.x = m.scale.y = m.scale.z = 1.0
