@@ -34,6 +34,7 @@ $(BUILD_STAMP): $(VENV_STAMP) $(SOURCES)
 demo: $(BUILD_STAMP)
 	$(RUN) python -m haptic_model.analysis --out results/analysis
 	$(RUN) python -m haptic_bringup.session --out results
+	$(RUN) python -m virtual_env.drill_session --out results/drilling
 
 analysis: $(BUILD_STAMP)
 	$(RUN) python -m haptic_model.analysis --out results/analysis

@@ -62,7 +62,7 @@ def warm_up() -> dict[str, float]:
     from virtual_env.renderer import Renderer
     from virtual_env.scene import resolve_scene
 
-    for name in ('wall', 'tooth'):
+    for name in ('wall', 'tooth', 'drill_tooth'):
         Renderer(resolve_scene(name))  # compiles and exercises its kernels on construction
     spent['virtual_env'] = time.monotonic() - start
     return spent

@@ -131,6 +131,10 @@ class Renderer:
             self.contact_normals, self._params,
         )  # fmt: skip
         if self.tooth is not None:  # compiles the drill kernels without touching the tooth
+            ts = self.tooth
+            vkern.shaft_contact(1e3, 1e3, 1e3, 0.0, 0.0, 1.0, 0.001, 0.02, 0.0005, ts.labels,
+                                ts.radii, ts.brick_count, ts.brick_items, ts.vmeta,
+                                self._shaft_res)  # fmt: skip
             dkern.score_cycle(self.wrench, self._state, self.contact_objects,
                               self.tooth.forbidden, np.zeros(dkern.DRILL_STATE_SIZE))  # fmt: skip
         self.reset()

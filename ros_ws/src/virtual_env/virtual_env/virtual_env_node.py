@@ -57,7 +57,9 @@ from .tissue import VolumeError, VolumeObject
 TOOL_PARAMS = ('burr_radius', 'shaft_radius', 'shaft_length')
 SETTING_PARAMS = ('max_force', 'max_torque', 'passivity', 'max_passivity_damping')
 CUTTING_PARAMS = ('vibration_amplitude',)  # drilling: CuttingModel fields set at run time
-MESH_CHUNKS_PER_UPDATE = 24  # re-meshed chunks per tooth_mesh message (a 1 mm^3 cut: 4-8)
+# Re-meshed chunks per tooth_mesh message (a 1 mm^3 cut changes 4-8): meshing runs in the
+# executor with the 1 kHz pose callback, ~1-2 ms a chunk, so an update delays poses by a few ms
+MESH_CHUNKS_PER_UPDATE = 4
 
 
 def _float_range(low: float, high: float) -> list[FloatingPointRange]:
@@ -212,7 +214,7 @@ class VirtualEnvNode(Node):
             ),
             (
                 'mesh_rate',
-                15.0,
+                10.0,
                 'Rate of tooth_mesh updates of the re-meshed chunks [Hz] (read at start; 0 = '
                 'no meshes).',
                 _float_range(0.0, 60.0),
