@@ -122,8 +122,17 @@ def test_reset_save_load_services(ros):
     assert node.renderer.tooth.drill_on
 
 
-def test_bad_drilling_parameters_and_scenes_without_a_tooth(ros):
+def test_bad_drilling_parameters_and_scenes_without_a_tooth(ros, tmp_path):
     node, peer, ex = ros
+    tooth = node.renderer.tooth
+    bad = tmp_path / 'bad_volume.yaml'
+    np.save(tmp_path / 'labels.npy', np.full((4, 4, 4), 9, np.uint8))
+    for text, match in (('file: missing.npz', 'does not exist'),
+                        ('file: labels.npy, spacing: 1.0e-4, origin: [0, 0, 0]', 'label')):
+        bad.write_text(f'objects:\n  - {{name: t, type: volume, {text}}}\n')
+        res = node.set_parameters([Parameter('scene', value=str(bad))])[0]
+        assert not res.successful and match in res.reason
+        assert node.renderer.tooth is tooth  # the old tooth is kept
     res = node.set_parameters([Parameter('burr_speed', value=-5.0)])[0]
     assert not res.successful
     assert node.get_parameter('burr_speed').value == pytest.approx(20943.95, abs=0.01)
