@@ -248,8 +248,13 @@ def cut_sphere(
     sp = 0
     cap = stack.shape[0]
     for a in range(i0 >> BRICK_SHIFT, (i1 >> BRICK_SHIFT) + 1):
+        dx = max(a * BRICK - fx, 0.0, fx - (a * BRICK + BRICK - 1))
         for b in range(j0 >> BRICK_SHIFT, (j1 >> BRICK_SHIFT) + 1):
+            dy = max(b * BRICK - fy, 0.0, fy - (b * BRICK + BRICK - 1))
             for c in range(k0 >> BRICK_SHIFT, (k1 >> BRICK_SHIFT) + 1):
+                dz = max(c * BRICK - fz, 0.0, fz - (c * BRICK + BRICK - 1))
+                if dx * dx + dy * dy + dz * dz >= g2:
+                    continue  # the whole brick is out of reach
                 brick = (a * nby + b) * nbz + c
                 for s in range(count[brick]):
                     ex = fx - items[brick, s, 0]
