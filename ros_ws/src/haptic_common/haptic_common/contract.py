@@ -25,6 +25,8 @@ SIM_INTERACTION_WRENCH = 'sim/interaction_wrench'
 SIM_TRUE_POSE = 'sim/true_pose'
 SCENE_MARKERS = 'scene_markers'
 CONTACT_MARKERS = 'contact_markers'
+REMOVAL_EVENTS = 'removal_events'  # drill scenes: removed voxels (PointCloud2)
+TOOTH_MESH = 'tooth_mesh'  # drill scenes: re-meshed chunks of the carved tooth
 CLOCK = '/clock'
 DIAGNOSTICS = '/diagnostics'
 
