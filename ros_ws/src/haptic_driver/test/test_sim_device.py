@@ -25,7 +25,12 @@ from haptic_driver.sim_device import (  # noqa: E402
 )
 from haptic_model import DeviceModel  # noqa: E402
 from haptic_model.dynamics import inverse_dynamics  # noqa: E402
-from haptic_model.user import HandParameters, IntendedMotion, hand_wrench  # noqa: E402
+from haptic_model.user import (  # noqa: E402
+    FollowedTarget,
+    HandParameters,
+    IntendedMotion,
+    hand_wrench,
+)
 
 CONFIG_DIR = Path(__file__).resolve().parents[4] / 'config'
 PERIOD = 1e-3
@@ -243,6 +248,23 @@ def test_hand_holds_the_tool_at_home(device, plant):
     # The tool pushes the hand down with the force the hand's spring holds.
     assert sample.felt_wrench[2] == pytest.approx(-hand.stiffness * sag, rel=0.01)
     assert abs(sample.felt_wrench[0]) < 1e-3 and abs(sample.felt_wrench[1]) < 1e-3
+
+
+def test_hand_follows_a_live_target(device, plant):
+    """A FollowedTarget as the hand's intended motion: moved mid-run (as sim/hand_target
+    does), the gravity-compensated tool follows it to the new pose."""
+    target = FollowedTarget(device.home_tcp_position, device.home_pose[:3, :3])
+    sim = SimulatedDevice(device, SimConfig(), HandParameters(), target, seed=0)
+    currents = gravity_currents(device, plant)
+    for _ in range(50):
+        sample = sim.step(currents, PERIOD)
+    np.testing.assert_allclose(sample.tcp_pose[:3, 3], device.home_tcp_position, atol=2e-6)
+    goal = device.home_tcp_position + [0.004, -0.003, 0.002]
+    target.set_target(goal)
+    for _ in range(400):
+        sample = sim.step(currents, PERIOD)
+    # the hand spring (14 N/mm) against the device's friction: within a few tenths of a mm
+    np.testing.assert_allclose(sample.tcp_pose[:3, 3], goal, atol=3e-4)
 
 
 def scripted_motion(device):

@@ -418,6 +418,272 @@ def felt_wrench(params: HandParameters, grip: float, applied: np.ndarray,
     return felt
 
 
+class HandTargetError(UserModelError):
+    """A live hand target (pose or grip) is not finite, not a rotation, or out of range."""
+
+
+@dataclass(frozen=True)
+class TargetLimits:
+    """How fast and how far a :class:`FollowedTarget` lets the intended motion go (SI).
+
+    The simulated hand pulls the tool towards its intended pose with 14 N/mm (the paper's
+    grip), so a step of the target would be a force step of 14 N per mm: the intended pose
+    moves towards the target with bounded speed and acceleration instead (a velocity that
+    brakes in time, ``min(max_speed, sqrt(2 max_acceleration d))`` for the distance ``d``
+    left), and the target itself is kept inside a sphere about the home TCP and a cone of
+    orientations about the home orientation. Defaults: a quick dental hand movement (0.2 m/s,
+    reached in 0.1 s), inside the controller's 45 mm workspace sphere.
+    """
+
+    max_speed: float = 0.2  # m/s
+    max_acceleration: float = 2.0  # m/s^2
+    max_angular_speed: float = 2.0  # rad/s
+    max_angular_acceleration: float = 20.0  # rad/s^2
+    workspace_radius: float = 0.03  # m, target positions kept within this of the home TCP
+    max_tilt: float = 0.5  # rad, target orientations kept within this angle of home
+    grip_rate: float = 2.0  # 1/s, grip changes take at least 0.5 s from 0 to 1
+    max_step: float = 0.1  # s, a longer gap between calls is integrated as this long
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not math.isfinite(value) or value <= 0.0:
+                raise HandTargetError(f'target limit {f.name!r} must be positive and finite, '
+                                      f'got {value!r}')
+            object.__setattr__(self, f.name, float(value))
+
+
+class TargetUpdate(NamedTuple):
+    """What :meth:`FollowedTarget.set_target` made of a target (after the limits)."""
+
+    position: np.ndarray  # (3,) m, the target actually followed
+    R: np.ndarray  # (3, 3)
+    grip: float
+    position_clamped: bool  # the given position was outside the workspace sphere
+    orientation_clamped: bool  # the given orientation was tilted more than max_tilt
+
+
+class FollowedTarget:
+    """Intended motion that follows a live target (e.g. a browser's mouse), smoothly and safely.
+
+    An intended-motion source like :class:`IntendedMotion` (``intended_state(t)``), for the
+    simulated hand: :meth:`set_target` may be called at any rate from another thread (it
+    replaces one immutable tuple, which is atomic under the GIL), and every
+    :meth:`intended_state` call (the simulator's, once a period, ``t`` non-decreasing) moves
+    the intended pose towards the newest target within :class:`TargetLimits`: position and
+    orientation each with a braking velocity profile (bounded speed and acceleration, no
+    overshoot), grip at ``grip_rate``. The intended velocity is the motion's own, so the
+    hand's damper sees a consistent set-point. Until the first target the hand holds the home
+    pose with a firm grip; a target that is not finite, not a rotation or has a grip outside
+    [0, 1] raises :class:`HandTargetError` and changes nothing; a target outside the workspace
+    sphere or the tilt cone is moved onto its boundary and counted (``clamped``).
+    """
+
+    def __init__(self, home_position: Sequence[float], home_R: np.ndarray | None = None,
+                 limits: TargetLimits | None = None) -> None:
+        p, R = _home(home_position, home_R)
+        self.limits = limits if limits is not None else TargetLimits()
+        self.home_position = p
+        self.home_R = R
+        self._home_list = p.tolist()
+        self._home_R_list = R.tolist()
+        # the newest target: (position, R) as nested lists, grip; replaced whole
+        self._target: tuple[list[float], list[list[float]], float] = (
+            p.tolist(), R.tolist(), 1.0)
+        self._p = p.tolist()
+        self._R = R.tolist()
+        self._v = [0.0, 0.0, 0.0]
+        self._w = [0.0, 0.0, 0.0]
+        self._grip = 1.0
+        self._t: float | None = None
+        self._rest: IntendedState | None = None  # shared state while at rest on the target
+        self.accepted = 0
+        self.rejected = 0
+        self.clamped = 0
+
+    # -- input (any thread) --------------------------------------------------------------
+
+    def set_target(self, position: Sequence[float], quaternion_xyzw: Sequence[float] | None
+                   = None, grip: float | None = None) -> TargetUpdate:
+        """Follow this TCP pose (base frame, m; orientation as a unit quaternion x, y, z, w,
+        normalised here; None keeps the current target orientation) and grip (None keeps it)."""
+        try:
+            p = [float(v) for v in position]
+            q = None if quaternion_xyzw is None else [float(v) for v in quaternion_xyzw]
+            g = None if grip is None else float(grip)
+        except (TypeError, ValueError) as exc:
+            self.rejected += 1
+            raise HandTargetError(f'hand target must be numbers: {exc}') from exc
+        if len(p) != 3 or not all(math.isfinite(v) for v in p):
+            self.rejected += 1
+            raise HandTargetError(f'target position must be 3 finite numbers [m], got {p!r}')
+        _, R_old, g_old = self._target
+        if q is None:
+            R = R_old
+        else:
+            norm = math.sqrt(sum(v * v for v in q)) if len(q) == 4 else math.nan
+            if not math.isfinite(norm) or norm < 1e-6:
+                self.rejected += 1
+                raise HandTargetError('target orientation must be a finite non-zero quaternion '
+                                      f'(x, y, z, w), got {q!r}')
+            R = _quat_matrix([v / norm for v in q])
+        if g is None:
+            g = g_old
+        elif not (math.isfinite(g) and 0.0 <= g <= 1.0):
+            self.rejected += 1
+            raise HandTargetError(f'grip must be in [0, 1], got {g!r}')
+        lim = self.limits
+        h = self._home_list
+        d = [p[0] - h[0], p[1] - h[1], p[2] - h[2]]
+        dist = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        p_clamped = dist > lim.workspace_radius
+        if p_clamped:
+            s = lim.workspace_radius / dist
+            p = [h[0] + s * d[0], h[1] + s * d[1], h[2] + s * d[2]]
+        # tilt from home: the rotation vector of R R_home^T, shortened to max_tilt
+        tx, ty, tz = _rotation_error(R, self._home_R_list)
+        tilt = math.sqrt(tx * tx + ty * ty + tz * tz)
+        r_clamped = tilt > lim.max_tilt
+        if r_clamped:
+            s = lim.max_tilt / tilt
+            R = _matmul(_rotmat_list(s * tx, s * ty, s * tz), self._home_R_list)
+        self._target = (p, R, g)
+        self.accepted += 1
+        if p_clamped or r_clamped:
+            self.clamped += 1
+        return TargetUpdate(np.array(p), np.array(R), g, p_clamped, r_clamped)
+
+    def set_grip(self, grip: float) -> TargetUpdate:
+        """Change only the grip (0 released .. 1 firm)."""
+        p, _, _ = self._target
+        return self.set_target(p, None, grip)
+
+    def home(self) -> TargetUpdate:
+        """Target the home pose with a firm grip (the 'reset tool' of a front end)."""
+        return self.set_target(self._home_list, _matrix_quat(self._home_R_list), 1.0)
+
+    @property
+    def target(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """The target being followed: (position (3,), R (3, 3), grip)."""
+        p, R, g = self._target
+        return np.array(p), np.array(R), g
+
+    # -- the motion (the simulator's thread) ----------------------------------------------
+
+    def intended_state(self, t: float) -> IntendedState:
+        """Intended pose, twist, grip (and zero active force) at time ``t`` [s]."""
+        if self._t is None:
+            self._t = t
+        dt = min(t - self._t, self.limits.max_step)
+        if dt <= 0.0:
+            return self._state()
+        self._t = t
+        target_p, target_R, target_g = self._target
+        if (self._rest is not None and target_p == self._p and target_R == self._R
+                and target_g == self._grip):
+            return self._rest
+        lim = self.limits
+        p, v = self._p, self._v
+        e = [target_p[0] - p[0], target_p[1] - p[1], target_p[2] - p[2]]
+        _approach(e, v, dt, lim.max_speed, lim.max_acceleration)
+        self._p = p = [p[0] + v[0] * dt, p[1] + v[1] * dt, p[2] + v[2] * dt]
+        if e == [0.0, 0.0, 0.0] and v == [0.0, 0.0, 0.0]:
+            self._p = p = list(target_p)
+        else:
+            self._p = p = self._inside_workspace(p, v)
+        w = self._w
+        er = list(_rotation_error(target_R, self._R))
+        _approach(er, w, dt, lim.max_angular_speed, lim.max_angular_acceleration)
+        if er == [0.0, 0.0, 0.0] and w == [0.0, 0.0, 0.0]:
+            self._R = target_R
+        else:
+            self._R = _matmul(_rotmat_list(w[0] * dt, w[1] * dt, w[2] * dt), self._R)
+        dg = target_g - self._grip
+        step = lim.grip_rate * dt
+        self._grip = target_g if abs(dg) <= step else self._grip + math.copysign(step, dg)
+        self._rest = None
+        state = self._state()
+        if (p == target_p and self._R == target_R and self._grip == target_g
+                and v == [0.0, 0.0, 0.0] and w == [0.0, 0.0, 0.0]):
+            self._rest = state  # at rest on the target: the same (read-only) state from now on
+        return state
+
+    __call__ = intended_state
+
+    def _inside_workspace(self, p: list[float], v: list[float]) -> list[float]:
+        """Keep the intended position in the workspace sphere although the target is: a turn
+        between two targets near the boundary would carry it outside by up to v^2 / (2 a).
+        On the boundary the outward velocity is removed (in place): the hand slides along it."""
+        h = self._home_list
+        d = [p[0] - h[0], p[1] - h[1], p[2] - h[2]]
+        r = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        radius = self.limits.workspace_radius
+        if r <= radius:
+            return p
+        n = [d[0] / r, d[1] / r, d[2] / r]
+        out = v[0] * n[0] + v[1] * n[1] + v[2] * n[2]
+        if out > 0.0:
+            v[:] = [v[0] - out * n[0], v[1] - out * n[1], v[2] - out * n[2]]
+        return [h[0] + radius * n[0], h[1] + radius * n[1], h[2] + radius * n[2]]
+
+    def _state(self) -> IntendedState:
+        if self._rest is not None:
+            return self._rest
+        arrays = [np.array(self._p), np.array(self._R), np.array(self._v), np.array(self._w),
+                  np.zeros(3)]
+        for a in arrays:
+            a.flags.writeable = False
+        p, R, v, w, f = arrays
+        return IntendedState(p, R, v, w, self._grip, f)
+
+
+def _approach(error: list[float], velocity: list[float], dt: float, max_speed: float,
+              max_acceleration: float) -> None:
+    """Update ``velocity`` (in place) to move along ``error`` [m or rad] without overshoot.
+
+    Wanted velocity: towards the goal at the highest speed from which braking by ``a dt`` a
+    call still stops at the goal -- the discrete form of sqrt(2 a d),
+    ``a dt (sqrt(1/4 + 2 d / (a dt^2)) - 1/2)`` -- capped by ``max_speed`` and ``d / dt`` (land
+    on it); the change per call is bounded by ``a dt``. A goal reached (d and the velocity
+    below 1e-9) zeroes both, so a resting target rests exactly.
+    """
+    ex, ey, ez = error
+    d = math.sqrt(ex * ex + ey * ey + ez * ez)
+    vx, vy, vz = velocity
+    if d < 1e-9 and vx * vx + vy * vy + vz * vz < 1e-18:
+        error[:] = [0.0, 0.0, 0.0]
+        velocity[:] = [0.0, 0.0, 0.0]
+        return
+    adt = max_acceleration * dt
+    speed = min(max_speed, adt * (math.sqrt(0.25 + 2.0 * d / (adt * dt)) - 0.5), d / dt)
+    k = speed / d if d > 0.0 else 0.0
+    dx, dy, dz = k * ex - vx, k * ey - vy, k * ez - vz
+    dv = math.sqrt(dx * dx + dy * dy + dz * dz)
+    if dv > adt:
+        s = adt / dv
+        dx, dy, dz = s * dx, s * dy, s * dz
+    velocity[:] = [vx + dx, vy + dy, vz + dz]
+
+
+def _quat_matrix(q: list[float]) -> list[list[float]]:
+    """Unit quaternion (x, y, z, w) -> nested-list rotation matrix."""
+    x, y, z, w = q
+    return [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
+
+
+def _matrix_quat(R: list[list[float]]) -> list[float]:
+    """Nested-list rotation matrix -> unit quaternion (x, y, z, w), via the rotation vector."""
+    x, y, z = _rotvec_fast(R)
+    th = math.sqrt(x * x + y * y + z * z)
+    if th < 1e-12:
+        return [0.0, 0.0, 0.0, 1.0]
+    s = math.sin(th / 2) / th
+    return [s * x, s * y, s * z, math.cos(th / 2)]
+
+
 # --- rotations (kept here: tiny, and the hot path wants float arithmetic) -------------------
 
 def _rotmat(rv: np.ndarray) -> np.ndarray:
