@@ -8,13 +8,18 @@ PY := $(VENV)/bin/python
 VENV_STAMP := $(VENV)/.installed
 BUILD_STAMP := ros_ws/install/.built
 SOURCES := $(shell find ros_ws/src config -type f -not -path '*/__pycache__/*' \
-             -not -name '*.pyc' 2>/dev/null)
+             -not -path '*/node_modules/*' -not -name '*.pyc' 2>/dev/null)
+# The browser view (haptic_frontend/web): npm packages pinned by package-lock.json, bundled
+# with esbuild into web/dist, which the colcon build installs.
+WEB := ros_ws/src/haptic_frontend/web
+WEB_DEPS := $(WEB)/node_modules/.installed
+WEB_STAMP := $(WEB)/dist/.built
 # Environment of every run: the venv first, the workspace overlay on top, ament look-ups in
 # both (the ros-jazzy wheels keep their ament index inside the venv).
 RUN := source $(VENV)/bin/activate && source ros_ws/install/setup.bash && \
        export AMENT_PREFIX_PATH=$$AMENT_PREFIX_PATH:$(CURDIR)/$(VENV) &&
 
-.PHONY: demo test lint bench analysis identify clean setup
+.PHONY: demo test lint bench analysis identify clean setup sim browser
 
 setup: $(BUILD_STAMP)
 
@@ -24,7 +29,15 @@ $(VENV_STAMP): requirements.txt
 	$(VENV)/bin/pip install --quiet -r requirements.txt
 	touch $@
 
-$(BUILD_STAMP): $(VENV_STAMP) $(SOURCES)
+$(WEB_DEPS): $(WEB)/package.json $(WEB)/package-lock.json
+	cd $(WEB) && npm ci --no-audit --no-fund --loglevel=error
+	touch $@
+
+$(WEB_STAMP): $(WEB_DEPS) $(wildcard $(WEB)/src/*)
+	cd $(WEB) && npm run --silent build
+	touch $@
+
+$(BUILD_STAMP): $(VENV_STAMP) $(WEB_STAMP) $(SOURCES)
 	source $(VENV)/bin/activate && cd ros_ws && \
 	  colcon --log-base log build --build-base build --install-base install \
 	    --event-handlers console_direct-
@@ -41,8 +54,19 @@ analysis: $(BUILD_STAMP)
 identify: $(BUILD_STAMP)
 	$(RUN) python -m haptic_driver.identification --out results/identification
 
-test: lint $(BUILD_STAMP)
+test: lint browser $(BUILD_STAMP)
 	$(RUN) python -m pytest
+
+# Debian's chromium for the browser test (apt-get as root; the test skips without it)
+browser:
+	@command -v chromium >/dev/null || { [ "$$(id -u)" = 0 ] && \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq \
+	  --no-install-recommends chromium >/dev/null; } || \
+	  echo 'chromium not installed (not root or no apt): the browser test is skipped'
+
+# The whole graph in real time on the simulated device plus the bridge; Ctrl-C stops it.
+sim: $(BUILD_STAMP)
+	$(RUN) python -m haptic_bringup.sim
 
 lint: $(VENV_STAMP)
 	$(VENV)/bin/ruff check .
@@ -51,4 +75,4 @@ bench: $(BUILD_STAMP)
 	$(RUN) python -m pytest benchmarks -o python_files='bench_*.py' --benchmark-enable -q
 
 clean:
-	rm -rf ros_ws/build ros_ws/install ros_ws/log
+	rm -rf ros_ws/build ros_ws/install ros_ws/log $(WEB)/node_modules $(WEB)/dist

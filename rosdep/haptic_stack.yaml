@@ -37,3 +37,10 @@ python3-numba:
   debian:
     pip:
       packages: [numba]
+python3-foxglove-sdk:
+  ubuntu:
+    pip:
+      packages: [foxglove-sdk]
+  debian:
+    pip:
+      packages: [foxglove-sdk]

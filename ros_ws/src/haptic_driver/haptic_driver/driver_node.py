@@ -166,6 +166,10 @@ PARAMETERS: dict[str, tuple[Any, str, Any]] = {
              _int(-1, 2**31 - 1)),
     'publish_ground_truth': (True, 'publish sim/interaction_wrench and sim/true_pose (sim)',
                              None),
+    'hand_follows_target': (True, 'sim without user_script: the hand follows sim/hand_target '
+                            '(PoseStamped) and sim/hand_grip (Float64), rate- and '
+                            'workspace-limited (haptic_model.user.FollowedTarget), holding '
+                            'home until the first target', None),
     'frame_id': ('base', 'frame of the ground-truth pose and wrench', None),
     'max_steps': (0, 'exit (status 0) after this many device cycles; 0 = unlimited',
                   _int(0, 2**62)),
@@ -333,6 +337,10 @@ def _make_sim_backend(node: DriverNode, period_s: float) -> DeviceBackend:
             if fallback:
                 config_dir = Path(fallback).parent
         hand, motion = load_hand_and_motion(device, config, config_dir)
+        if hand is not None and not user_script and node.param('hand_follows_target'):
+            from haptic_model.user import FollowedTarget
+
+            motion = FollowedTarget(device.home_tcp_position, device.home_pose[:3, :3])
         if user_script:
             if hand is None:
                 node.get_logger().warning(
@@ -396,6 +404,7 @@ class DriverNode(rclpy.lifecycle.Node):
         self._initial_sample: LegSample | None = None
         self._pubs: dict[str, Any] = {}
         self._command_sub = None
+        self._hand_input = None  # sim/hand_target + sim/hand_grip (sim, hand_follows_target)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._wall_clock = Clock(clock_type=ClockType.STEADY_TIME)
         self._diag_timer = self.create_timer(
@@ -535,6 +544,11 @@ class DriverNode(rclpy.lifecycle.Node):
                                                        STREAM_DEPTH)
         if self._lockstep:
             self._pubs['clock'] = self.create_publisher(ClockMsg, '/clock', 10)
+        follower = getattr(backend, 'followed_target', None)
+        if follower is not None:
+            from .hand_input import HandTargetInput
+
+            self._hand_input = HandTargetInput(self, follower, self._frame_id)
         # raw: the command is read in place (haptic_driver.cdr), no rclpy message conversion
         self._command_sub = self.create_subscription(
             JointState, 'current_command', self._on_command, 10, raw=True
@@ -598,6 +612,9 @@ class DriverNode(rclpy.lifecycle.Node):
         if self._command_sub is not None:
             self.destroy_subscription(self._command_sub)
             self._command_sub = None
+        if self._hand_input is not None:
+            self._hand_input.destroy()
+            self._hand_input = None
         self._ground_truth = None
 
     def destroy_node(self) -> None:
@@ -928,6 +945,8 @@ class DriverNode(rclpy.lifecycle.Node):
         if self._gate is not None:
             values.update(self._gate.statistics())
             values['current_clamps'] = values['commands_clamped']
+        if self._hand_input is not None:
+            values.update(self._hand_input.statistics())
         if self._last_backend_error:
             values['last_backend_error'] = self._last_backend_error
         backend = self._backend

@@ -100,6 +100,15 @@ class SimBackend(DeviceBackend):
             raise BackendConfigError(str(err)) from err
         return cls(device, config, hand, motion, seed, period_s)
 
+    @property
+    def followed_target(self):
+        """The hand's intended motion when it follows a live target (a
+        :class:`haptic_model.user.FollowedTarget`, fed from sim/hand_target), else None."""
+        from haptic_model.user import FollowedTarget
+
+        motion = self._args[3]
+        return motion if isinstance(motion, FollowedTarget) else None
+
     def start(self) -> None:
         if self._closed:
             raise BackendStateError('SimBackend was closed')

@@ -340,6 +340,41 @@ def test_sim_backend_ground_truth(harness_factory):
     assert 0.0 < h.states[-1].position[0] < 0.13
 
 
+def test_sim_hand_follows_sim_hand_target(harness_factory):
+    """sim/hand_target moves the simulated hand (FollowedTarget); bad ones are counted."""
+    pytest.importorskip('haptic_driver.sim_backend')
+    from geometry_msgs.msg import PoseStamped
+
+    h = harness_factory({'mode': 'lockstep', 'max_steps': 700, 'diagnostics_period': 0.1},
+                        backend=None, autostart=False)
+    poses = []
+    h.peer.create_subscription(PoseStamped, 'sim/true_pose', poses.append, 1000)
+    target_pub = h.peer.create_publisher(PoseStamped, 'sim/hand_target', 10)
+    assert h.node.start()
+    assert h.spin_until(lambda: target_pub.get_subscription_count() > 0)
+    home = h.node._backend.followed_target.home_position
+    target = PoseStamped()
+    target.header.frame_id = 'base'
+    target.pose.position.x, target.pose.position.y = home[0] + 0.004, home[1]
+    target.pose.position.z = home[2]
+    target.pose.orientation.w = 1.0
+    target_pub.publish(target)
+    bad = PoseStamped()
+    bad.header.frame_id = 'world'
+    bad.pose.orientation.w = 1.0
+    target_pub.publish(bad)
+    assert h.spin_until(lambda: h.node._backend.followed_target.accepted == 1)
+    _answer_every_state(h, [0.0] * 6)
+    assert h.spin_until(h.node.finished.is_set, timeout=60.0)
+    assert h.spin_until(lambda: len(poses) >= 600)
+    # unpowered, the hand carries the device: it sags in z but follows the target in x
+    assert poses[-1].pose.position.x - home[0] == pytest.approx(0.004, abs=5e-4)
+    assert abs(poses[0].pose.position.x - home[0]) < 1e-4
+    assert h.spin_until(lambda: h.diagnostics and h.diag_values().get(
+        'hand_targets_rejected') == '1')
+    assert h.diag_values()['hand_targets_accepted'] == '1'
+
+
 class PlantToyBackend(ToyBackend):
     """A ToyBackend that 'simulates' the coming period (like the simulator): the real-time
     driver waits for the answer and passes it as a mid-period update."""

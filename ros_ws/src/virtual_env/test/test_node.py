@@ -116,3 +116,22 @@ def test_parameters_have_descriptions_and_ranges(ros):
     desc = node.describe_parameters(['burr_radius', 'scene', 'max_force'])
     assert all(d.description for d in desc)
     assert desc[0].floating_point_range[0].from_value == pytest.approx(1e-4)
+
+
+def test_reset_proxy_service_forgets_the_proxy(ros):
+    from std_srvs.srv import Trigger
+
+    ctx, node, peer, ex = ros
+    got = []
+    peer.create_subscription(WrenchStamped, 'servo_cf', got.append, 10)
+    pub = peer.create_publisher(PoseStamped, 'measured_cp', 10)
+    assert spin_until(ex, lambda: pub.get_subscription_count() > 0)
+    pub.publish(pose(HOME_Z))
+    assert spin_until(ex, lambda: len(got) == 1)
+    assert node.renderer.initialised
+    client = peer.create_client(Trigger, '/virtual_env_node/reset_proxy')
+    assert spin_until(ex, client.service_is_ready)
+    future = client.call_async(Trigger.Request())
+    assert spin_until(ex, future.done)
+    assert future.result().success and 'proxy' in future.result().message
+    assert not node.renderer.initialised

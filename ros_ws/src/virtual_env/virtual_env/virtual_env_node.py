@@ -21,6 +21,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
 from .renderer import Renderer, RenderSettings, Tool
@@ -79,6 +80,8 @@ class VirtualEnvNode(Node):
         self.rejected = 0
         self._reset_window()
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        # a front end's 'reset proxy' (frontend_bridge): forget a proxy that got stuck
+        self.create_service(Trigger, '~/reset_proxy', self._on_reset_proxy)
         self.create_timer(1.0 / self.get_parameter('diagnostics_rate').value, self._diagnostics)
         self.create_timer(1.0 / self.get_parameter('marker_rate').value, self._contact_markers)
         self._publish_scene()
@@ -210,6 +213,15 @@ class VirtualEnvNode(Node):
         self._publish_scene()
         self.get_logger().info(f'scene {renderer.scene.name!r} loaded')
         return SetParametersResult(successful=True)
+
+    def _on_reset_proxy(self, request: Trigger.Request, response: Trigger.Response
+                        ) -> Trigger.Response:
+        self.renderer.reset()
+        self._last_pos = None
+        response.success = True
+        response.message = 'proxy forgotten; it restarts at the next pose once the burr is free'
+        self.get_logger().info('proxy reset')
+        return response
 
     # ------------------------------------------------------------------ hot path
     def _on_twist(self, msg: TwistStamped) -> None:

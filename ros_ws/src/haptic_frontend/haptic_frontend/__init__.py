@@ -1,0 +1,1 @@
+"""The dental-simulator front end: a Foxglove WebSocket bridge and a browser view."""

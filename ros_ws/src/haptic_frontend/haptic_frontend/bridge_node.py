@@ -1,0 +1,891 @@
+"""frontend_bridge: the graph on a Foxglove WebSocket, and the browser view on HTTP.
+
+``ros2 run haptic_frontend frontend_bridge`` serves ``ws://127.0.0.1:8765`` (subprotocol
+``foxglove.sdk.v1``, the Foxglove SDK's server: the project's page, the Foxglove app and
+Lichtblick connect the same way) and the page on ``http://127.0.0.1:8080/``.
+
+Channels (docs/interfaces.md): ``/scene``, ``/tool``, ``/contacts`` (foxglove.SceneUpdate),
+``/measured_cp`` (foxglove.PoseInFrame), ``/servo_cf``, ``/measured_cf``,
+``/sim/interaction_wrench`` (geometry_msgs/msg/WrenchStamped as JSON), sampled from the 1 kHz
+topics at ``display_rate_hz``, and ``/frontend/state`` (JSON, ``state_rate_hz``). Services:
+``select_scene``, ``set_strategy``, ``reset``, ``recording``, ``drill``. Client publish:
+``sim/hand_target`` (PoseStamped or PoseInFrame JSON) and ``sim/hand_grip`` (Float64 JSON),
+forwarded to the ROS topics of the same names.
+
+Threads: the ROS executor (main thread) owns every ROS object and every channel log; the SDK
+calls the listener and the service handlers on its own threads, which only parse and
+validate, then hand a job to the ROS side (a queue the ROS thread drains every 5 ms) and wait
+for its answer with a timeout. The 1 kHz subscriptions are best-effort, depth 1 and raw (the
+callback keeps the bytes; the display timer decodes the newest), so neither a slow bridge
+nor a slow or vanished browser can hold up a publisher: the SDK drops the oldest data
+messages of a client whose queue is full.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+import concurrent.futures
+import datetime
+import ipaddress
+import json
+import math
+import os
+from pathlib import Path
+import queue
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray
+import foxglove
+from foxglove import Channel, MessageSchema, Schema, Service, ServiceSchema
+from foxglove.channels import PoseInFrameChannel, SceneUpdateChannel
+from foxglove.websocket import Capability, ServerListener, StatusLevel
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterEvent,
+    ParameterType,
+)
+from rcl_interfaces.srv import GetParameters, SetParameters
+import rclpy
+from rclpy._rclpy_pybind11 import RCLError
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter, parameter_value_to_python
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import Float64
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import Marker, MarkerArray
+
+from . import entities, state
+from .requests import (
+    PARSERS,
+    REQUEST_SCHEMAS,
+    RESPONSE_SCHEMA,
+    Drill,
+    HandTarget,
+    Recording,
+    RequestError,
+    Reset,
+    SelectScene,
+    SetStrategy,
+    parse_hand_grip,
+    parse_hand_target,
+    response,
+)
+from .web import WebRootError, WebServer
+
+SAMPLED = {  # ROS topic -> (message type, Foxglove channel topic)
+    'measured_cp': (PoseStamped, '/measured_cp'),
+    'servo_cf': (WrenchStamped, '/servo_cf'),
+    'measured_cf': (WrenchStamped, '/measured_cf'),
+    'sim/interaction_wrench': (WrenchStamped, '/sim/interaction_wrench'),
+}
+CLIENT_TOPICS = ('sim/hand_target', 'sim/hand_grip')
+TOOL_DEFAULTS = {'burr_radius': 0.001, 'shaft_radius': 0.0005, 'shaft_length': 0.02}
+_NS = 1_000_000_000
+JOB_PERIOD_S = 0.005
+
+
+class BridgeError(RuntimeError):
+    """The ROS side could not do what a client asked (the message says why)."""
+
+
+def _float_range(low: float, high: float) -> list[FloatingPointRange]:
+    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
+
+
+# name: (default, description, range or None, read-only)
+PARAMETERS: dict[str, tuple[Any, str, Any, bool]] = {
+    'host': ('127.0.0.1', 'address of the WebSocket and HTTP servers; anything but a loopback '
+             'address exposes the simulator to the network', None, True),
+    'port': (8765, 'WebSocket port (Foxglove protocol, subprotocol foxglove.sdk.v1); 0 = any '
+             'free port', [IntegerRange(from_value=0, to_value=65535, step=1)], True),
+    'http_port': (8080, 'port of the browser view; 0 = any free port, -1 = no HTTP server',
+                  [IntegerRange(from_value=-1, to_value=65535, step=1)], True),
+    'web_root': ('', 'folder of the built page (empty: the installed share/haptic_frontend/web)',
+                 None, True),
+    'display_rate_hz': (60.0, 'rate of the pose, tool, contact and wrench channels [Hz], '
+                        'sampled from the 1 kHz topics', _float_range(1.0, 500.0), True),
+    'state_rate_hz': (10.0, 'rate of the /frontend/state channel [Hz]',
+                      _float_range(0.5, 50.0), True),
+    'control_node': ('control_node', 'name of the control node (strategy), relative to '
+                     "this node's namespace", None, True),
+    'virtual_env_node': ('virtual_env_node', 'name of the virtual environment node (scene, '
+                         'tool, proxy reset, drilling)', None, True),
+    'frame_id': ('base', 'base frame of every pose and entity', None, True),
+    'device_config': ('', 'device.yaml (the home pose for reset tool); empty = installed',
+                      None, True),
+    'service_timeout': (5.0, 'longest wait for a node to answer a service call [s]',
+                        _float_range(0.1, 60.0), False),
+    'force_arrow_scale': (0.001, 'contact arrow length per newton of rendered force [m/N]',
+                          _float_range(0.0, 0.1), False),
+    'recording_dir': ('recordings', 'folder of the recordings started from a client', None,
+                      True),
+    'recorder_package': ('haptic_control', 'package of the rosbag2 recorder executable', None,
+                         True),
+    'recorder_executable': ('recorder_node', 'the rosbag2 recorder executable', None, True),
+    'drill_enabled_parameter': ('drill_enabled', "virtual_env's bool parameter that switches "
+                                'material removal on', None, True),
+    'burr_speed_parameter': ('burr_speed_rpm', "virtual_env's double parameter of the burr "
+                             'speed [rpm]', None, True),
+    'nice': (5, 'niceness added to the bridge process at start (the graph keeps the cores); '
+             '0 = none', [IntegerRange(from_value=0, to_value=19, step=1)], True),
+}
+
+
+def is_loopback(host: str) -> bool:
+    try:
+        return ipaddress.ip_address(socket.gethostbyname(host)).is_loopback
+    except (OSError, ValueError):
+        return False
+
+
+def marker_objects(msg: MarkerArray) -> list[entities.SceneObject]:
+    """virtual_env's scene markers (cubes, spheres, triangle lists) as SceneObjects."""
+    kinds = {Marker.CUBE: 'cube', Marker.SPHERE: 'sphere', Marker.TRIANGLE_LIST: 'triangles'}
+    out = []
+    for m in msg.markers:
+        if m.action != Marker.ADD or m.type not in kinds:
+            continue
+        p, q, s, c = m.pose.position, m.pose.orientation, m.scale, m.color
+        vertices = None
+        if m.type == Marker.TRIANGLE_LIST:
+            import numpy as np
+
+            vertices = np.array([(v.x, v.y, v.z) for v in m.points], dtype=np.float64)
+        out.append(entities.SceneObject(
+            name=m.ns or f'object_{m.id}', kind=kinds[m.type], position=(p.x, p.y, p.z),
+            orientation=(q.x, q.y, q.z, q.w), size=(s.x, s.y, s.z),
+            color=(c.r, c.g, c.b, c.a), vertices=vertices))
+    return out
+
+
+class _Listener(ServerListener):
+    """SDK callbacks (SDK threads): hand everything to the bridge, which locks."""
+
+    def __init__(self, bridge: FrontendBridge) -> None:
+        self._bridge = bridge
+
+    def on_subscribe(self, client, channel) -> None:
+        self._bridge.client_subscribed(client.id, channel.topic)
+
+    def on_unsubscribe(self, client, channel) -> None:
+        self._bridge.client_unsubscribed(client.id, channel.topic)
+
+    def on_client_advertise(self, client, channel) -> None:
+        self._bridge.client_advertised(client.id, channel.id, channel.topic, channel.encoding)
+
+    def on_client_unadvertise(self, client, client_channel_id) -> None:
+        self._bridge.client_unadvertised(client.id, client_channel_id)
+
+    def on_message_data(self, client, client_channel_id, data) -> None:
+        self._bridge.client_message(client.id, client_channel_id, data)
+
+
+class FrontendBridge(Node):
+    """See the module docstring."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('frontend_bridge', **kwargs)
+        for name, (default, text, bounds, read_only) in PARAMETERS.items():
+            desc = ParameterDescriptor(description=text, read_only=read_only)
+            if bounds and isinstance(bounds[0], FloatingPointRange):
+                desc.floating_point_range = bounds
+            elif bounds:
+                desc.integer_range = bounds
+            self.declare_parameter(name, default, desc)
+        p = self.param
+        self.frame_id = p('frame_id')
+        self._lock = threading.Lock()
+        self._jobs: queue.SimpleQueue = queue.SimpleQueue()
+        # SDK threads queue work for the ROS thread; the EventsExecutor has no guard
+        # conditions, so a 5 ms timer drains the queue (a hand target waits 2.5 ms on average)
+        self.create_timer(JOB_PERIOD_S, self._run_jobs)
+        self._home = self._home_pose()
+
+        # -- ROS side -------------------------------------------------------------------
+        sampled_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+        self._latest: dict[str, bytes | None] = dict.fromkeys(SAMPLED)
+        self._sent: dict[str, bytes | None] = dict.fromkeys(SAMPLED)
+        self._received = dict.fromkeys(SAMPLED, 0)
+        for topic, (msg_type, _) in SAMPLED.items():
+            self.create_subscription(msg_type, topic, self._keeper(topic), sampled_qos,
+                                     raw=True)
+        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                             reliability=ReliabilityPolicy.RELIABLE)
+        self.create_subscription(MarkerArray, 'scene_markers', self._on_scene, latched)
+        self.create_subscription(MarkerArray, 'contact_markers', self._on_contacts, 1)
+        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 50)
+        self.create_subscription(ParameterEvent, '/parameter_events', self._on_parameter_event,
+                                 50)
+        self._pub_target = self.create_publisher(PoseStamped, 'sim/hand_target', latched)
+        self._pub_grip = self.create_publisher(Float64, 'sim/hand_grip', latched)
+        ns = self.get_namespace().rstrip('/')
+        self._nodes = {'control': f'{ns}/{p("control_node")}',
+                       'virtual_env': f'{ns}/{p("virtual_env_node")}'}
+        self._set_clients = {k: self.create_client(SetParameters, f'{n}/set_parameters')
+                             for k, n in self._nodes.items()}
+        self._get_clients = {k: self.create_client(GetParameters, f'{n}/get_parameters')
+                             for k, n in self._nodes.items()}
+        self._reset_proxy = self.create_client(Trigger, f'{self._nodes["virtual_env"]}/'
+                                               'reset_proxy')
+        self._drill_names = (p('drill_enabled_parameter'), p('burr_speed_parameter'))
+
+        # what the graph is doing (ROS thread writes; the state timer reads)
+        self.remote: dict[str, Any] = {'strategy': None, 'scene': None, **TOOL_DEFAULTS,
+                                       'drill_available': None, 'drill_enabled': None,
+                                       'burr_speed_rpm': None}
+        self._probed: dict[str, bool] = dict.fromkeys(self._nodes, False)
+        self._book = state.DiagnosticsBook()
+        self._scene_objects: list[entities.SceneObject] = []
+        self._scene_message = None
+        self.scene_version = 0
+        self._scene_resend = False
+        self._contacts: MarkerArray | None = None
+        self._contacts_new = False
+        self._proxy: tuple[float, float, float] | None = None
+        self.counters = {'poses_sent': 0, 'hand_targets_forwarded': 0, 'hand_targets_rejected':
+                         0, 'hand_grips_forwarded': 0, 'client_messages_rejected': 0,
+                         'service_calls': 0, 'service_failures': 0}
+        self._last_error = ''
+        self._rate_window = (time.monotonic(), dict(self._received), 0)
+        self.rates: dict[str, float] = {}
+
+        # -- client side (guarded by self._lock) ------------------------------------------
+        self._subscribers: dict[str, set[int]] = {}
+        self._client_channels: dict[tuple[int, int], str] = {}
+        self._pending_target: HandTarget | None = None
+        self._pending_grip: float | None = None
+        self._hand_target = (list(self._home[0]), list(self._home[1]), 1.0)
+        self._recording: dict[str, Any] | None = None
+
+        # -- the servers -----------------------------------------------------------------
+        self._fox = foxglove.Context()
+        self._channels = self._make_channels()
+        host = p('host')
+        if not is_loopback(host):
+            self.get_logger().warning(
+                f'host {host!r} is not a loopback address: anyone on the network can drive '
+                'the simulator')
+        self.server = foxglove.start_server(
+            name='haptic6 frontend_bridge', host=host, port=p('port'),
+            capabilities=[Capability.Services, Capability.ClientPublish, Capability.Time],
+            supported_encodings=['json'], server_listener=_Listener(self),
+            services=self._make_services(), context=self._fox)
+        self.web = None
+        if p('http_port') >= 0:
+            root = p('web_root') or self._installed_web_root()
+            self.web = WebServer(root, host, p('http_port'),
+                                 {'ws_port': self.server.port, 'frame_id': self.frame_id})
+            self.web.start()
+        self.create_timer(1.0 / p('display_rate_hz'), self._display)
+        self.create_timer(1.0 / p('state_rate_hz'), self._publish_state)
+        url = f'http://{host}:{self.web.port}/' if self.web else '(no page)'
+        self.get_logger().info(f'WebSocket ws://{host}:{self.server.port} (foxglove.sdk.v1), '
+                               f'view {url}')
+
+    def param(self, name: str) -> Any:
+        return self.get_parameter(name).value
+
+    def _home_pose(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        from haptic_model import DeviceModel, default_config_path
+
+        path = self.param('device_config') or str(default_config_path('device.yaml'))
+        device = DeviceModel.from_yaml(path)
+        R = device.home_pose[:3, :3]
+        w = math.sqrt(max(0.0, 1.0 + R[0, 0] + R[1, 1] + R[2, 2])) / 2.0
+        q = (0.0, 0.0, 0.0, 1.0) if w < 1e-6 else (
+            (R[2, 1] - R[1, 2]) / (4 * w), (R[0, 2] - R[2, 0]) / (4 * w),
+            (R[1, 0] - R[0, 1]) / (4 * w), w)
+        return tuple(float(v) for v in device.home_tcp_position), tuple(float(v) for v in q)
+
+    @staticmethod
+    def _installed_web_root() -> str:
+        from ament_index_python.packages import get_package_share_directory
+
+        return str(Path(get_package_share_directory('haptic_frontend')) / 'web')
+
+    def _make_channels(self) -> dict[str, Any]:
+        ctx = self._fox
+        channels: dict[str, Any] = {
+            '/scene': SceneUpdateChannel('/scene', context=ctx),
+            '/tool': SceneUpdateChannel('/tool', context=ctx),
+            '/contacts': SceneUpdateChannel('/contacts', context=ctx),
+            '/measured_cp': PoseInFrameChannel('/measured_cp', context=ctx),
+            '/frontend/state': Channel('/frontend/state', context=ctx, schema=Schema(
+                name='haptic_frontend.State', encoding='jsonschema',
+                data=json.dumps({'type': 'object'}).encode()), message_encoding='json'),
+        }
+        wrench = Schema(name='geometry_msgs/msg/WrenchStamped', encoding='jsonschema',
+                        data=json.dumps(entities.WRENCH_STAMPED_SCHEMA).encode())
+        for topic in ('/servo_cf', '/measured_cf', '/sim/interaction_wrench'):
+            channels[topic] = Channel(topic, context=ctx, schema=wrench,
+                                      message_encoding='json')
+        return channels
+
+    def _make_services(self) -> list[Service]:
+        services = []
+        response_schema = MessageSchema(encoding='json', schema=Schema(
+            name='haptic_frontend.Response', encoding='jsonschema',
+            data=json.dumps(RESPONSE_SCHEMA).encode()))
+        for name, schema in REQUEST_SCHEMAS.items():
+            request = MessageSchema(encoding='json', schema=Schema(
+                name=f'haptic_frontend.{name}', encoding='jsonschema',
+                data=json.dumps(schema).encode()))
+            services.append(Service(name, schema=ServiceSchema(
+                f'haptic_frontend/{name}', request=request, response=response_schema),
+                handler=self._handler(name)))
+        return services
+
+    # == SDK threads =======================================================================
+
+    def _handler(self, name: str) -> Callable:
+        parse = PARSERS[name]
+
+        def handle(request) -> bytes:
+            with self._lock:
+                self.counters['service_calls'] += 1
+            try:
+                parsed = parse(request.payload)
+                if isinstance(parsed, Recording):
+                    return self._recording_call(parsed)  # processes, files: not ROS
+                return self.on_ros(lambda done: self._dispatch(parsed, done))
+            except Exception as exc:
+                with self._lock:
+                    self.counters['service_failures'] += 1
+                    self._last_error = f'{name}: {exc}'
+                raise
+
+        return handle
+
+    def on_ros(self, job: Callable[[concurrent.futures.Future], None]) -> Any:
+        """Run ``job(done)`` on the ROS thread and wait for ``done`` (service_timeout)."""
+        done: concurrent.futures.Future = concurrent.futures.Future()
+        self._jobs.put((job, done))
+        timeout = float(self.param('service_timeout'))
+        try:
+            return done.result(timeout)
+        except concurrent.futures.TimeoutError:
+            raise BridgeError(f'the ROS side did not answer within {timeout:g} s') from None
+
+    def client_subscribed(self, client_id: int, topic: str) -> None:
+        with self._lock:
+            self._subscribers.setdefault(topic, set()).add(client_id)
+            if topic == '/scene':
+                self._scene_resend = True  # sent by the display timer, once subscribed
+
+    def client_unsubscribed(self, client_id: int, topic: str) -> None:
+        with self._lock:
+            self._subscribers.get(topic, set()).discard(client_id)
+
+    def client_advertised(self, client_id: int, channel_id: int, topic: str,
+                          encoding: str) -> None:
+        name = topic.lstrip('/')
+        with self._lock:
+            if name in CLIENT_TOPICS and encoding == 'json':
+                self._client_channels[(client_id, channel_id)] = name
+                return
+            self.counters['client_messages_rejected'] += 1
+        self._warn_clients(f'client channel {topic!r} ({encoding}) ignored: the bridge takes '
+                           f'{", ".join(CLIENT_TOPICS)} in JSON', 'client_advertise')
+
+    def client_unadvertised(self, client_id: int, channel_id: int) -> None:
+        with self._lock:
+            self._client_channels.pop((client_id, channel_id), None)
+
+    def client_message(self, client_id: int, channel_id: int, data: bytes) -> None:
+        with self._lock:
+            topic = self._client_channels.get((client_id, channel_id))
+        try:
+            if topic is None:
+                raise RequestError(f'message on unknown client channel {channel_id}')
+            if topic == 'sim/hand_target':
+                target = parse_hand_target(data, self.frame_id)
+                with self._lock:
+                    self._pending_target = target
+            else:
+                grip = parse_hand_grip(data)
+                with self._lock:
+                    self._pending_grip = grip
+        except RequestError as exc:
+            with self._lock:
+                self.counters['hand_targets_rejected'] += 1
+                self._last_error = str(exc)
+            self._warn_clients(str(exc), 'hand_target')
+            return
+
+    def _warn_clients(self, message: str, status_id: str) -> None:
+        self.get_logger().warning(message, throttle_duration_sec=2.0)
+        try:
+            self.server.publish_status(message, StatusLevel.Warning, id=status_id)
+        except RuntimeError:
+            pass  # server stopped
+
+    # == ROS thread ========================================================================
+
+    def _run_jobs(self) -> None:
+        while True:
+            try:
+                job, done = self._jobs.get_nowait()
+            except queue.Empty:
+                break
+            if job is None:
+                continue
+            try:
+                job(done)
+            except Exception as exc:  # noqa: BLE001 - the caller gets it as the call's error
+                if not done.done():
+                    done.set_exception(exc)
+        self._publish_hand()
+
+    def _publish_hand(self) -> None:
+        with self._lock:
+            target, self._pending_target = self._pending_target, None
+            grip, self._pending_grip = self._pending_grip, None
+        if target is not None:
+            position, orientation = target.position, target.orientation
+            if orientation is None:
+                orientation = self._hand_target[1]
+            self._send_target(position, orientation)
+        if grip is not None:
+            self._send_grip(grip)
+
+    def _send_target(self, position, orientation) -> None:
+        msg = PoseStamped()
+        msg.header.frame_id = self.frame_id
+        msg.header.stamp = self.get_clock().now().to_msg()
+        pp, q = msg.pose.position, msg.pose.orientation
+        pp.x, pp.y, pp.z = (float(v) for v in position)
+        q.x, q.y, q.z, q.w = (float(v) for v in orientation)
+        self._pub_target.publish(msg)
+        with self._lock:
+            self._hand_target = (list(position), list(orientation), self._hand_target[2])
+            self.counters['hand_targets_forwarded'] += 1
+
+    def _send_grip(self, grip: float) -> None:
+        self._pub_grip.publish(Float64(data=float(grip)))
+        with self._lock:
+            self._hand_target = (*self._hand_target[:2], float(grip))
+            self.counters['hand_grips_forwarded'] += 1
+
+    def _dispatch(self, request: Any, done: concurrent.futures.Future) -> None:
+        if isinstance(request, SelectScene):
+            self._set_parameters('virtual_env', {'scene': request.scene}, done,
+                                 f'scene {request.scene!r} selected')
+        elif isinstance(request, SetStrategy):
+            self._set_parameters('control', {'strategy': request.strategy}, done,
+                                 f'strategy {request.strategy}')
+        elif isinstance(request, Reset):
+            self._reset(request.target, done)
+        elif isinstance(request, Drill):
+            self._drill(request, done)
+        else:  # pragma: no cover - PARSERS and _dispatch list the same requests
+            raise BridgeError(f'no handler for {request!r}')
+
+    def _set_parameters(self, node: str, values: dict[str, Any],
+                        done: concurrent.futures.Future, message: str) -> None:
+        client = self._set_clients[node]
+        if not client.service_is_ready():
+            raise BridgeError(f'{self._nodes[node]} is not running ({client.srv_name} not '
+                              'available)')
+        request = SetParameters.Request(parameters=[
+            Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
+        future = client.call_async(request)
+
+        def answered(f) -> None:
+            try:
+                results = f.result().results
+            except Exception as exc:  # noqa: BLE001 - reported to the caller
+                done.set_exception(BridgeError(f'{self._nodes[node]}: {exc}'))
+                return
+            refused = [f'{k}={v!r}: {r.reason}' for (k, v), r in zip(values.items(), results,
+                                                                      strict=False)
+                       if not r.successful]
+            if refused:
+                done.set_exception(BridgeError(f'{self._nodes[node]} refused '
+                                               + '; '.join(refused)))
+                return
+            self.remote.update({k: v for k, v in values.items() if k in ('scene', 'strategy')})
+            done.set_result(response(message, **values))
+
+        future.add_done_callback(answered)
+
+    def _reset(self, target: str, done: concurrent.futures.Future) -> None:
+        if target in ('tool', 'all'):
+            self._send_target(*self._home)
+            self._send_grip(1.0)
+        if target == 'tool':
+            done.set_result(response('hand target back at the home pose, firm grip'))
+            return
+        client = self._reset_proxy
+        if not client.service_is_ready():
+            raise BridgeError(f'{client.srv_name} not available (is virtual_env_node running?)')
+
+        def answered(f) -> None:
+            try:
+                result = f.result()
+            except Exception as exc:  # noqa: BLE001
+                done.set_exception(BridgeError(f'{client.srv_name}: {exc}'))
+                return
+            if result.success:
+                done.set_result(response(f'{target} reset: {result.message}'))
+            else:
+                done.set_exception(BridgeError(f'{client.srv_name}: {result.message}'))
+
+        client.call_async(Trigger.Request()).add_done_callback(answered)
+
+    def _drill(self, request: Drill, done: concurrent.futures.Future) -> None:
+        enabled_name, speed_name = self._drill_names
+        if self.remote['drill_available'] is False:
+            raise BridgeError(f'drilling not available: {self._nodes["virtual_env"]} has no '
+                              f'parameter {enabled_name!r} (material removal not built)')
+        values: dict[str, Any] = {}
+        if request.enabled is not None:
+            values[enabled_name] = request.enabled
+        if request.burr_speed_rpm is not None:
+            values[speed_name] = request.burr_speed_rpm
+        self._set_parameters('virtual_env', values, done, 'drill ' + ', '.join(
+            f'{k}={v}' for k, v in values.items()))
+
+    # -- recording (an SDK thread: files and processes, no ROS) -----------------------------
+
+    def _recording_call(self, request: Recording) -> bytes:
+        with self._lock:
+            active = self._recording
+            if request.action == 'start':
+                if active is not None:
+                    raise BridgeError(f'already recording to {active["path"]} (stop it first)')
+                path = self._recording_path(request)
+                self._recording = {'format': request.format, 'path': str(path),
+                                   'started': time.time(), 'handle': None}
+            elif active is None:
+                raise BridgeError('not recording')
+            else:
+                self._recording = None
+        if request.action == 'start':
+            try:
+                handle = self._start_recording(request.format, path)
+            except Exception:
+                with self._lock:
+                    self._recording = None
+                raise
+            with self._lock:
+                self._recording['handle'] = handle
+            return response(f'recording {request.format} to {path}', path=str(path),
+                            format=request.format)
+        summary = self._stop_recording(active)
+        return response(f'recording stopped: {active["path"]}', path=active['path'],
+                        format=active['format'], summary=summary)
+
+    def _recording_path(self, request: Recording) -> Path:
+        folder = Path(self.param('recording_dir')).resolve()
+        name = request.name or 'session_' + datetime.datetime.now().strftime('%Y%m%d_%H%M%S')
+        path = folder / (name + '.mcap' if request.format == 'mcap' and not
+                         name.endswith('.mcap') else name)
+        if path.exists():
+            raise BridgeError(f'{path} exists: choose another name')
+        return path
+
+    def _start_recording(self, fmt: str, path: Path) -> Any:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if fmt == 'mcap':
+            # the bridge's own channels (display rate) through the SDK's MCAP writer
+            return foxglove.open_mcap(str(path), context=self._fox)
+        from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
+        package, exe = self.param('recorder_package'), self.param('recorder_executable')
+        try:
+            program = Path(get_package_prefix(package)) / 'lib' / package / exe
+        except PackageNotFoundError as exc:
+            raise BridgeError(f'rosbag2 recording needs {package}/{exe}: {exc}') from exc
+        ns = self.get_namespace()
+        use_sim_time = 'true' if self.get_parameter('use_sim_time').value else 'false'
+        proc = subprocess.Popen(
+            [str(program), '--ros-args', '-r', f'__ns:={ns}', '-p', f'output:={path}',
+             '-p', f'use_sim_time:={use_sim_time}'],
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+        try:
+            proc.wait(1.0)  # a recorder that cannot start says so at once
+        except subprocess.TimeoutExpired:
+            return proc
+        err = proc.stderr.read().decode(errors='replace')[-500:] if proc.stderr else ''
+        raise BridgeError(f'{exe} exited with {proc.returncode}: {err}')
+
+    def _stop_recording(self, active: dict) -> dict:
+        handle = active['handle']
+        if active['format'] == 'mcap':
+            handle.close()
+            return {'bytes': Path(active['path']).stat().st_size}
+        handle.send_signal(signal.SIGINT)
+        try:
+            handle.wait(20.0)
+        except subprocess.TimeoutExpired:
+            handle.kill()
+            handle.wait()
+            raise BridgeError('the recorder did not stop within 20 s (killed; the bag may be '
+                              'incomplete)') from None
+        summary_file = Path(active['path']) / 'recording_summary.yaml'
+        if summary_file.is_file():
+            import yaml
+
+            return yaml.safe_load(summary_file.read_text()) or {}
+        return {'returncode': handle.returncode}
+
+    # -- ROS callbacks ---------------------------------------------------------------------
+
+    def _keeper(self, topic: str) -> Callable[[bytes], None]:
+        latest, received = self._latest, self._received
+
+        def keep(data: bytes) -> None:
+            latest[topic] = data
+            received[topic] += 1
+
+        return keep
+
+    def _on_scene(self, msg: MarkerArray) -> None:
+        try:
+            objects = marker_objects(msg)
+        except ValueError as exc:
+            self.get_logger().error(f'scene markers unusable: {exc}')
+            return
+        self.scene_version += 1
+        self._scene_objects = objects
+        self._scene_message = entities.scene_update(objects, self.scene_version,
+                                                    time.time_ns(), self.frame_id)
+        self._channels['/scene'].log(self._scene_message)
+        self.get_logger().info(f'scene version {self.scene_version}: {len(objects)} objects')
+
+    def _on_contacts(self, msg: MarkerArray) -> None:
+        self._contacts = msg
+        self._contacts_new = True
+        for m in msg.markers:
+            if m.ns == 'proxy' and m.action == Marker.ADD:
+                p = m.pose.position
+                self._proxy = (p.x, p.y, p.z)
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        now = time.monotonic()
+        for s in msg.status:
+            self._book.update(s.name, int.from_bytes(s.level, 'little')
+                              if isinstance(s.level, bytes) else s.level, s.message,
+                              s.hardware_id, {kv.key: kv.value for kv in s.values}, now)
+
+    def _on_parameter_event(self, msg: ParameterEvent) -> None:
+        for key, node in self._nodes.items():
+            if msg.node != node:
+                continue
+            for p in [*msg.new_parameters, *msg.changed_parameters]:
+                self._remember(key, p.name, parameter_value_to_python(p.value))
+
+    def _remember(self, node: str, name: str, value: Any) -> None:
+        if node == 'control' and name == 'strategy':
+            self.remote['strategy'] = value
+        elif node == 'virtual_env':
+            if name in ('scene', *TOOL_DEFAULTS):
+                self.remote[name] = value
+            elif name == self._drill_names[0]:
+                self.remote['drill_enabled'] = value
+                self.remote['drill_available'] = True
+            elif name == self._drill_names[1]:
+                self.remote['burr_speed_rpm'] = value
+
+    def _probe(self) -> None:
+        """Read the parameters the view shows once a node's services appear (and again after
+        it restarted); later changes come with /parameter_events."""
+        wanted = {'control': ['strategy'],
+                  'virtual_env': ['scene', *TOOL_DEFAULTS, *self._drill_names]}
+        for node, client in self._get_clients.items():
+            ready = client.service_is_ready()
+            if not ready:
+                self._probed[node] = False
+                continue
+            if self._probed[node]:
+                continue
+            self._probed[node] = True
+            names = wanted[node]
+
+            def answered(f, node=node, names=names) -> None:
+                try:
+                    values = f.result().values
+                except Exception:  # noqa: BLE001 - probe again later
+                    self._probed[node] = False
+                    return
+                for name, value in zip(names, values, strict=False):
+                    if value.type == ParameterType.PARAMETER_NOT_SET:
+                        if name == self._drill_names[0]:
+                            self.remote['drill_available'] = False
+                        continue
+                    self._remember(node, name, parameter_value_to_python(value))
+
+            client.call_async(GetParameters.Request(names=names)).add_done_callback(answered)
+
+    # -- timers ------------------------------------------------------------------------------
+
+    def _display(self) -> None:
+        """Newest sample of each 1 kHz topic to its channel (if it changed), the tool and
+        the contacts; the scene again for a client that just subscribed."""
+        with self._lock:
+            resend, self._scene_resend = self._scene_resend, False
+        if resend and self._scene_message is not None:
+            self._channels['/scene'].log(self._scene_message)
+        now_ns = time.time_ns()
+        for topic, (msg_type, channel) in SAMPLED.items():
+            data = self._latest[topic]
+            if data is None or data is self._sent[topic]:
+                continue
+            self._sent[topic] = data
+            msg = deserialize_message(data, msg_type)
+            stamp_ns = msg.header.stamp.sec * _NS + msg.header.stamp.nanosec
+            if msg_type is PoseStamped:
+                p, q = msg.pose.position, msg.pose.orientation
+                position, orientation = (p.x, p.y, p.z), (q.x, q.y, q.z, q.w)
+                self._channels[channel].log(
+                    entities.pose_in_frame(position, orientation, stamp_ns, self.frame_id),
+                    log_time=now_ns)
+                r = self.remote
+                self._channels['/tool'].log(entities.tool_update(
+                    position, orientation, r['burr_radius'], r['shaft_radius'],
+                    r['shaft_length'], self._proxy, stamp_ns, self.frame_id), log_time=now_ns)
+                self.counters['poses_sent'] += 1
+                self._pose_latency_s = now_ns / _NS - stamp_ns / _NS
+            else:
+                f, t = msg.wrench.force, msg.wrench.torque
+                self._channels[channel].log(entities.wrench_json(
+                    stamp_ns, msg.header.frame_id, (f.x, f.y, f.z, t.x, t.y, t.z)),
+                    log_time=now_ns)
+                if topic == 'servo_cf':
+                    self._servo_force = math.sqrt(f.x * f.x + f.y * f.y + f.z * f.z)
+        if self._contacts_new and self._contacts is not None:
+            self._contacts_new = False
+            points, normals, depths = [], [], []
+            for m in self._contacts.markers:
+                if m.ns == 'normals' and m.action == Marker.ADD and len(m.points) == 2:
+                    a, b = m.points
+                    n = (b.x - a.x, b.y - a.y, b.z - a.z)
+                    length = math.sqrt(sum(v * v for v in n))
+                    points.append((a.x, a.y, a.z))
+                    normals.append(n)
+                    depths.append(max(0.0, (length - 0.005) / 5.0))  # virtual_env's scaling
+            self._channels['/contacts'].log(entities.contacts_update(
+                points, normals, depths, getattr(self, '_servo_force', 0.0),
+                float(self.param('force_arrow_scale')), now_ns, self.frame_id),
+                log_time=now_ns)
+
+    def _publish_state(self) -> None:
+        self._probe()
+        now = time.monotonic()
+        start, received, poses = self._rate_window
+        if now - start >= 1.0:
+            self.rates = {f'{topic}_hz': (self._received[topic] - received[topic])
+                          / (now - start) for topic in SAMPLED}
+            self.rates['display_hz'] = (self.counters['poses_sent'] - poses) / (now - start)
+            self._rate_window = (now, dict(self._received), self.counters['poses_sent'])
+        with self._lock:
+            counters = dict(self.counters)
+            clients = len(set().union(*self._subscribers.values())) if self._subscribers \
+                else 0
+            recording = None if self._recording is None else {
+                k: v for k, v in self._recording.items() if k != 'handle'}
+            target, orientation, grip = self._hand_target
+            last_error = self._last_error
+        summary = state.summary(self._book, now)
+        summary['rates'].update({'bridge': self.rates})
+        summary['latency']['bridge_pose_ms'] = 1e3 * getattr(self, '_pose_latency_s', math.nan)
+        r = self.remote
+        message = {
+            'stamp': time.time(),
+            'scene': {'name': r['scene'], 'version': self.scene_version,
+                      'objects': [o.name for o in self._scene_objects]},
+            'strategy': r['strategy'],
+            'tool': {k: r[k] for k in TOOL_DEFAULTS},
+            'drill': {'available': r['drill_available'], 'enabled': r['drill_enabled'],
+                      'burr_speed_rpm': r['burr_speed_rpm']},
+            'recording': recording,
+            'hand': {'position': target, 'orientation': orientation, 'grip': grip},
+            'home': {'position': list(self._home[0]), 'orientation': list(self._home[1])},
+            'clients': clients,
+            'bridge': {**counters, 'last_error': last_error},
+            **summary,
+            'diagnostics': state.all_values(self._book),
+        }
+        self._channels['/frontend/state'].log(_finite(message))
+
+    # -- shutdown ------------------------------------------------------------------------------
+
+    def close(self) -> None:
+        with self._lock:
+            active, self._recording = self._recording, None
+        if active is not None and active.get('handle') is not None:
+            try:
+                self._stop_recording(active)
+            except BridgeError as exc:
+                self.get_logger().error(str(exc))
+        self.server.stop()
+        if self.web is not None:
+            self.web.stop()
+
+
+def _finite(value: Any) -> Any:
+    """JSON has no NaN: unknown numbers become null."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    return value
+
+
+def _renice(increment: int) -> None:
+    """Lower the priority of every thread of the process (the SDK's included: Linux keeps a
+    nice value per thread), so the real-time graph keeps the cores."""
+    if increment <= 0:
+        return
+    for task in os.listdir('/proc/self/task'):
+        tid = int(task)
+        try:
+            os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid)
+                           + increment)
+        except OSError:
+            pass  # a thread that just ended
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = FrontendBridge()
+        _renice(int(node.param('nice')))
+        from rclpy.experimental import EventsExecutor
+
+        executor = EventsExecutor()
+        executor.add_node(node)
+        # spin_once in a loop (EventsExecutor.spin() never runs callbacks in these wheels)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.05)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (WebRootError, OSError, RuntimeError) as exc:
+        if isinstance(exc, RCLError) and node is not None and not node.context.ok():
+            return 0  # Ctrl-C shut the context down under a running callback
+        rclpy.logging.get_logger('frontend_bridge').fatal(f'cannot run: {exc}')
+        return 1
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,375 @@
+// The simulator view: three.js scene (base frame, z up) of the scene, tool, proxy and
+// contacts; force plot and gauge; controls mapped onto the bridge's services; hand dragging
+// published on sim/hand_target. Everything comes from frontend_bridge (no other host).
+import * as THREE from 'three';
+import { OrbitControls } from 'three/examples/jsm/controls/OrbitControls.js';
+import uPlot from 'uplot';
+import { Connection } from './connection.js';
+
+const BACKGROUND = 0x20242b;
+const PLOT_SECONDS = 5;
+const MAX_GAUGE_N = 25;          // control_node's default max_force
+const KEY_STEP_M = 0.0005;
+const $ = (id) => document.getElementById(id);
+
+// -- state the tests read (window.hapticView) ---------------------------------------------
+const view = {
+  connected: false, sceneVersion: 0, sceneMeshes: 0, toolPosition: null, poses: 0,
+  displayHz: 0, latencyMs: null, lastState: null, messages: [], target: null,
+};
+window.hapticView = view;
+
+// -- three.js --------------------------------------------------------------------------------
+const container = $('viewport');
+const renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
+renderer.setPixelRatio(window.devicePixelRatio);
+renderer.setClearColor(BACKGROUND);
+container.appendChild(renderer.domElement);
+const scene = new THREE.Scene();
+const camera = new THREE.PerspectiveCamera(40, 1, 0.0005, 5);
+camera.up.set(0, 0, 1);  // ROS base frame: z up (REP 103)
+camera.position.set(0.06, -0.09, 0.26);
+const orbit = new OrbitControls(camera, renderer.domElement);
+orbit.target.set(0, 0, 0.2);
+orbit.update();
+scene.add(new THREE.HemisphereLight(0xffffff, 0x404040, 1.6));
+const sun = new THREE.DirectionalLight(0xffffff, 1.8);
+sun.position.set(0.3, -0.2, 0.8);
+scene.add(sun);
+const axes = new THREE.AxesHelper(0.01);
+scene.add(axes);
+
+const sceneGroup = new THREE.Group();
+scene.add(sceneGroup);
+const toolGroup = new THREE.Group();
+scene.add(toolGroup);
+const contactGroup = new THREE.Group();
+scene.add(contactGroup);
+
+function color(c) { return new THREE.Color(c.r, c.g, c.b); }
+function material(c) {
+  return new THREE.MeshStandardMaterial({
+    color: color(c), transparent: c.a < 0.999, opacity: c.a, roughness: 0.6, metalness: 0.1,
+    depthWrite: c.a >= 0.999,
+  });
+}
+function setPose(object, pose) {
+  const p = pose.position, q = pose.orientation;
+  object.position.set(p.x, p.y, p.z);
+  object.quaternion.set(q.x, q.y, q.z, q.w);
+}
+
+function primitiveMeshes(entity) {
+  const out = [];
+  for (const c of entity.cubes) {
+    const m = new THREE.Mesh(new THREE.BoxGeometry(c.size.x, c.size.y, c.size.z), material(c.color));
+    setPose(m, c.pose); out.push(m);
+  }
+  for (const s of entity.spheres) {
+    const m = new THREE.Mesh(new THREE.SphereGeometry(0.5, 32, 16), material(s.color));
+    m.scale.set(s.size.x, s.size.y, s.size.z); setPose(m, s.pose); out.push(m);
+  }
+  for (const t of entity.triangles) {
+    const g = new THREE.BufferGeometry();
+    const pos = new Float32Array(t.points.length * 3);
+    t.points.forEach((p, i) => { pos[3 * i] = p.x; pos[3 * i + 1] = p.y; pos[3 * i + 2] = p.z; });
+    g.setAttribute('position', new THREE.BufferAttribute(pos, 3));
+    if (t.indices.length) g.setIndex(t.indices);
+    g.computeVertexNormals();
+    const m = new THREE.Mesh(g, material(t.color));
+    setPose(m, t.pose); out.push(m);
+  }
+  return out;
+}
+
+function clearGroup(group) {
+  for (const child of [...group.children]) {
+    group.remove(child);
+    child.traverse((o) => { if (o.geometry) o.geometry.dispose(); if (o.material) o.material.dispose(); });
+  }
+}
+
+function onScene(update) {
+  if (update.deletions.length) clearGroup(sceneGroup);
+  let version = view.sceneVersion;
+  for (const entity of update.entities) {
+    for (const m of primitiveMeshes(entity)) sceneGroup.add(m);
+    const meta = entity.metadata.find((kv) => kv.key === 'scene_version');
+    if (meta) version = Number(meta.value);
+  }
+  view.sceneVersion = version;
+  view.sceneMeshes = sceneGroup.children.length;
+}
+
+// tool: burr, shaft (foxglove cylinders are along z, three's along y), proxy
+const burr = new THREE.Mesh(new THREE.SphereGeometry(0.5, 24, 12), material({ r: 0.85, g: 0.75, b: 0.3, a: 1 }));
+const shaftGeometry = new THREE.CylinderGeometry(0.5, 0.5, 1, 20);
+shaftGeometry.rotateX(Math.PI / 2);
+const shaft = new THREE.Mesh(shaftGeometry, material({ r: 0.7, g: 0.72, b: 0.75, a: 1 }));
+const proxy = new THREE.Mesh(new THREE.SphereGeometry(0.5, 24, 12), material({ r: 0.2, g: 0.8, b: 0.2, a: 0.45 }));
+const ghost = new THREE.Mesh(new THREE.SphereGeometry(0.5, 12, 8),
+  new THREE.MeshBasicMaterial({ color: 0x66aaff, wireframe: true }));
+ghost.scale.setScalar(0.003);
+for (const m of [burr, shaft, proxy, ghost]) { m.visible = false; toolGroup.add(m); }
+
+function onTool(update) {
+  for (const e of update.entities) {
+    if (e.id === 'tool/burr' && e.spheres.length) {
+      const s = e.spheres[0];
+      setPose(burr, s.pose); burr.scale.set(s.size.x, s.size.y, s.size.z); burr.visible = true;
+      view.toolPosition = [s.pose.position.x, s.pose.position.y, s.pose.position.z];
+    } else if (e.id === 'tool/shaft' && e.cylinders.length) {
+      const c = e.cylinders[0];
+      setPose(shaft, c.pose); shaft.scale.set(c.size.x, c.size.y, c.size.z); shaft.visible = true;
+    } else if (e.id === 'tool/proxy' && e.spheres.length) {
+      const s = e.spheres[0];
+      setPose(proxy, s.pose); proxy.scale.set(s.size.x, s.size.y, s.size.z); proxy.visible = true;
+    }
+  }
+}
+
+const arrows = [];
+function onContacts(update) {
+  const entity = update.entities.find((e) => e.id === 'contacts');
+  if (!entity) return;
+  const x = new THREE.Vector3(1, 0, 0);
+  entity.arrows.forEach((a, i) => {
+    if (!arrows[i]) { arrows[i] = new THREE.ArrowHelper(x, new THREE.Vector3(), 0.01, 0xff4433); contactGroup.add(arrows[i]); }
+    const q = new THREE.Quaternion(a.pose.orientation.x, a.pose.orientation.y, a.pose.orientation.z, a.pose.orientation.w);
+    const length = a.shaftLength + a.headLength;
+    arrows[i].position.set(a.pose.position.x, a.pose.position.y, a.pose.position.z);
+    arrows[i].setDirection(x.clone().applyQuaternion(q));
+    arrows[i].setLength(length, Math.min(a.headLength, 0.8 * length), a.headDiameter);
+    arrows[i].visible = true;
+  });
+  for (let i = entity.arrows.length; i < arrows.length; i++) arrows[i].visible = false;
+}
+
+function resize() {
+  const w = container.clientWidth, h = container.clientHeight;
+  renderer.setSize(w, h);
+  camera.aspect = w / Math.max(h, 1);
+  camera.updateProjectionMatrix();
+}
+window.addEventListener('resize', resize);
+resize();
+
+// -- force plot and gauge ------------------------------------------------------------------
+const series = { '/servo_cf': [], '/measured_cf': [], '/sim/interaction_wrench': [] };
+const plot = new uPlot({
+  width: 310, height: 170, legend: { show: true },
+  scales: { x: { time: false } },
+  axes: [{ stroke: '#a9b2bd', grid: { stroke: '#2c323b' } },
+    { stroke: '#a9b2bd', grid: { stroke: '#2c323b' }, label: '|F| [N]' }],
+  series: [{ label: 't [s]' },
+    { label: 'reference', stroke: '#f0c24b', width: 1.5 },
+    { label: 'device', stroke: '#58a6ff', width: 1.5 },
+    { label: 'felt', stroke: '#ff6b5e', width: 1.5 }],
+}, [[], [], [], []], $('plot'));
+
+function onWrench(topic) {
+  return (msg, nowMs) => {
+    const f = msg.wrench.force;
+    const magnitude = Math.hypot(f.x, f.y, f.z);
+    series[topic].push([nowMs / 1000, magnitude]);
+    if (topic === '/servo_cf') {
+      const bar = $('gauge-bar');
+      bar.style.width = `${Math.min(100, (100 * magnitude) / MAX_GAUGE_N)}%`;
+      bar.style.background = magnitude > 0.8 * MAX_GAUGE_N ? '#e5533d' : magnitude > 0.4 * MAX_GAUGE_N ? '#f0c24b' : '#4caf50';
+      $('gauge-text').textContent = `${magnitude.toFixed(1)} N reference`;
+    }
+  };
+}
+
+function redrawPlot() {
+  const now = Date.now() / 1000;
+  const reference = series['/servo_cf'];
+  for (const s of Object.values(series)) while (s.length && s[0][0] < now - PLOT_SECONDS) s.shift();
+  const xs = reference.map((p) => p[0] - now);
+  const at = (s) => reference.map((p) => { const hit = s.find((q) => q[0] >= p[0]); return hit ? hit[1] : null; });
+  plot.setData([xs, reference.map((p) => p[1]), at(series['/measured_cf']), at(series['/sim/interaction_wrench'])]);
+}
+setInterval(redrawPlot, 100);
+
+// -- the connection ----------------------------------------------------------------------
+const TOPICS = ['/scene', '/tool', '/contacts', '/measured_cp', '/servo_cf', '/measured_cf',
+  '/sim/interaction_wrench', '/frontend/state'];
+const config = await fetch('config.json').then((r) => r.json()).catch(() => ({ ws_port: 8765 }));
+const conn = new Connection(`ws://${location.hostname}:${config.ws_port}`, TOPICS, [
+  { topic: 'sim/hand_target', schemaName: 'geometry_msgs/msg/PoseStamped' },
+  { topic: 'sim/hand_grip', schemaName: 'std_msgs/msg/Float64' },
+]);
+window.hapticConnection = conn;
+conn.onStatus((text, level) => {
+  const el = $('conn');
+  view.connected = conn.connected;
+  if (text === 'connected' || text.startsWith('disconnected') || text.startsWith('no bridge')) {
+    el.textContent = text; el.className = level;
+  } else { say(text, level); }
+});
+conn.on('/scene', onScene);
+conn.on('/tool', onTool);
+conn.on('/contacts', onContacts);
+for (const topic of Object.keys(series)) conn.on(topic, onWrench(topic));
+
+let poseTimes = [];
+conn.on('/measured_cp', (msg, nowMs) => {
+  view.poses++;
+  poseTimes.push(nowMs);
+  const stamp = msg.timestamp.seconds * 1000 + msg.timestamp.nanos / 1e6;
+  view.latencyMs = nowMs - stamp;
+  if (!dragging && !view.target) orbitToTool(msg.pose.position);
+});
+
+let aimed = false;
+function orbitToTool(p) {
+  if (aimed) return;
+  aimed = true;
+  orbit.target.set(p.x, p.y, p.z - 0.004);
+  camera.position.set(p.x + 0.035, p.y - 0.05, p.z + 0.03);
+  orbit.update();
+}
+
+conn.on('/frontend/state', (s) => {
+  view.lastState = s;
+  if (document.activeElement !== $('scene') && s.scene.name) ensureOption($('scene'), s.scene.name);
+  if (document.activeElement !== $('strategy') && s.strategy) $('strategy').value = s.strategy;
+  $('drill').hidden = !s.drill.available;
+  if (s.drill.available && document.activeElement !== $('drill-on')) $('drill-on').checked = !!s.drill.enabled;
+  const rec = $('record');
+  rec.textContent = s.recording ? 'stop recording' : 'record';
+  rec.classList.toggle('active', !!s.recording);
+  const safety = $('safety');
+  safety.textContent = `${s.safety.level}${s.safety.watchdog_state ? ` (watchdog ${s.safety.watchdog_state})` : ''}`;
+  safety.className = s.safety.level === 'ok' ? 'good' : s.safety.level === 'warn' ? 'warn' : 'bad';
+  const r = s.rates, l = s.latency;
+  const fmt = (v, d = 0) => (v === null || v === undefined ? '–' : Number(v).toFixed(d));
+  $('info').textContent = [
+    `scene ${s.scene.name ?? '?'} v${s.scene.version}   strategy ${s.strategy ?? '?'}`,
+    `driver ${fmt(r.driver_hz, 1)} Hz  control ${fmt(r.control_hz, 1)} Hz  virtual_env ${fmt(r.virtual_env_hz)} /s`,
+    `driver→control ${fmt(l.command_median_ms, 2)} ms median, ${fmt(l.command_p99_ms, 2)} ms p99`,
+    `hand grip ${fmt(s.hand.grip, 2)}  clients ${s.clients}`,
+    ...s.safety.messages,
+  ].join('\n');
+});
+
+function ensureOption(select, value) {
+  if (![...select.options].some((o) => o.value === value)) select.add(new Option(value, value));
+  select.value = value;
+}
+
+function say(text, level = 'good') {
+  const el = $('message');
+  el.textContent = text; el.className = level;
+  view.messages.push(text);
+}
+
+async function call(name, request) {
+  try {
+    const answer = await conn.call(name, request);
+    say(answer.message, 'good');
+    return answer;
+  } catch (err) {
+    say(`${name}: ${err.message}`, 'bad');
+    return null;
+  }
+}
+
+$('scene').addEventListener('change', (e) => { call('select_scene', { scene: e.target.value }); e.target.blur(); });
+$('strategy').addEventListener('change', (e) => { call('set_strategy', { strategy: e.target.value }); e.target.blur(); });
+$('reset-proxy').addEventListener('click', () => call('reset', { target: 'proxy' }));
+$('reset-tool').addEventListener('click', () => { view.target = null; ghost.visible = false; call('reset', { target: 'tool' }); });
+$('record').addEventListener('click', () => {
+  const active = view.lastState && view.lastState.recording;
+  call('recording', active ? { action: 'stop' } : { action: 'start', format: $('rec-format').value });
+});
+$('drill-on').addEventListener('change', (e) => call('drill', { enabled: e.target.checked }));
+$('drill-speed').addEventListener('change', (e) => call('drill', { burr_speed_rpm: Number(e.target.value) }));
+
+// -- hand dragging: sim/hand_target -----------------------------------------------------------
+const dragToggle = $('drag');
+let dragging = null;
+let grip = 1.0;
+const raycaster = new THREE.Raycaster();
+const pointer = new THREE.Vector2();
+
+function currentTarget() {
+  if (view.target) return view.target.clone();
+  if (view.toolPosition) return new THREE.Vector3(...view.toolPosition);
+  return null;
+}
+
+function sendTarget(p) {
+  view.target = p.clone();
+  ghost.position.copy(p); ghost.visible = true;
+  conn.publish('sim/hand_target', {
+    header: { frame_id: config.frame_id || 'base' },
+    pose: { position: { x: p.x, y: p.y, z: p.z } },
+  });
+}
+
+function planeHit(event, plane) {
+  const rect = renderer.domElement.getBoundingClientRect();
+  pointer.set(((event.clientX - rect.left) / rect.width) * 2 - 1, -((event.clientY - rect.top) / rect.height) * 2 + 1);
+  raycaster.setFromCamera(pointer, camera);
+  return raycaster.ray.intersectPlane(plane, new THREE.Vector3());
+}
+
+dragToggle.addEventListener('change', () => {
+  orbit.enabled = !dragToggle.checked;
+  $('mode').textContent = dragToggle.checked ? 'dragging the hand' : '';
+});
+renderer.domElement.addEventListener('pointerdown', (event) => {
+  if (!dragToggle.checked) return;
+  const start = currentTarget();
+  if (!start) return;
+  // horizontal plane through the target; with shift a vertical plane facing the camera
+  const normal = event.shiftKey
+    ? new THREE.Vector3().subVectors(camera.position, start).setZ(0).normalize()
+    : new THREE.Vector3(0, 0, 1);
+  const plane = new THREE.Plane().setFromNormalAndCoplanarPoint(normal, start);
+  const hit = planeHit(event, plane);
+  if (!hit) return;
+  dragging = { plane, hit, start, vertical: event.shiftKey };
+  renderer.domElement.setPointerCapture(event.pointerId);
+});
+renderer.domElement.addEventListener('pointermove', (event) => {
+  if (!dragging) return;
+  const hit = planeHit(event, dragging.plane);
+  if (!hit) return;
+  const delta = hit.sub(dragging.hit);
+  const p = dragging.start.clone();
+  if (dragging.vertical) p.z += delta.z; else { p.x += delta.x; p.y += delta.y; }
+  sendTarget(p);
+});
+renderer.domElement.addEventListener('pointerup', () => { dragging = null; });
+window.addEventListener('keydown', (event) => {
+  if (event.target.tagName === 'INPUT' || event.target.tagName === 'SELECT') return;
+  const step = { ArrowLeft: [-1, 0, 0], ArrowRight: [1, 0, 0], ArrowUp: [0, 1, 0], ArrowDown: [0, -1, 0],
+    PageUp: [0, 0, 1], PageDown: [0, 0, -1] }[event.key];
+  if (step) {
+    const p = currentTarget();
+    if (!p) return;
+    p.add(new THREE.Vector3(...step).multiplyScalar(KEY_STEP_M * (event.shiftKey ? 4 : 1)));
+    sendTarget(p);
+    event.preventDefault();
+  } else if (event.key === 'g' || event.key === 'G') {
+    grip = grip > 0.5 ? 0.0 : 1.0;
+    conn.publish('sim/hand_grip', { data: grip });
+    say(grip ? 'hand grips the tool' : 'hand released the tool');
+  }
+});
+
+// -- render loop and rates --------------------------------------------------------------------
+function frame() {
+  const now = Date.now();
+  poseTimes = poseTimes.filter((t) => t > now - 1000);
+  view.displayHz = poseTimes.length;
+  view.connected = conn.connected;
+  $('rate').textContent = conn.connected ? String(view.displayHz) : '–';
+  const lat = view.latencyMs;
+  $('latency').textContent = lat === null ? '–' : Math.abs(lat) > 60000 ? 'sim time' : `${lat.toFixed(0)} ms`;
+  renderer.render(scene, camera);
+  requestAnimationFrame(frame);
+}
+requestAnimationFrame(frame);
