@@ -3,13 +3,14 @@
 <package format="3">
   <name>haptic_bringup</name>
   <version>0.1.0</version>
-  <description>Brings up the haptic graph (driver, control, virtual environment, recorder): a launch file and the paper's experiment session.</description>
+  <description>Brings up the haptic graph (driver, control, virtual environment, recorder, front-end bridge): a launch file and the paper's experiment session.</description>
   <maintainer email="haptics@example.com">Haptic stack maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>haptic_driver</exec_depend>
   <exec_depend>haptic_control</exec_depend>
   <exec_depend>virtual_env</exec_depend>
+  <exec_depend>haptic_frontend</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>ament_index_python</exec_depend>

@@ -23,6 +23,7 @@ setup(
     entry_points={
         'console_scripts': [
             'session = haptic_bringup.session:main',
+            'sim = haptic_bringup.sim:main',
         ],
     },
 )

@@ -2,8 +2,10 @@
 
     ros2 launch haptic_bringup haptic.launch.py strategy:=computed_torque_pi scene:=tooth
 
-Starts driver_node (sim backend unless backend:=udp), control_node, virtual_env_node and,
-with record:=true, recorder_node. Real-time mode by default; mode:=lockstep runs every node on
+Starts driver_node (sim backend unless backend:=udp), control_node, virtual_env_node,
+frontend_bridge (frontend:=false to leave it out; the view on http://127.0.0.1:8080/) and,
+with record:=true, recorder_node. With user_script:='' the simulated hand follows
+sim/hand_target, i.e. the browser. Real-time mode by default; mode:=lockstep runs every node on
 the driver's /clock. ``make demo`` starts the same executables without launch
 (haptic_bringup.session), because no launch wheel exists for the venv set-up.
 """
@@ -35,6 +37,13 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument('record', default_value='false'),
         DeclareLaunchArgument('bag', default_value='haptic_session',
                               description='bag directory for record:=true'),
+        DeclareLaunchArgument('frontend', default_value='true',
+                              description='start frontend_bridge (WebSocket + browser view)'),
+        DeclareLaunchArgument('frontend_host', default_value='127.0.0.1',
+                              description='address of the bridge (beyond loopback only when '
+                              'you mean it)'),
+        DeclareLaunchArgument('frontend_port', default_value='8765'),
+        DeclareLaunchArgument('frontend_http_port', default_value='8080'),
     ]
     return LaunchDescription([
         *arguments,
@@ -51,6 +60,12 @@ def generate_launch_description() -> LaunchDescription:
         Node(package='virtual_env', executable='virtual_env_node', name='virtual_env_node',
              output='screen',
              parameters=[{'scene': LaunchConfiguration('scene'), 'use_sim_time': use_sim_time}]),
+        Node(package='haptic_frontend', executable='frontend_bridge', name='frontend_bridge',
+             output='screen', condition=IfCondition(LaunchConfiguration('frontend')),
+             parameters=[{'host': LaunchConfiguration('frontend_host'),
+                          'port': LaunchConfiguration('frontend_port'),
+                          'http_port': LaunchConfiguration('frontend_http_port'),
+                          'use_sim_time': use_sim_time}]),
         Node(package='haptic_control', executable='recorder_node', name='recorder_node',
              output='screen', condition=IfCondition(LaunchConfiguration('record')),
              parameters=[{'output': LaunchConfiguration('bag'), 'strategy': strategy,

@@ -14,11 +14,11 @@ forwarded to the ROS topics of the same names.
 
 Threads: the ROS executor (main thread) owns every ROS object and every channel log; the SDK
 calls the listener and the service handlers on its own threads, which only parse and
-validate, then hand a job to the ROS side (a queue the ROS thread drains every 5 ms) and wait
-for its answer with a timeout. The 1 kHz subscriptions are best-effort, depth 1 and raw (the
-callback keeps the bytes; the display timer decodes the newest), so neither a slow bridge
-nor a slow or vanished browser can hold up a publisher: the SDK drops the oldest data
-messages of a client whose queue is full.
+validate, then hand a job to the ROS side (a queue and a guard condition) and wait for its
+answer with a timeout. The 1 kHz subscriptions are best-effort, depth 1, raw and
+not spun (the display timer takes the newest sample), so neither a slow bridge nor a slow or
+vanished browser can hold up a publisher: the SDK drops the oldest data messages of a client
+whose queue is full.
 """
 
 from __future__ import annotations
@@ -56,7 +56,7 @@ from rcl_interfaces.msg import (
 from rcl_interfaces.srv import GetParameters, SetParameters
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -81,7 +81,7 @@ from .requests import (
     parse_hand_target,
     response,
 )
-from .web import WebRootError, WebServer
+from .web import WebServer
 
 SAMPLED = {  # ROS topic -> (message type, Foxglove channel topic)
     'measured_cp': (PoseStamped, '/measured_cp'),
@@ -92,7 +92,7 @@ SAMPLED = {  # ROS topic -> (message type, Foxglove channel topic)
 CLIENT_TOPICS = ('sim/hand_target', 'sim/hand_grip')
 TOOL_DEFAULTS = {'burr_radius': 0.001, 'shaft_radius': 0.0005, 'shaft_length': 0.02}
 _NS = 1_000_000_000
-JOB_PERIOD_S = 0.005
+RECORDER_START_TIMEOUT_S = 30.0
 
 
 class BridgeError(RuntimeError):
@@ -124,7 +124,7 @@ PARAMETERS: dict[str, tuple[Any, str, Any, bool]] = {
     'frame_id': ('base', 'base frame of every pose and entity', None, True),
     'device_config': ('', 'device.yaml (the home pose for reset tool); empty = installed',
                       None, True),
-    'service_timeout': (5.0, 'longest wait for a node to answer a service call [s]',
+    'service_timeout': (10.0, 'longest wait for a node to answer a service call [s]',
                         _float_range(0.1, 60.0), False),
     'force_arrow_scale': (0.001, 'contact arrow length per newton of rendered force [m/N]',
                           _float_range(0.0, 0.1), False),
@@ -137,8 +137,10 @@ PARAMETERS: dict[str, tuple[Any, str, Any, bool]] = {
                                 'material removal on', None, True),
     'burr_speed_parameter': ('burr_speed_rpm', "virtual_env's double parameter of the burr "
                              'speed [rpm]', None, True),
-    'nice': (5, 'niceness added to the bridge process at start (the graph keeps the cores); '
-             '0 = none', [IntegerRange(from_value=0, to_value=19, step=1)], True),
+    'nice': (0, 'niceness added to every thread of the bridge at start, to leave the cores '
+             'to virtual_env on a crowded machine (driver and control run SCHED_FIFO and are '
+             'never delayed by it); 0 = none', [IntegerRange(from_value=0, to_value=19, step=1)],
+             True),
 }
 
 
@@ -207,22 +209,28 @@ class FrontendBridge(Node):
         self.frame_id = p('frame_id')
         self._lock = threading.Lock()
         self._jobs: queue.SimpleQueue = queue.SimpleQueue()
-        # SDK threads queue work for the ROS thread; the EventsExecutor has no guard
-        # conditions, so a 5 ms timer drains the queue (a hand target waits 2.5 ms on average)
-        self.create_timer(JOB_PERIOD_S, self._run_jobs)
+        # SDK threads queue work for the ROS thread and trigger this guard condition
+        self._wake = self.create_guard_condition(self._run_jobs)
         self._home = self._home_pose()
 
         # -- ROS side -------------------------------------------------------------------
+        # The 1 kHz topics: best effort, depth 1, on a second node that no executor spins, so
+        # no callback runs per sample (4 kHz of them cost this process most of a core): DDS
+        # keeps the newest sample and the display timer takes it (rclpy's executors take
+        # messages the same way, Subscription.handle.take_message).
+        self._sampler = rclpy.create_node(f'{self.get_name()}_sampler',
+                                          namespace=self.get_namespace(),
+                                          context=self.context,
+                                          start_parameter_services=False)
         sampled_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
-        self._latest: dict[str, bytes | None] = dict.fromkeys(SAMPLED)
-        self._sent: dict[str, bytes | None] = dict.fromkeys(SAMPLED)
-        self._received = dict.fromkeys(SAMPLED, 0)
-        for topic, (msg_type, _) in SAMPLED.items():
-            self.create_subscription(msg_type, topic, self._keeper(topic), sampled_qos,
-                                     raw=True)
+        self._sampled = {topic: self._sampler.create_subscription(
+            msg_type, topic, lambda _: None, sampled_qos, raw=True)
+            for topic, (msg_type, _) in SAMPLED.items()}
+        self._last_stamp: dict[str, int] = dict.fromkeys(SAMPLED, 0)
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                              reliability=ReliabilityPolicy.RELIABLE)
-        self.create_subscription(MarkerArray, 'scene_markers', self._on_scene, latched)
+        self.create_subscription(MarkerArray, 'scene_markers', self._on_scene, latched,
+                                 raw=True)
         self.create_subscription(MarkerArray, 'contact_markers', self._on_contacts, 1)
         self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 50)
         self.create_subscription(ParameterEvent, '/parameter_events', self._on_parameter_event,
@@ -257,7 +265,7 @@ class FrontendBridge(Node):
                          0, 'hand_grips_forwarded': 0, 'client_messages_rejected': 0,
                          'service_calls': 0, 'service_failures': 0}
         self._last_error = ''
-        self._rate_window = (time.monotonic(), dict(self._received), 0)
+        self._rate_window = (time.monotonic(), 0)
         self.rates: dict[str, float] = {}
 
         # -- client side (guarded by self._lock) ------------------------------------------
@@ -371,6 +379,7 @@ class FrontendBridge(Node):
         """Run ``job(done)`` on the ROS thread and wait for ``done`` (service_timeout)."""
         done: concurrent.futures.Future = concurrent.futures.Future()
         self._jobs.put((job, done))
+        self._wake.trigger()
         timeout = float(self.param('service_timeout'))
         try:
             return done.result(timeout)
@@ -422,6 +431,7 @@ class FrontendBridge(Node):
                 self._last_error = str(exc)
             self._warn_clients(str(exc), 'hand_target')
             return
+        self._wake.trigger()  # the pending target/grip: published by _run_jobs
 
     def _warn_clients(self, message: str, status_id: str) -> None:
         self.get_logger().warning(message, throttle_duration_sec=2.0)
@@ -492,7 +502,10 @@ class FrontendBridge(Node):
             raise BridgeError(f'no handler for {request!r}')
 
     def _set_parameters(self, node: str, values: dict[str, Any],
-                        done: concurrent.futures.Future, message: str) -> None:
+                        done: concurrent.futures.Future, message: str,
+                        undeclared: str | None = None) -> None:
+        """SetParameters on ``node``; ``undeclared``: the error when the node does not
+        declare them (a feature it does not have)."""
         client = self._set_clients[node]
         if not client.service_is_ready():
             raise BridgeError(f'{self._nodes[node]} is not running ({client.srv_name} not '
@@ -510,6 +523,9 @@ class FrontendBridge(Node):
             refused = [f'{k}={v!r}: {r.reason}' for (k, v), r in zip(values.items(), results,
                                                                       strict=False)
                        if not r.successful]
+            if refused and undeclared and any('undeclared' in r.reason for r in results):
+                done.set_exception(BridgeError(undeclared))
+                return
             if refused:
                 done.set_exception(BridgeError(f'{self._nodes[node]} refused '
                                                + '; '.join(refused)))
@@ -545,16 +561,17 @@ class FrontendBridge(Node):
 
     def _drill(self, request: Drill, done: concurrent.futures.Future) -> None:
         enabled_name, speed_name = self._drill_names
+        unavailable = (f'drilling not available: {self._nodes["virtual_env"]} has no '
+                       f'parameter {enabled_name!r} (no material removal)')
         if self.remote['drill_available'] is False:
-            raise BridgeError(f'drilling not available: {self._nodes["virtual_env"]} has no '
-                              f'parameter {enabled_name!r} (material removal not built)')
+            raise BridgeError(unavailable)
         values: dict[str, Any] = {}
         if request.enabled is not None:
             values[enabled_name] = request.enabled
         if request.burr_speed_rpm is not None:
             values[speed_name] = request.burr_speed_rpm
         self._set_parameters('virtual_env', values, done, 'drill ' + ', '.join(
-            f'{k}={v}' for k, v in values.items()))
+            f'{k}={v}' for k, v in values.items()), undeclared=unavailable)
 
     # -- recording (an SDK thread: files and processes, no ROS) -----------------------------
 
@@ -609,15 +626,24 @@ class FrontendBridge(Node):
             raise BridgeError(f'rosbag2 recording needs {package}/{exe}: {exc}') from exc
         ns = self.get_namespace()
         use_sim_time = 'true' if self.get_parameter('use_sim_time').value else 'false'
-        proc = subprocess.Popen(
-            [str(program), '--ros-args', '-r', f'__ns:={ns}', '-p', f'output:={path}',
-             '-p', f'use_sim_time:={use_sim_time}'],
-            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
-        try:
-            proc.wait(1.0)  # a recorder that cannot start says so at once
-        except subprocess.TimeoutExpired:
+        log_path = path.with_name(path.name + '.recorder.log')
+        with open(log_path, 'w') as log:  # the child keeps its own copy of the descriptor
+            proc = subprocess.Popen(
+                [str(program), '--ros-args', '-r', f'__ns:={ns}', '-p', f'output:={path}',
+                 '-p', f'use_sim_time:={use_sim_time}'],
+                stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        # answer once the recorder has opened its bag (it creates the folder then)
+        deadline = time.monotonic() + RECORDER_START_TIMEOUT_S
+        while proc.poll() is None and not path.exists():
+            if time.monotonic() > deadline:
+                proc.kill()
+                proc.wait()
+                raise BridgeError(f'{exe} did not open {path} within '
+                                  f'{RECORDER_START_TIMEOUT_S:g} s')
+            time.sleep(0.05)
+        if proc.poll() is None:
             return proc
-        err = proc.stderr.read().decode(errors='replace')[-500:] if proc.stderr else ''
+        err = log_path.read_text(errors='replace')[-500:]
         raise BridgeError(f'{exe} exited with {proc.returncode}: {err}')
 
     def _stop_recording(self, active: dict) -> dict:
@@ -642,17 +668,24 @@ class FrontendBridge(Node):
 
     # -- ROS callbacks ---------------------------------------------------------------------
 
-    def _keeper(self, topic: str) -> Callable[[bytes], None]:
-        latest, received = self._latest, self._received
+    def _take_newest(self, topic: str) -> bytes | None:
+        """The newest sample of a sampled topic not sent yet (raw CDR), or None."""
+        sub = self._sampled[topic]
+        newest = None
+        with sub.handle:
+            while True:  # depth 1: at most one, but take until empty
+                taken = sub.handle.take_message(sub.msg_type, True)
+                if taken is None:
+                    break
+                newest = taken[0]
+        return newest
 
-        def keep(data: bytes) -> None:
-            latest[topic] = data
-            received[topic] += 1
-
-        return keep
-
-    def _on_scene(self, msg: MarkerArray) -> None:
+    def _on_scene(self, data: bytes) -> None:
+        began = time.perf_counter()
         try:
+            # raw in, deserialised here: a 20k-triangle mesh is 61 440 Points, ~0.4 s of
+            # rclpy conversion, which the log line reports
+            msg = deserialize_message(data, MarkerArray)
             objects = marker_objects(msg)
         except ValueError as exc:
             self.get_logger().error(f'scene markers unusable: {exc}')
@@ -662,7 +695,8 @@ class FrontendBridge(Node):
         self._scene_message = entities.scene_update(objects, self.scene_version,
                                                     time.time_ns(), self.frame_id)
         self._channels['/scene'].log(self._scene_message)
-        self.get_logger().info(f'scene version {self.scene_version}: {len(objects)} objects')
+        self.get_logger().info(f'scene version {self.scene_version}: {len(objects)} objects '
+                               f'({time.perf_counter() - began:.2f} s to convert)')
 
     def _on_contacts(self, msg: MarkerArray) -> None:
         self._contacts = msg
@@ -739,12 +773,12 @@ class FrontendBridge(Node):
             self._channels['/scene'].log(self._scene_message)
         now_ns = time.time_ns()
         for topic, (msg_type, channel) in SAMPLED.items():
-            data = self._latest[topic]
-            if data is None or data is self._sent[topic]:
+            data = self._take_newest(topic)
+            if data is None:
                 continue
-            self._sent[topic] = data
             msg = deserialize_message(data, msg_type)
             stamp_ns = msg.header.stamp.sec * _NS + msg.header.stamp.nanosec
+            self._last_stamp[topic] = stamp_ns
             if msg_type is PoseStamped:
                 p, q = msg.pose.position, msg.pose.orientation
                 position, orientation = (p.x, p.y, p.z), (q.x, q.y, q.z, q.w)
@@ -783,12 +817,10 @@ class FrontendBridge(Node):
     def _publish_state(self) -> None:
         self._probe()
         now = time.monotonic()
-        start, received, poses = self._rate_window
+        start, poses = self._rate_window
         if now - start >= 1.0:
-            self.rates = {f'{topic}_hz': (self._received[topic] - received[topic])
-                          / (now - start) for topic in SAMPLED}
-            self.rates['display_hz'] = (self.counters['poses_sent'] - poses) / (now - start)
-            self._rate_window = (now, dict(self._received), self.counters['poses_sent'])
+            self.rates = {'display_hz': (self.counters['poses_sent'] - poses) / (now - start)}
+            self._rate_window = (now, self.counters['poses_sent'])
         with self._lock:
             counters = dict(self.counters)
             clients = len(set().union(*self._subscribers.values())) if self._subscribers \
@@ -832,6 +864,7 @@ class FrontendBridge(Node):
         self.server.stop()
         if self.web is not None:
             self.web.stop()
+        self._sampler.destroy_node()
 
 
 def _finite(value: Any) -> Any:
@@ -865,18 +898,19 @@ def main(args: list[str] | None = None) -> int:
     try:
         node = FrontendBridge()
         _renice(int(node.param('nice')))
-        from rclpy.experimental import EventsExecutor
-
-        executor = EventsExecutor()
+        # SingleThreadedExecutor: the bridge spins nothing at 1 kHz, and rclpy's
+        # EventsExecutor answered service calls of fresh clients only after seconds here
+        executor = SingleThreadedExecutor()
         executor.add_node(node)
-        # spin_once in a loop (EventsExecutor.spin() never runs callbacks in these wheels)
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.05)
+        executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (WebRootError, OSError, RuntimeError) as exc:
-        if isinstance(exc, RCLError) and node is not None and not node.context.ok():
-            return 0  # Ctrl-C shut the context down under a running callback
+    except Exception as exc:  # noqa: BLE001 - reported, then a non-zero exit
+        # Ctrl-C under a running callback: rclpy shuts the context down, or a C++ call turns
+        # the KeyboardInterrupt into another error (its cause)
+        if isinstance(exc.__cause__, KeyboardInterrupt) or (
+                isinstance(exc, RCLError) and node is not None and not node.context.ok()):
+            return 0
         rclpy.logging.get_logger('frontend_bridge').fatal(f'cannot run: {exc}')
         return 1
     finally:

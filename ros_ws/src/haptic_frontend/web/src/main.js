@@ -18,6 +18,19 @@ const view = {
   displayHz: 0, latencyMs: null, lastState: null, messages: [], target: null,
 };
 window.hapticView = view;
+// for tests and screenshots: a base-frame point -> CSS pixel of the viewport; a scene
+// object's bounding box (by a part of its entity id, e.g. 'molar')
+view.project = (x, y, z) => {
+  const v = new THREE.Vector3(x, y, z).project(camera);
+  const rect = renderer.domElement.getBoundingClientRect();
+  return [rect.left + ((v.x + 1) / 2) * rect.width, rect.top + ((1 - v.y) / 2) * rect.height];
+};
+view.box = (name) => {
+  const mesh = sceneGroup.children.find((m) => m.name.includes(name));
+  if (!mesh) return null;
+  const b = new THREE.Box3().setFromObject(mesh);
+  return { min: b.min.toArray(), max: b.max.toArray() };
+};
 
 // -- three.js --------------------------------------------------------------------------------
 const container = $('viewport');
@@ -93,7 +106,7 @@ function onScene(update) {
   if (update.deletions.length) clearGroup(sceneGroup);
   let version = view.sceneVersion;
   for (const entity of update.entities) {
-    for (const m of primitiveMeshes(entity)) sceneGroup.add(m);
+    for (const m of primitiveMeshes(entity)) { m.name = entity.id; sceneGroup.add(m); }
     const meta = entity.metadata.find((kv) => kv.key === 'scene_version');
     if (meta) version = Number(meta.value);
   }
@@ -344,7 +357,8 @@ renderer.domElement.addEventListener('pointermove', (event) => {
 });
 renderer.domElement.addEventListener('pointerup', () => { dragging = null; });
 window.addEventListener('keydown', (event) => {
-  if (event.target.tagName === 'INPUT' || event.target.tagName === 'SELECT') return;
+  const t = event.target;
+  if (t.tagName === 'SELECT' || (t.tagName === 'INPUT' && t.type !== 'checkbox')) return;
   const step = { ArrowLeft: [-1, 0, 0], ArrowRight: [1, 0, 0], ArrowUp: [0, 1, 0], ArrowDown: [0, -1, 0],
     PageUp: [0, 0, 1], PageDown: [0, 0, -1] }[event.key];
   if (step) {

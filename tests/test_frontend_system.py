@@ -1,0 +1,464 @@
+"""System test of the front end: the real-time graph on the simulated device + frontend_bridge.
+
+One graph for the module (``haptic_bringup.sim.start``, what ``make sim`` runs: virtual_env
+with the tooth, control, the real-time sim driver whose hand follows ``sim/hand_target``, the
+bridge), then
+
+* the protocol with a plain WebSocket client (``websockets``, subprotocol
+  ``foxglove.sdk.v1``): channels and schemas, poses at the display rate while the driver runs
+  at 1 kHz, every service and its effect on the ROS side (checked with rclpy), bad requests
+  answered with an error while the bridge keeps going, the hand target moving the tool;
+* the page in headless Chromium (Debian's, driven by Playwright): it connects, draws the
+  tooth, the tool follows the keyboard and the mouse drag, a click on the scene control
+  changes virtual_env's scene, no request leaves loopback, and the driver keeps its rate and
+  latency while the browser drags.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import base64
+import json
+import math
+import os
+from pathlib import Path
+import random
+import shutil
+import socket
+import struct
+import time
+
+import pytest
+
+pytestmark = pytest.mark.system
+
+REPO = Path(__file__).resolve().parents[1]
+BRIDGE = REPO / 'ros_ws/install/haptic_frontend/lib/haptic_frontend/frontend_bridge'
+CHROMIUM = shutil.which('chromium') or '/usr/bin/chromium'
+CHROMIUM_FLAGS = ['--use-angle=swiftshader', '--enable-unsafe-swiftshader', '--headless',
+                  '--no-sandbox', '--disable-gpu-sandbox', '--no-first-run', '--disable-quic',
+                  '--disable-background-networking', '--disable-component-update',
+                  '--disable-sync', '--disable-default-apps']
+SUBPROTOCOL = 'foxglove.sdk.v1'
+CHANNELS = {'/scene': 'foxglove.SceneUpdate', '/tool': 'foxglove.SceneUpdate',
+            '/contacts': 'foxglove.SceneUpdate', '/measured_cp': 'foxglove.PoseInFrame',
+            '/servo_cf': 'geometry_msgs/msg/WrenchStamped',
+            '/measured_cf': 'geometry_msgs/msg/WrenchStamped',
+            '/sim/interaction_wrench': 'geometry_msgs/msg/WrenchStamped',
+            '/frontend/state': 'haptic_frontend.State'}
+SERVICES = {'select_scene', 'set_strategy', 'reset', 'recording', 'drill'}
+
+if not BRIDGE.exists():
+    pytest.skip('haptic_frontend not installed (make setup)', allow_module_level=True)
+websockets = pytest.importorskip('websockets')
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(('127.0.0.1', 0))
+        return s.getsockname()[1]
+
+
+# -- a minimal Foxglove WebSocket client (protocol v1 framing) ----------------------------------
+
+class FoxgloveClient:
+    """Enough of the protocol for the test: channels, subscribe, decode, services, publish."""
+
+    def __init__(self, ws) -> None:
+        self.ws = ws
+        self.server_info: dict = {}
+        self.channels: dict[str, dict] = {}  # topic -> advertised channel
+        self.services: dict[str, dict] = {}
+        self.statuses: list[dict] = []
+        self._decoders: dict[int, object] = {}
+        self._subs: dict[int, str] = {}
+        self._call = 0
+        self._kept: list[tuple[str, bytes]] = []  # data that arrived while waiting for a call
+
+    @classmethod
+    async def connect(cls, port: int) -> FoxgloveClient:
+        ws = await websockets.connect(f'ws://127.0.0.1:{port}', subprotocols=[SUBPROTOCOL],
+                                      max_size=None)
+        client = cls(ws)
+        assert ws.subprotocol == SUBPROTOCOL
+        deadline = time.monotonic() + 10
+        while not (client.server_info and len(client.channels) >= len(CHANNELS)
+                   and client.services):
+            assert time.monotonic() < deadline, 'no serverInfo/advertise/advertiseServices'
+            await client.receive(timeout=5.0)
+        return client
+
+    async def receive(self, timeout: float = 5.0):
+        """One message: a JSON op is filed; binary data returns (topic, payload) or
+        ('service', call id, payload)."""
+        raw = await asyncio.wait_for(self.ws.recv(), timeout)
+        if isinstance(raw, str):
+            msg = json.loads(raw)
+            op = msg['op']
+            if op == 'serverInfo':
+                self.server_info = msg
+            elif op == 'advertise':
+                for ch in msg['channels']:
+                    self.channels[ch['topic']] = ch
+            elif op == 'advertiseServices':
+                for s in msg['services']:
+                    self.services[s['name']] = s
+            elif op == 'status':
+                self.statuses.append(msg)
+            return msg
+        if raw[0] == 1:  # message data: sub id, log time, payload
+            sub_id, = struct.unpack_from('<I', raw, 1)
+            return ('data', self._subs.get(sub_id), raw[13:])
+        if raw[0] == 3:  # service call response
+            _, call_id, n = struct.unpack_from('<III', raw, 1)
+            return ('service', call_id, raw[13 + n:])
+        return ('other', raw[0], raw)
+
+    async def subscribe(self, *topics: str) -> None:
+        subs = []
+        for topic in topics:
+            sub_id = len(self._subs) + 1
+            self._subs[sub_id] = topic
+            subs.append({'id': sub_id, 'channelId': self.channels[topic]['id']})
+        await self.ws.send(json.dumps({'op': 'subscribe', 'subscriptions': subs}))
+
+    def decode(self, topic: str, payload: bytes):
+        ch = self.channels[topic]
+        if ch['encoding'] == 'json':
+            return json.loads(payload)
+        if topic not in self._decoders:
+            from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+            fds = descriptor_pb2.FileDescriptorSet.FromString(base64.b64decode(ch['schema']))
+            pool = descriptor_pool.DescriptorPool()
+            for f in fds.file:
+                pool.Add(f)
+            self._decoders[topic] = message_factory.GetMessageClass(
+                pool.FindMessageTypeByName(ch['schemaName']))
+        return self._decoders[topic].FromString(payload)
+
+    async def next(self, topic: str, timeout: float = 10.0, where=None):
+        """The next decoded message on ``topic`` (matching ``where``)."""
+        while self._kept:
+            kept_topic, payload = self._kept.pop(0)
+            if kept_topic == topic:
+                decoded = self.decode(topic, payload)
+                if where is None or where(decoded):
+                    return decoded
+        deadline = time.monotonic() + timeout
+        while True:
+            remaining = deadline - time.monotonic()
+            assert remaining > 0, f'no message on {topic} in {timeout} s'
+            msg = await self.receive(remaining)
+            if isinstance(msg, tuple) and msg[0] == 'data' and msg[1] == topic:
+                decoded = self.decode(topic, msg[2])
+                if where is None or where(decoded):
+                    return decoded
+
+    async def call(self, service: str, request, timeout: float = 20.0):
+        """(True, response dict) or (False, failure message)."""
+        self._call += 1
+        call_id = self._call
+        payload = request if isinstance(request, bytes) else json.dumps(request).encode()
+        await self.ws.send(struct.pack('<BIII', 2, self.services[service]['id'], call_id, 4)
+                           + b'json' + payload)
+        deadline = time.monotonic() + timeout
+        while True:
+            remaining = deadline - time.monotonic()
+            assert remaining > 0, f'{service}: no answer in {timeout} s'
+            msg = await self.receive(remaining)
+            if isinstance(msg, tuple) and msg[0] == 'data' and msg[1] == '/scene':
+                self._kept.append(msg[1:])  # a scene change arrives before the answer
+            if isinstance(msg, tuple) and msg[0] == 'service' and msg[1] == call_id:
+                return True, json.loads(msg[2])
+            if isinstance(msg, dict) and msg['op'] == 'serviceCallFailure' \
+                    and msg['callId'] == call_id:
+                return False, msg['message']
+
+    async def advertise(self, channel_id: int, topic: str, schema_name: str) -> None:
+        await self.ws.send(json.dumps({'op': 'advertise', 'channels': [
+            {'id': channel_id, 'topic': topic, 'encoding': 'json', 'schemaName': schema_name}]}))
+
+    async def publish(self, channel_id: int, message: dict) -> None:
+        await self.ws.send(struct.pack('<BI', 1, channel_id) + json.dumps(message).encode())
+
+
+# -- the graph -----------------------------------------------------------------------------
+
+class RosPeer:
+    """The test's own rclpy node: reads the nodes' parameters, listens to topics."""
+
+    def __init__(self, domain: int) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.ctx = rclpy.context.Context()
+        rclpy.init(context=self.ctx, domain_id=domain)
+        self.node = rclpy.create_node('frontend_system_test', context=self.ctx)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+
+    def spin_until(self, condition, timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and not condition():
+            self.executor.spin_once(timeout_sec=0.02)
+        return condition()
+
+    def parameter(self, node: str, name: str):
+        from rcl_interfaces.srv import GetParameters
+        from rclpy.parameter import parameter_value_to_python
+
+        client = self.node.create_client(GetParameters, f'/{node}/get_parameters')
+        try:
+            assert self.spin_until(client.service_is_ready, 30.0), f'{node} not up'
+            future = client.call_async(GetParameters.Request(names=[name]))
+            assert self.spin_until(future.done, 10.0)
+            return parameter_value_to_python(future.result().values[0])
+        finally:
+            self.node.destroy_client(client)
+
+    def close(self) -> None:
+        import rclpy
+
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+
+@pytest.fixture(scope='module')
+def sim(tmp_path_factory):
+    from haptic_bringup.sim import SimConfig, start
+
+    logs = tmp_path_factory.mktemp('sim')
+    config = SimConfig(scene='tooth', port=free_port(), http_port=free_port(), logs=logs,
+                       domain_id=random.randint(1, 200))
+    graph = start(config)
+    peer = RosPeer(config.domain_id)
+    try:
+        yield config, graph, peer
+    finally:
+        peer.close()
+        codes = graph.stop()
+        for name in ('frontend_bridge', 'driver', 'control', 'virtual_env'):
+            log = logs / f'{name}.log'
+            if codes.get(name) not in (0, -2):
+                print(log.read_text()[-3000:] if log.exists() else f'{name}: no log')
+        assert all(code in (0, -2) for code in codes.values()), codes
+
+
+def run(coro):
+    return asyncio.run(coro)
+
+
+async def _state(client, where=None, timeout=15.0):
+    return await client.next('/frontend/state', timeout, where)
+
+
+def test_channels_schemas_and_display_rate(sim):
+    config, _, _ = sim
+
+    async def body():
+        client = await FoxgloveClient.connect(config.port)
+        caps = set(client.server_info['capabilities'])
+        assert {'services', 'clientPublish'} <= caps
+        for topic, schema in CHANNELS.items():
+            assert client.channels[topic]['schemaName'] == schema, topic
+        assert SERVICES <= set(client.services)
+        await client.subscribe('/scene', '/measured_cp', '/frontend/state')
+        scene = await client.next('/scene', 30.0)
+        kinds = {e.id.split('/')[-1]: e for e in scene.entities}
+        assert set(kinds) == {'molar', 'jaw'}
+        tri = kinds['molar'].triangles[0]
+        assert len(tri.indices) == 3 * 20480 and 10000 < len(tri.points) < 11000
+        assert int(dict((kv.key, kv.value) for kv in kinds['molar'].metadata)
+                   ['scene_version']) >= 1
+        # the graph is up: the driver's own rate from /diagnostics, via the state channel
+        state = await _state(client, lambda s: (s['rates'].get('driver_hz') or 0) > 900, 60)
+        assert abs(state['rates']['driver_hz'] - 1000.0) < 20.0, state['rates']
+        await client.next('/measured_cp', 30.0)
+        start, stamps = time.monotonic(), []
+        while time.monotonic() - start < 3.0:
+            pose = await client.next('/measured_cp', 5.0)
+            stamps.append(pose.timestamp.seconds + 1e-9 * pose.timestamp.nanos)
+        rate = (len(stamps) - 1) / (stamps[-1] - stamps[0])
+        assert 50.0 <= rate <= 70.0, f'{rate:.1f} Hz poses'
+        assert pose.frame_id == 'base'
+        assert abs(pose.pose.position.z - 0.2088) < 0.01  # near the home TCP
+        q = pose.pose.orientation
+        assert math.isclose(q.x**2 + q.y**2 + q.z**2 + q.w**2, 1.0, rel_tol=1e-6)
+        await client.ws.close()
+
+    run(body())
+
+
+def test_services_act_on_the_ros_side_and_bad_requests_fail(sim, tmp_path):
+    config, _, peer = sim
+
+    async def body():
+        client = await FoxgloveClient.connect(config.port)
+        await client.subscribe('/scene', '/measured_cp')
+        first = await client.next('/scene', 30.0)
+        version = int(first.entities[0].metadata[0].value)
+
+        ok, answer = await client.call('set_strategy', {'strategy': 'computed_torque'})
+        assert ok, answer
+        assert peer.parameter('control_node', 'strategy') == 'computed_torque'
+        ok, answer = await client.call('set_strategy', {'strategy': 'computed_torque_pi'})
+        assert ok and peer.parameter('control_node', 'strategy') == 'computed_torque_pi'
+
+        ok, answer = await client.call('select_scene', {'scene': 'wall'})
+        assert ok, answer
+        assert peer.parameter('virtual_env_node', 'scene') == 'wall'
+        wall = await client.next('/scene', 20.0, lambda s: int(
+            s.entities[0].metadata[0].value) > version)
+        assert len(wall.entities) == 1 and wall.entities[0].cubes
+
+        ok, answer = await client.call('reset', {'target': 'proxy'})
+        assert ok and 'proxy' in answer['message'], answer
+        ok, answer = await client.call('reset', {'target': 'tool'})
+        assert ok, answer
+
+        for fmt, name in (('mcap', 'view_test'), ('rosbag2', 'bag_test')):
+            ok, answer = await client.call('recording', {'action': 'start', 'format': fmt,
+                                                         'name': name})
+            assert ok, answer
+            path = Path(answer['path'])
+            ok, again = await client.call('recording', {'action': 'start'})
+            assert not ok and 'already recording' in again
+            await asyncio.sleep(1.5)
+            ok, answer = await client.call('recording', {'action': 'stop'})
+            assert ok, answer
+            if fmt == 'mcap':
+                assert path.is_file() and path.read_bytes()[:8] == b'\x89MCAP0\r\n'
+            else:
+                assert (path / 'metadata.yaml').is_file()
+                assert answer['summary'], answer
+
+        # bad requests: each a clear error; the bridge goes on
+        bad = [
+            ('set_strategy', {'strategy': 'pid'}, 'one of open_loop'),
+            ('set_strategy', b'not json', 'JSON'),
+            ('select_scene', {'scene': 'no_such_scene'}, 'refused'),
+            ('select_scene', {'scene': 3}, 'non-empty string'),
+            ('reset', {'target': 'everything'}, "'target' must be one of"),
+            ('recording', {'action': 'stop'}, 'not recording'),
+            ('recording', {'action': 'start', 'name': '../escape'}, 'not a path'),
+            ('drill', {'enabled': True}, 'drilling not available'),
+            ('drill', {'burr_speed_rpm': -5}, 'burr_speed_rpm'),
+        ]
+        for service, request, expected in bad:
+            ok, message = await client.call(service, request)
+            assert not ok and expected in message, (service, request, message)
+        assert peer.parameter('virtual_env_node', 'scene') == 'wall'
+        await client.next('/measured_cp', 5.0)  # still serving
+        ok, answer = await client.call('select_scene', {'scene': 'tooth'})
+        assert ok, answer
+        await client.ws.close()
+
+    run(body())
+
+
+def test_hand_target_moves_the_tool(sim):
+    config, _, _ = sim
+
+    async def body():
+        client = await FoxgloveClient.connect(config.port)
+        await client.subscribe('/measured_cp', '/frontend/state')
+        await client.advertise(7, 'sim/hand_target', 'geometry_msgs/msg/PoseStamped')
+        state = await _state(client)
+        home = state['home']['position']
+        start = (await client.next('/measured_cp', 10.0)).pose.position
+        goal = [home[0] + 0.006, home[1] - 0.003, home[2] + 0.004]
+        await client.publish(7, {'header': {'frame_id': 'base'}, 'pose': {
+            'position': dict(zip('xyz', goal, strict=True))}})
+        pose = await client.next('/measured_cp', 10.0, lambda p: abs(
+            p.pose.position.x - goal[0]) < 1e-3 and abs(p.pose.position.y - goal[1]) < 1e-3)
+        assert abs(pose.pose.position.x - start.x) > 4e-3
+        # a bad target: refused (status to the client, counted), the tool stays
+        await client.publish(7, {'pose': {'position': {'x': 'left', 'y': 0, 'z': 0}}})
+        state = await _state(client, lambda s: s['bridge']['hand_targets_rejected'] >= 1)
+        assert 'position.x' in state['bridge']['last_error']
+        await client.publish(7, {'header': {'frame_id': 'base'}, 'pose': {
+            'position': dict(zip('xyz', home, strict=True))}})
+        await client.next('/measured_cp', 10.0, lambda p: abs(p.pose.position.x - home[0])
+                          < 1e-3)
+        await client.ws.close()
+
+    run(body())
+
+
+@pytest.mark.skipif(not os.path.exists(CHROMIUM), reason='no chromium (make browser)')
+def test_browser_view(sim, tmp_path):
+    from playwright.sync_api import sync_playwright
+
+    config, _, peer = sim
+    url = f'http://127.0.0.1:{config.http_port}/'
+    requests = []
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS,
+                                     headless=True)
+        page = browser.new_page(viewport={'width': 1280, 'height': 760})
+        page.on('request', lambda r: requests.append(r.url))
+        page.on('websocket', lambda ws: requests.append(ws.url))
+        page.goto(url)
+        page.wait_for_function('() => window.hapticView && window.hapticView.connected '
+                               '&& window.hapticView.sceneMeshes >= 2 '
+                               '&& window.hapticView.poses > 10', timeout=60000)
+        page.wait_for_timeout(500)
+        # the tooth is drawn: pixels inside the molar's projected box are not background
+        box = page.evaluate("() => window.hapticView.box('molar')")
+        assert box is not None
+        lo, hi = box['min'], box['max']
+        points = [(lo[0] + f * (hi[0] - lo[0]), 0.5 * (lo[1] + hi[1]), lo[2] + g * (hi[2] - lo[2]))
+                  for f in (0.2, 0.35, 0.65, 0.8) for g in (0.3, 0.6)]
+        pixels = page.evaluate('(ps) => ps.map(p => window.hapticView.project(...p))', points)
+        shot = tmp_path / 'view.png'
+        page.screenshot(path=str(shot))
+        from PIL import Image
+
+        image = Image.open(shot).convert('RGB')
+        background = (0x20, 0x24, 0x2b)
+        drawn = [image.getpixel((int(x), int(y))) for x, y in pixels]
+        differs = [sum(abs(a - b) for a, b in zip(c, background, strict=True)) > 60
+                   for c in drawn]
+        assert sum(differs) >= 6, (drawn, pixels)
+
+        # the tool moves when the hand target moves (keyboard, then a mouse drag)
+        x0 = page.evaluate('() => window.hapticView.toolPosition[0]')
+        page.check('#drag')
+        for _ in range(10):
+            page.keyboard.press('ArrowRight')  # +0.5 mm each
+        page.wait_for_function(f'() => window.hapticView.toolPosition[0] > {x0 + 0.004}',
+                               timeout=15000)
+        canvas = page.locator('#viewport canvas').bounding_box()
+        cx, cy = canvas['x'] + canvas['width'] / 2, canvas['y'] + canvas['height'] / 2
+        target0 = page.evaluate('() => window.hapticView.target.toArray()')
+        page.mouse.move(cx, cy)
+        page.mouse.down()
+        states = []
+        for k in range(60):  # drag for ~3 s while the graph runs
+            page.mouse.move(cx - 2 * k, cy + k)
+            page.wait_for_timeout(50)
+        page.mouse.up()
+        target1 = page.evaluate('() => window.hapticView.target.toArray()')
+        assert math.dist(target0, target1) > 0.002, (target0, target1)
+        states.append(page.evaluate('() => window.hapticView.lastState'))
+        page.wait_for_function(
+            f'() => Math.hypot(window.hapticView.toolPosition[0] - {target1[0]}, '
+            f'window.hapticView.toolPosition[1] - {target1[1]}) < 0.0015', timeout=15000)
+        # while dragging the driver kept its rate (its diagnostics, 1 s windows)
+        rates = states[-1]['rates']
+        assert abs(rates['driver_hz'] - 1000.0) < 20.0, rates
+        assert states[-1]['latency']['command_median_ms'] < 1.0, states[-1]['latency']
+
+        # a click on the scene control changes the ROS scene
+        version = page.evaluate('() => window.hapticView.sceneVersion')
+        page.select_option('#scene', 'wall')
+        page.wait_for_function(f'() => window.hapticView.sceneVersion > {version}',
+                               timeout=20000)
+        assert peer.parameter('virtual_env_node', 'scene') == 'wall'
+        page.click('#reset-tool')
+        page.wait_for_timeout(300)
+        browser.close()
+    hosts = {r.split('/')[2].rsplit(':', 1)[0] for r in requests}
+    assert hosts == {'127.0.0.1'}, sorted(set(requests))
