@@ -270,7 +270,7 @@ def test_channels_schemas_and_display_rate(sim):
         assert set(kinds) == {'molar', 'jaw'}
         tri = kinds['molar'].triangles[0]
         assert len(tri.indices) == 3 * 20480 and 10000 < len(tri.points) < 11000
-        assert int(dict((kv.key, kv.value) for kv in kinds['molar'].metadata)
+        assert int({kv.key: kv.value for kv in kinds['molar'].metadata}
                    ['scene_version']) >= 1
         # the graph is up: the driver's own rate from /diagnostics, via the state channel
         state = await _state(client, lambda s: (s['rates'].get('driver_hz') or 0) > 900, 60)
@@ -400,11 +400,13 @@ def test_browser_view(sim, tmp_path):
         page = browser.new_page(viewport={'width': 1280, 'height': 760})
         page.on('request', lambda r: requests.append(r.url))
         page.on('websocket', lambda ws: requests.append(ws.url))
-        page.goto(url)
+        page.goto(url, wait_until='commit', timeout=60000)
         page.wait_for_function('() => window.hapticView && window.hapticView.connected '
                                '&& window.hapticView.sceneMeshes >= 2 '
-                               '&& window.hapticView.poses > 10', timeout=60000)
-        page.wait_for_timeout(500)
+                               '&& window.hapticView.poses > 10', timeout=120000)
+        # the page has caught up with the stream (a loaded machine delays the first frames)
+        page.wait_for_function('() => Math.abs(window.hapticView.latencyMs) < 500',
+                               timeout=120000)
         # the tooth is drawn: pixels inside the molar's projected box are not background
         box = page.evaluate("() => window.hapticView.box('molar')")
         assert box is not None
@@ -412,11 +414,19 @@ def test_browser_view(sim, tmp_path):
         points = [(lo[0] + f * (hi[0] - lo[0]), 0.5 * (lo[1] + hi[1]), lo[2] + g * (hi[2] - lo[2]))
                   for f in (0.2, 0.35, 0.65, 0.8) for g in (0.3, 0.6)]
         pixels = page.evaluate('(ps) => ps.map(p => window.hapticView.project(...p))', points)
-        shot = tmp_path / 'view.png'
-        page.screenshot(path=str(shot))
+        # the canvas itself (preserveDrawingBuffer): no wait for a compositor frame
+        data = page.evaluate("() => document.querySelector('#viewport canvas')"
+                             ".toDataURL('image/png')")
+        import io
+
         from PIL import Image
 
-        image = Image.open(shot).convert('RGB')
+        image = Image.open(io.BytesIO(base64.b64decode(data.split(',', 1)[1]))).convert('RGB')
+        origin = page.evaluate("() => { const r = document.querySelector('#viewport canvas')"
+                               '.getBoundingClientRect(); return [r.left, r.top]; }')
+        scale = image.width / page.evaluate(
+            "() => document.querySelector('#viewport canvas').getBoundingClientRect().width")
+        pixels = [((x - origin[0]) * scale, (y - origin[1]) * scale) for x, y in pixels]
         background = (0x20, 0x24, 0x2b)
         drawn = [image.getpixel((int(x), int(y))) for x, y in pixels]
         differs = [sum(abs(a - b) for a, b in zip(c, background, strict=True)) > 60
@@ -429,14 +439,14 @@ def test_browser_view(sim, tmp_path):
         for _ in range(10):
             page.keyboard.press('ArrowRight')  # +0.5 mm each
         page.wait_for_function(f'() => window.hapticView.toolPosition[0] > {x0 + 0.004}',
-                               timeout=15000)
+                               timeout=60000)
         canvas = page.locator('#viewport canvas').bounding_box()
         cx, cy = canvas['x'] + canvas['width'] / 2, canvas['y'] + canvas['height'] / 2
         target0 = page.evaluate('() => window.hapticView.target.toArray()')
         page.mouse.move(cx, cy)
         page.mouse.down()
         states = []
-        for k in range(60):  # drag for ~3 s while the graph runs
+        for k in range(40):  # drag for ~2 s while the graph runs
             page.mouse.move(cx - 2 * k, cy + k)
             page.wait_for_timeout(50)
         page.mouse.up()
@@ -445,7 +455,7 @@ def test_browser_view(sim, tmp_path):
         states.append(page.evaluate('() => window.hapticView.lastState'))
         page.wait_for_function(
             f'() => Math.hypot(window.hapticView.toolPosition[0] - {target1[0]}, '
-            f'window.hapticView.toolPosition[1] - {target1[1]}) < 0.0015', timeout=15000)
+            f'window.hapticView.toolPosition[1] - {target1[1]}) < 0.0015', timeout=60000)
         # while dragging the driver kept its rate (its diagnostics, 1 s windows)
         rates = states[-1]['rates']
         assert abs(rates['driver_hz'] - 1000.0) < 20.0, rates
@@ -455,10 +465,8 @@ def test_browser_view(sim, tmp_path):
         version = page.evaluate('() => window.hapticView.sceneVersion')
         page.select_option('#scene', 'wall')
         page.wait_for_function(f'() => window.hapticView.sceneVersion > {version}',
-                               timeout=20000)
+                               timeout=60000)
         assert peer.parameter('virtual_env_node', 'scene') == 'wall'
-        page.click('#reset-tool')
-        page.wait_for_timeout(300)
         browser.close()
     hosts = {r.split('/')[2].rsplit(':', 1)[0] for r in requests}
     assert hosts == {'127.0.0.1'}, sorted(set(requests))

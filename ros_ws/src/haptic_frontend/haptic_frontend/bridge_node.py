@@ -126,6 +126,10 @@ PARAMETERS: dict[str, tuple[Any, str, Any, bool]] = {
                       None, True),
     'service_timeout': (10.0, 'longest wait for a node to answer a service call [s]',
                         _float_range(0.1, 60.0), False),
+    'message_backlog': (128, 'data messages queued per client before the oldest are dropped: '
+                        'a slow browser sees fresh data (~0.3 s of the display channels), '
+                        'never a growing delay', [IntegerRange(from_value=16, to_value=100000,
+                                                               step=1)], True),
     'force_arrow_scale': (0.001, 'contact arrow length per newton of rendered force [m/N]',
                           _float_range(0.0, 0.1), False),
     'recording_dir': ('recordings', 'folder of the recordings started from a client', None,
@@ -288,7 +292,8 @@ class FrontendBridge(Node):
             name='haptic6 frontend_bridge', host=host, port=p('port'),
             capabilities=[Capability.Services, Capability.ClientPublish, Capability.Time],
             supported_encodings=['json'], server_listener=_Listener(self),
-            services=self._make_services(), context=self._fox)
+            services=self._make_services(), context=self._fox,
+            message_backlog_size=int(p('message_backlog')))
         self.web = None
         if p('http_port') >= 0:
             root = p('web_root') or self._installed_web_root()
@@ -734,33 +739,34 @@ class FrontendBridge(Node):
 
     def _probe(self) -> None:
         """Read the parameters the view shows once a node's services appear (and again after
-        it restarted); later changes come with /parameter_events."""
-        wanted = {'control': ['strategy'],
-                  'virtual_env': ['scene', *TOOL_DEFAULTS, *self._drill_names]}
+        it restarted); later changes come with /parameter_events. One request per group:
+        rclpy answers a request naming an undeclared parameter with no values at all."""
+        wanted = {'control': [['strategy']],
+                  'virtual_env': [['scene', *TOOL_DEFAULTS], list(self._drill_names)]}
         for node, client in self._get_clients.items():
-            ready = client.service_is_ready()
-            if not ready:
+            if not client.service_is_ready():
                 self._probed[node] = False
                 continue
             if self._probed[node]:
                 continue
             self._probed[node] = True
-            names = wanted[node]
+            for names in wanted[node]:
+                request = GetParameters.Request(names=names)
+                client.call_async(request).add_done_callback(
+                    lambda f, node=node, names=names: self._probed_values(node, names, f))
 
-            def answered(f, node=node, names=names) -> None:
-                try:
-                    values = f.result().values
-                except Exception:  # noqa: BLE001 - probe again later
-                    self._probed[node] = False
-                    return
-                for name, value in zip(names, values, strict=False):
-                    if value.type == ParameterType.PARAMETER_NOT_SET:
-                        if name == self._drill_names[0]:
-                            self.remote['drill_available'] = False
-                        continue
-                    self._remember(node, name, parameter_value_to_python(value))
-
-            client.call_async(GetParameters.Request(names=names)).add_done_callback(answered)
+    def _probed_values(self, node: str, names: list[str], future) -> None:
+        try:
+            values = future.result().values
+        except Exception:  # noqa: BLE001 - probe again later
+            self._probed[node] = False
+            return
+        if not values and names == list(self._drill_names):
+            self.remote['drill_available'] = False
+            return
+        for name, value in zip(names, values, strict=False):
+            if value.type != ParameterType.PARAMETER_NOT_SET:
+                self._remember(node, name, parameter_value_to_python(value))
 
     # -- timers ------------------------------------------------------------------------------
 

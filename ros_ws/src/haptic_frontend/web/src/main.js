@@ -176,7 +176,7 @@ const plot = new uPlot({
     { stroke: '#a9b2bd', grid: { stroke: '#2c323b' }, label: '|F| [N]' }],
   series: [{ label: 't [s]' },
     { label: 'reference', stroke: '#f0c24b', width: 1.5 },
-    { label: 'device', stroke: '#58a6ff', width: 1.5 },
+    { label: 'device (with weight support)', stroke: '#58a6ff', width: 1.5 },
     { label: 'felt', stroke: '#ff6b5e', width: 1.5 }],
 }, [[], [], [], []], $('plot'));
 
@@ -314,7 +314,7 @@ function currentTarget() {
 
 function sendTarget(p) {
   view.target = p.clone();
-  ghost.position.copy(p); ghost.visible = true;
+  ghost.position.copy(p); ghost.visible = true; dirty = true;
   conn.publish('sim/hand_target', {
     header: { frame_id: config.frame_id || 'base' },
     pose: { position: { x: p.x, y: p.y, z: p.z } },
@@ -375,6 +375,15 @@ window.addEventListener('keydown', (event) => {
 });
 
 // -- render loop and rates --------------------------------------------------------------------
+// render only when something changed (software WebGL on a busy machine is the page's main
+// cost), at most every other animation frame
+let dirty = true;
+let lastRender = 0;
+const MIN_RENDER_MS = 30;
+for (const topic of ['/scene', '/tool', '/contacts']) conn.on(topic, () => { dirty = true; });
+orbit.addEventListener('change', () => { dirty = true; });
+window.addEventListener('resize', () => { dirty = true; });
+
 function frame() {
   const now = Date.now();
   poseTimes = poseTimes.filter((t) => t > now - 1000);
@@ -383,7 +392,12 @@ function frame() {
   $('rate').textContent = conn.connected ? String(view.displayHz) : '–';
   const lat = view.latencyMs;
   $('latency').textContent = lat === null ? '–' : Math.abs(lat) > 60000 ? 'sim time' : `${lat.toFixed(0)} ms`;
-  renderer.render(scene, camera);
+  if (dirty && now - lastRender >= MIN_RENDER_MS) {
+    renderer.render(scene, camera);
+    dirty = false;
+    lastRender = now;
+    view.frames = (view.frames || 0) + 1;
+  }
   requestAnimationFrame(frame);
 }
 requestAnimationFrame(frame);
