@@ -414,9 +414,8 @@ def test_browser_view(sim, tmp_path):
         points = [(lo[0] + f * (hi[0] - lo[0]), 0.5 * (lo[1] + hi[1]), lo[2] + g * (hi[2] - lo[2]))
                   for f in (0.2, 0.35, 0.65, 0.8) for g in (0.3, 0.6)]
         pixels = page.evaluate('(ps) => ps.map(p => window.hapticView.project(...p))', points)
-        # the canvas itself (preserveDrawingBuffer): no wait for a compositor frame
-        data = page.evaluate("() => document.querySelector('#viewport canvas')"
-                             ".toDataURL('image/png')")
+        # the canvas itself, rendered and read in the page: no wait for a compositor frame
+        data = page.evaluate('() => window.hapticView.snapshot()')
         import io
 
         from PIL import Image

@@ -25,6 +25,8 @@ view.project = (x, y, z) => {
   const rect = renderer.domElement.getBoundingClientRect();
   return [rect.left + ((v.x + 1) / 2) * rect.width, rect.top + ((1 - v.y) / 2) * rect.height];
 };
+// a fresh frame as a PNG data URL (rendered and read in one task: no preserved buffer)
+view.snapshot = () => { renderer.render(scene, camera); return renderer.domElement.toDataURL('image/png'); };
 view.box = (name) => {
   const mesh = sceneGroup.children.find((m) => m.name.includes(name));
   if (!mesh) return null;
@@ -34,7 +36,8 @@ view.box = (name) => {
 
 // -- three.js --------------------------------------------------------------------------------
 const container = $('viewport');
-const renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
+// no MSAA: browsers without a GPU (software WebGL) pay for every sample
+const renderer = new THREE.WebGLRenderer({ antialias: false });
 renderer.setPixelRatio(window.devicePixelRatio);
 renderer.setClearColor(BACKGROUND);
 container.appendChild(renderer.domElement);
@@ -379,7 +382,7 @@ window.addEventListener('keydown', (event) => {
 // cost), at most every other animation frame
 let dirty = true;
 let lastRender = 0;
-const MIN_RENDER_MS = 30;
+const MIN_RENDER_MS = 33;  // <= 30 frames/s
 for (const topic of ['/scene', '/tool', '/contacts']) conn.on(topic, () => { dirty = true; });
 orbit.addEventListener('change', () => { dirty = true; });
 window.addEventListener('resize', () => { dirty = true; });
