@@ -7,7 +7,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 VENV_STAMP := $(VENV)/.installed
 BUILD_STAMP := ros_ws/install/.built
-SOURCES := $(shell find ros_ws/src config -type f -not -path '*/__pycache__/*' \
+SOURCES := $(shell find ros_ws/src -type f -not -path '*/__pycache__/*' \
              -not -path '*/node_modules/*' -not -name '*.pyc' 2>/dev/null)
 # The browser view (haptic_frontend/web): npm packages pinned by package-lock.json, bundled
 # with esbuild into web/dist, which the colcon build installs.

@@ -22,7 +22,6 @@ import json
 import math
 import os
 from pathlib import Path
-import random
 import shutil
 import socket
 import struct
@@ -229,9 +228,12 @@ class RosPeer:
 def sim(tmp_path_factory):
     from haptic_bringup.sim import SimConfig, start
 
+    from haptic_common.domain import reserve_domain_id
+
     logs = tmp_path_factory.mktemp('sim')
+    domain = reserve_domain_id()
     config = SimConfig(scene='tooth', port=free_port(), http_port=free_port(), logs=logs,
-                       domain_id=random.randint(1, 200))
+                       domain_id=domain.domain_id)
     graph = start(config)
     peer = RosPeer(config.domain_id)
     try:
@@ -239,6 +241,7 @@ def sim(tmp_path_factory):
     finally:
         peer.close()
         codes = graph.stop()
+        domain.release()
         for name in ('frontend_bridge', 'driver', 'control', 'virtual_env'):
             log = logs / f'{name}.log'
             if codes.get(name) not in (0, -2):

@@ -7,7 +7,7 @@ of ``virtual_env_node``, ``control_node``, ``recorder_node`` and last ``driver_n
 backend, lockstep mode by default so that a loaded machine changes nothing but the wall time).
 The simulated user follows ``config/user_session.yaml``: free-space moves, then pushing into the
 50 N/mm wall. The driver ends the run after the script's duration; the others are then stopped
-with SIGINT, the recorder closes its bag, and finally the report (``haptic_control.report``)
+with SIGINT, the recorder closes its bag, and finally the report (``haptic_tools.report``)
 turns the bags into ``results/metrics.json``, ``results/report.md`` and the figures.
 
 ``ros2 launch haptic_bringup haptic.launch.py`` brings up the same graph for users with a full
@@ -18,17 +18,17 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import dataclass
-import os
 from pathlib import Path
-import random
 import shutil
 import signal
-import subprocess
 import sys
 import time
 
+from haptic_common.domain import reserve_domain_id
+from haptic_common.processes import ExecutableNotFoundError, NodeProcess
+from haptic_common.processes import executable as _installed
+
 STRATEGIES = ('open_loop', 'computed_torque', 'computed_torque_pi')
-STOP_TIMEOUT_S = 15.0
 DISCOVERY_TIMEOUT_S = 30.0
 
 
@@ -47,25 +47,23 @@ class SessionConfig:
     mode: str  # 'lockstep' or 'realtime'
     duration_s: float
     run_timeout_s: float
-    domain_id: int
+    domain_id: int | None  # None: reserve a free one for the session
     report: bool = True
 
 
 def executable(package: str, name: str) -> Path:
-    """The installed executable ``lib/<package>/<name>`` found through the ament index."""
-    from ament_index_python.packages import get_package_prefix
-
-    path = Path(get_package_prefix(package)) / 'lib' / package / name
-    if not path.is_file():
-        raise SessionError(f'{path} not found: build the workspace (make setup) first')
-    return path
+    """The installed executable ``lib/<package>/<name>`` (SessionError when missing)."""
+    try:
+        return _installed(package, name)
+    except ExecutableNotFoundError as exc:
+        raise SessionError(str(exc)) from exc
 
 
 def shipped_config(name: str) -> Path:
-    """A file of the top-level config/ as installed in haptic_bringup's share directory."""
-    from haptic_model.paths import default_config_path
+    """``config/<name>`` shipped by haptic_bringup (the session's default script)."""
+    from haptic_common.paths import package_file
 
-    return default_config_path(name, package='haptic_bringup')
+    return package_file('haptic_bringup', 'config', name)
 
 
 def script_duration(path: Path) -> float:
@@ -80,38 +78,26 @@ def script_duration(path: Path) -> float:
 class _Graph:
     """The processes of one run, started in order and stopped in reverse."""
 
-    def __init__(self, env: dict[str, str], log_dir: Path) -> None:
-        self._env = env
+    def __init__(self, domain_id: int, log_dir: Path) -> None:
+        self._domain_id = domain_id
         self._log_dir = log_dir
-        self._procs: list[tuple[str, subprocess.Popen]] = []
+        self._procs: list[tuple[str, NodeProcess]] = []
 
-    def start(self, name: str, command: list[str]) -> subprocess.Popen:
-        log = open(self._log_dir / f'{name}.log', 'w')  # noqa: SIM115 - closed with the process
-        proc = subprocess.Popen(
-            command, env=self._env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True
-        )
+    def start(self, name: str, command: list[str]) -> NodeProcess:
+        proc = NodeProcess(command, domain_id=self._domain_id,
+                           log_path=self._log_dir / f'{name}.log', new_session=True)
         self._procs.append((name, proc))
         return proc
 
     def check_alive(self) -> None:
         for name, proc in self._procs:
-            if proc.poll() not in (None, 0):
+            if proc.returncode not in (None, 0):
                 raise SessionError(
                     f'{name} exited with code {proc.returncode}; see {self._log_dir / name}.log'
                 )
 
     def stop(self) -> dict[str, int]:
-        codes = {}
-        for name, proc in reversed(self._procs):
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-                try:
-                    proc.wait(STOP_TIMEOUT_S)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait()
-            codes[name] = proc.returncode
-        return codes
+        return {name: proc.stop() for name, proc in reversed(self._procs)}
 
 
 class _Monitor:
@@ -162,18 +148,15 @@ class _Monitor:
 
 
 def _overlay(path: Path, node: str, values: dict) -> Path:
-    """A parameter file with this run's values, given after the shipped one so it wins.
-
-    (With rcl, a ``-p`` override does not beat a value from a ``--params-file``; a later file
-    does.)
-    """
+    """A parameter file with this run's values; the nodes' declared defaults apply to the
+    rest."""
     import yaml
 
     path.write_text(yaml.safe_dump({node: {'ros__parameters': values}}))
     return path
 
 
-def run_strategy(config: SessionConfig, strategy: str, monitor: _Monitor) -> Path:
+def run_strategy(config: SessionConfig, strategy: str, monitor: _Monitor, domain_id: int) -> Path:
     """Run the graph once with ``strategy``; returns the recorded bag directory."""
     bag = config.out / 'bags' / strategy
     logs = config.out / 'logs' / strategy
@@ -181,15 +164,14 @@ def run_strategy(config: SessionConfig, strategy: str, monitor: _Monitor) -> Pat
         shutil.rmtree(bag)
     bag.parent.mkdir(parents=True, exist_ok=True)
     logs.mkdir(parents=True, exist_ok=True)
-    env = dict(os.environ, ROS_DOMAIN_ID=str(config.domain_id), PYTHONUNBUFFERED='1')
     lockstep = config.mode == 'lockstep'
     sim_time = ['-p', f'use_sim_time:={"true" if lockstep else "false"}']
-    graph = _Graph(env, logs)
+    graph = _Graph(domain_id, logs)
     monitor.sim_time_s = 0.0
     started = time.monotonic()
     try:
         graph.start('recorder', [
-            str(executable('haptic_control', 'recorder_node')), '--ros-args', *sim_time,
+            str(executable('haptic_tools', 'recorder_node')), '--ros-args', *sim_time,
             '-p', f'output:={bag}', '-p', f'strategy:={strategy}',
         ])
         graph.start('virtual_env', [
@@ -198,7 +180,6 @@ def run_strategy(config: SessionConfig, strategy: str, monitor: _Monitor) -> Pat
         ])
         graph.start('control', [
             str(executable('haptic_control', 'control_node')), '--ros-args',
-            '--params-file', str(shipped_config('control.yaml')),
             '--params-file', str(_overlay(logs / 'control_run.yaml', 'control_node', {
                 'strategy': strategy, 'sync_servo_cf': lockstep, 'use_sim_time': lockstep})),
         ])
@@ -209,14 +190,13 @@ def run_strategy(config: SessionConfig, strategy: str, monitor: _Monitor) -> Pat
         )
         driver = graph.start('driver', [
             str(executable('haptic_driver', 'driver_node')), '--ros-args',
-            '--params-file', str(shipped_config('driver_params.yaml')),
             '--params-file', str(_overlay(logs / 'driver_run.yaml', 'driver_node', {
                 'mode': config.mode, 'user_script': str(config.user_script),
                 'duration': float(config.duration_s),
                 'lockstep_wait_for_subscribers': 2})),  # control + recorder
         ])
         last_print = 0.0
-        while driver.poll() is None:
+        while driver.running():
             monitor.spin_for(0.2)
             graph.check_alive()
             wall = time.monotonic() - started
@@ -250,7 +230,8 @@ def parse_args(argv: list[str] | None) -> SessionConfig:
     parser.add_argument('--duration', type=float, default=None,
                         help='device time per run [s] (default: the script length)')
     parser.add_argument('--run-timeout', type=float, default=120.0, help='wall-time limit [s]')
-    parser.add_argument('--domain-id', type=int, default=None, help='ROS_DOMAIN_ID (random)')
+    parser.add_argument('--domain-id', type=int, default=None,
+                        help='ROS_DOMAIN_ID (default: a free one, reserved for the session)')
     parser.add_argument('--no-report', action='store_true', help='record only')
     args = parser.parse_args(argv)
     script = (args.user_script or shipped_config('user_session.yaml')).resolve()
@@ -263,28 +244,34 @@ def parse_args(argv: list[str] | None) -> SessionConfig:
         mode=args.mode,
         duration_s=duration,
         run_timeout_s=args.run_timeout,
-        domain_id=args.domain_id if args.domain_id is not None else random.randint(1, 200),
+        domain_id=args.domain_id,
         report=not args.no_report,
     )
 
 
 def main(argv: list[str] | None = None) -> int:
     config = parse_args(argv)
+    reservation = reserve_domain_id() if config.domain_id is None else None
+    domain_id = reservation.domain_id if reservation is not None else config.domain_id
     print(f'Haptic session: {len(config.strategies)} runs of {config.duration_s:g} s device '
-          f'time, {config.mode} mode, scene {config.scene}, ROS_DOMAIN_ID {config.domain_id}')
-    monitor = _Monitor(config.domain_id)
+          f'time, {config.mode} mode, scene {config.scene}, ROS_DOMAIN_ID {domain_id}')
     bags = {}
     started = time.monotonic()
     try:
-        for strategy in config.strategies:
-            bags[strategy] = run_strategy(config, strategy, monitor)
+        monitor = _Monitor(domain_id)
+        try:
+            for strategy in config.strategies:
+                bags[strategy] = run_strategy(config, strategy, monitor, domain_id)
+        finally:
+            monitor.close()
     except SessionError as err:
         print(f'session failed: {err}', file=sys.stderr)
         return 1
     finally:
-        monitor.close()
+        if reservation is not None:
+            reservation.release()
     if config.report:
-        from haptic_control import report
+        from haptic_tools import report
 
         bag_args = [arg for s, b in bags.items() for arg in ('--bag', f'{s}={b}')]
         code = report.main([*bag_args, '--out', str(config.out)])

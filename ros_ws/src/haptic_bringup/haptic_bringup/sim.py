@@ -22,7 +22,7 @@ import socket
 import sys
 import time
 
-from haptic_bringup.session import SessionError, _Graph, _overlay, executable, shipped_config
+from haptic_bringup.session import SessionError, _Graph, _overlay, executable
 
 READY_TIMEOUT_S = 90.0
 
@@ -42,22 +42,20 @@ def start(config: SimConfig) -> _Graph:
     """Start the graph and the bridge; returns once the view answers on its HTTP port."""
     logs = config.logs.resolve()
     logs.mkdir(parents=True, exist_ok=True)
-    env = dict(os.environ, PYTHONUNBUFFERED='1')
-    if config.domain_id is not None:
-        env['ROS_DOMAIN_ID'] = str(config.domain_id)
-    graph = _Graph(env, logs)
+    domain_id = config.domain_id
+    if domain_id is None:
+        domain_id = int(os.environ.get('ROS_DOMAIN_ID', '0') or 0)
+    graph = _Graph(domain_id, logs)
     try:
         graph.start('virtual_env', [
             str(executable('virtual_env', 'virtual_env_node')), '--ros-args',
             '-p', f'scene:={config.scene}'])
         graph.start('control', [
             str(executable('haptic_control', 'control_node')), '--ros-args',
-            '--params-file', str(shipped_config('control.yaml')),
             '--params-file', str(_overlay(logs / 'control_sim.yaml', 'control_node',
                                           {'strategy': config.strategy}))])
         graph.start('driver', [
             str(executable('haptic_driver', 'driver_node')), '--ros-args',
-            '--params-file', str(shipped_config('driver_params.yaml')),
             '--params-file', str(_overlay(logs / 'driver_sim.yaml', 'driver_node', {
                 'mode': 'realtime', 'user_script': '', 'hand_follows_target': True}))])
         graph.start('frontend_bridge', [

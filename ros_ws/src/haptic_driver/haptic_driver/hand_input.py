@@ -19,10 +19,12 @@ from typing import Any
 from geometry_msgs.msg import PoseStamped
 from std_msgs.msg import Float64
 
+from haptic_common import contract
+from haptic_common.qos import INPUT_QOS
 from haptic_model.user import FollowedTarget, HandTargetError
 
-TARGET_TOPIC = 'sim/hand_target'
-GRIP_TOPIC = 'sim/hand_grip'
+TARGET_TOPIC = contract.SIM_HAND_TARGET
+GRIP_TOPIC = contract.SIM_HAND_GRIP
 
 
 class HandTargetInput:
@@ -34,8 +36,8 @@ class HandTargetInput:
         self._frame_id = frame_id
         self.wrong_frame = 0
         self._subs = [
-            node.create_subscription(PoseStamped, TARGET_TOPIC, self._on_target, 10),
-            node.create_subscription(Float64, GRIP_TOPIC, self._on_grip, 10),
+            node.create_subscription(PoseStamped, TARGET_TOPIC, self._on_target, INPUT_QOS),
+            node.create_subscription(Float64, GRIP_TOPIC, self._on_grip, INPUT_QOS),
         ]
 
     def _on_target(self, msg: PoseStamped) -> None:

@@ -59,11 +59,14 @@ from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
+
+from haptic_common import contract
+from haptic_common.qos import LATCHED_QOS
 
 from . import entities, state
 from .requests import (
@@ -84,12 +87,12 @@ from .requests import (
 from .web import WebServer
 
 SAMPLED = {  # ROS topic -> (message type, Foxglove channel topic)
-    'measured_cp': (PoseStamped, '/measured_cp'),
-    'servo_cf': (WrenchStamped, '/servo_cf'),
-    'measured_cf': (WrenchStamped, '/measured_cf'),
-    'sim/interaction_wrench': (WrenchStamped, '/sim/interaction_wrench'),
+    contract.MEASURED_CP: (PoseStamped, '/measured_cp'),
+    contract.SERVO_CF: (WrenchStamped, '/servo_cf'),
+    contract.MEASURED_CF: (WrenchStamped, '/measured_cf'),
+    contract.SIM_INTERACTION_WRENCH: (WrenchStamped, '/sim/interaction_wrench'),
 }
-CLIENT_TOPICS = ('sim/hand_target', 'sim/hand_grip')
+CLIENT_TOPICS = (contract.SIM_HAND_TARGET, contract.SIM_HAND_GRIP)
 TOOL_DEFAULTS = {'burr_radius': 0.001, 'shaft_radius': 0.0005, 'shaft_length': 0.02}
 _NS = 1_000_000_000
 RECORDER_START_TIMEOUT_S = 30.0
@@ -124,7 +127,8 @@ PARAMETERS: dict[str, tuple[Any, str, Any, bool]] = {
     'frame_id': ('base', 'base frame of every pose and entity', None, True),
     'device_config': ('', 'device.yaml (the home pose for reset tool); empty = installed',
                       None, True),
-    'service_timeout': (10.0, 'longest wait for a node to answer a service call [s]',
+    'service_timeout': (30.0, 'longest wait for a node to answer a service call [s] (a scene '
+                        'change builds the new scene inside virtual_env first)',
                         _float_range(0.1, 60.0), False),
     'message_backlog': (128, 'data messages queued per client before the oldest are dropped: '
                         'a slow browser sees fresh data (~0.3 s of the display channels), '
@@ -134,7 +138,7 @@ PARAMETERS: dict[str, tuple[Any, str, Any, bool]] = {
                           _float_range(0.0, 0.1), False),
     'recording_dir': ('recordings', 'folder of the recordings started from a client', None,
                       True),
-    'recorder_package': ('haptic_control', 'package of the rosbag2 recorder executable', None,
+    'recorder_package': ('haptic_tools', 'package of the rosbag2 recorder executable', None,
                          True),
     'recorder_executable': ('recorder_node', 'the rosbag2 recorder executable', None, True),
     'drill_enabled_parameter': ('drill_enabled', "virtual_env's bool parameter that switches "
@@ -231,16 +235,16 @@ class FrontendBridge(Node):
             msg_type, topic, lambda _: None, sampled_qos, raw=True)
             for topic, (msg_type, _) in SAMPLED.items()}
         self._last_stamp: dict[str, int] = dict.fromkeys(SAMPLED, 0)
-        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                             reliability=ReliabilityPolicy.RELIABLE)
-        self.create_subscription(MarkerArray, 'scene_markers', self._on_scene, latched,
-                                 raw=True)
-        self.create_subscription(MarkerArray, 'contact_markers', self._on_contacts, 1)
-        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 50)
+        self.create_subscription(MarkerArray, contract.SCENE_MARKERS, self._on_scene,
+                                 LATCHED_QOS, raw=True)
+        self.create_subscription(MarkerArray, contract.CONTACT_MARKERS, self._on_contacts, 1)
+        self.create_subscription(DiagnosticArray, contract.DIAGNOSTICS, self._on_diagnostics,
+                                 50)
         self.create_subscription(ParameterEvent, '/parameter_events', self._on_parameter_event,
                                  50)
-        self._pub_target = self.create_publisher(PoseStamped, 'sim/hand_target', latched)
-        self._pub_grip = self.create_publisher(Float64, 'sim/hand_grip', latched)
+        self._pub_target = self.create_publisher(PoseStamped, contract.SIM_HAND_TARGET,
+                                                 LATCHED_QOS)
+        self._pub_grip = self.create_publisher(Float64, contract.SIM_HAND_GRIP, LATCHED_QOS)
         ns = self.get_namespace().rstrip('/')
         self._nodes = {'control': f'{ns}/{p("control_node")}',
                        'virtual_env': f'{ns}/{p("virtual_env_node")}'}
