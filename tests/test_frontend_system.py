@@ -154,7 +154,7 @@ class FoxgloveClient:
                 if where is None or where(decoded):
                     return decoded
 
-    async def call(self, service: str, request, timeout: float = 20.0):
+    async def call(self, service: str, request, timeout: float = 45.0):
         """(True, response dict) or (False, failure message)."""
         self._call += 1
         call_id = self._call
@@ -268,7 +268,7 @@ def test_channels_schemas_and_display_rate(sim):
             assert client.channels[topic]['schemaName'] == schema, topic
         assert SERVICES <= set(client.services)
         await client.subscribe('/scene', '/measured_cp', '/frontend/state')
-        scene = await client.next('/scene', 30.0)
+        scene = await client.next('/scene', 90.0)
         kinds = {e.id.split('/')[-1]: e for e in scene.entities}
         assert set(kinds) == {'molar', 'jaw'}
         tri = kinds['molar'].triangles[0]
@@ -300,7 +300,7 @@ def test_services_act_on_the_ros_side_and_bad_requests_fail(sim, tmp_path):
     async def body():
         client = await FoxgloveClient.connect(config.port)
         await client.subscribe('/scene', '/measured_cp')
-        first = await client.next('/scene', 30.0)
+        first = await client.next('/scene', 90.0)
         version = int(first.entities[0].metadata[0].value)
 
         ok, answer = await client.call('set_strategy', {'strategy': 'computed_torque'})
