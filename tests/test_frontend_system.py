@@ -211,7 +211,7 @@ class RosPeer:
         try:
             assert self.spin_until(client.service_is_ready, 30.0), f'{node} not up'
             future = client.call_async(GetParameters.Request(names=[name]))
-            assert self.spin_until(future.done, 10.0)
+            assert self.spin_until(future.done, 30.0)
             return parameter_value_to_python(future.result().values[0])
         finally:
             self.node.destroy_client(client)

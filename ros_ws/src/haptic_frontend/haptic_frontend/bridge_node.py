@@ -55,7 +55,6 @@ from rcl_interfaces.msg import (
 )
 from rcl_interfaces.srv import GetParameters, SetParameters
 import rclpy
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
@@ -919,7 +918,7 @@ def main(args: list[str] | None = None) -> int:
         # Ctrl-C under a running callback: rclpy shuts the context down, or a C++ call turns
         # the KeyboardInterrupt into another error (its cause)
         if isinstance(exc.__cause__, KeyboardInterrupt) or (
-                isinstance(exc, RCLError) and node is not None and not node.context.ok()):
+                node is not None and not node.context.ok()):
             return 0
         rclpy.logging.get_logger('frontend_bridge').fatal(f'cannot run: {exc}')
         return 1
