@@ -95,6 +95,7 @@ CLIENT_TOPICS = (contract.SIM_HAND_TARGET, contract.SIM_HAND_GRIP)
 TOOL_DEFAULTS = {'burr_radius': 0.001, 'shaft_radius': 0.0005, 'shaft_length': 0.02}
 _NS = 1_000_000_000
 RECORDER_START_TIMEOUT_S = 30.0
+RAD_S_PER_RPM = 2.0 * math.pi / 60.0
 
 
 class BridgeError(RuntimeError):
@@ -140,10 +141,10 @@ PARAMETERS: dict[str, tuple[Any, str, Any, bool]] = {
     'recorder_package': ('haptic_tools', 'package of the rosbag2 recorder executable', None,
                          True),
     'recorder_executable': ('recorder_node', 'the rosbag2 recorder executable', None, True),
-    'drill_enabled_parameter': ('drill_enabled', "virtual_env's bool parameter that switches "
+    'drill_enabled_parameter': ('drill', "virtual_env's bool parameter that switches "
                                 'material removal on', None, True),
-    'burr_speed_parameter': ('burr_speed_rpm', "virtual_env's double parameter of the burr "
-                             'speed [rpm]', None, True),
+    'burr_speed_parameter': ('burr_speed', "virtual_env's double parameter of the burr speed "
+                             '[rad/s] (the drill service takes rpm and converts)', None, True),
     'nice': (0, 'niceness added to every thread of the bridge at start, to leave the cores '
              'to virtual_env on a crowded machine (driver and control run SCHED_FIFO and are '
              'never delayed by it); 0 = none', [IntegerRange(from_value=0, to_value=19, step=1)],
@@ -577,7 +578,7 @@ class FrontendBridge(Node):
         if request.enabled is not None:
             values[enabled_name] = request.enabled
         if request.burr_speed_rpm is not None:
-            values[speed_name] = request.burr_speed_rpm
+            values[speed_name] = request.burr_speed_rpm * RAD_S_PER_RPM  # SI on the ROS side
         self._set_parameters('virtual_env', values, done, 'drill ' + ', '.join(
             f'{k}={v}' for k, v in values.items()), undeclared=unavailable)
 
@@ -738,7 +739,7 @@ class FrontendBridge(Node):
                 self.remote['drill_enabled'] = value
                 self.remote['drill_available'] = True
             elif name == self._drill_names[1]:
-                self.remote['burr_speed_rpm'] = value
+                self.remote['burr_speed_rpm'] = float(value) / RAD_S_PER_RPM
 
     def _probe(self) -> None:
         """Read the parameters the view shows once a node's services appear (and again after
