@@ -44,3 +44,10 @@ python3-pynrrd:
   debian:
     pip:
       packages: [pynrrd]
+python3-foxglove-sdk:
+  ubuntu:
+    pip:
+      packages: [foxglove-sdk]
+  debian:
+    pip:
+      packages: [foxglove-sdk]

@@ -79,6 +79,10 @@ def _make_sim_backend(config: DriverConfig, logger: Logger | None) -> DeviceBack
             if fallback:
                 config_dir = Path(fallback).parent
         hand, motion = load_hand_and_motion(device, sim, config_dir)
+        if hand is not None and not user_script and config.hand_follows_target:
+            from haptic_model.user import FollowedTarget
+
+            motion = FollowedTarget(device.home_tcp_position, device.home_pose[:3, :3])
         if user_script:
             if hand is None:
                 if logger is not None:

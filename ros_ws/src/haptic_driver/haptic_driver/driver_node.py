@@ -127,6 +127,7 @@ class DriverNode(rclpy.lifecycle.Node):
             JointState(name=list(LEG_NAMES), effort=[0.0] * len(LEG_NAMES))))
         self._pubs: dict[str, Any] = {}
         self._command_sub = None
+        self._hand_input = None  # sim/hand_target + sim/hand_grip (sim, hand_follows_target)
         self._diagnostics = DriverDiagnostics()
         self._diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS,
                                                 INPUT_QOS)
@@ -218,6 +219,11 @@ class DriverNode(rclpy.lifecycle.Node):
                                                        STREAM_QOS)
         if config.lockstep:
             self._pubs['clock'] = self.create_publisher(ClockMsg, contract.CLOCK, INPUT_QOS)
+        follower = getattr(backend, 'followed_target', None)
+        if follower is not None:
+            from .hand_input import HandTargetInput
+
+            self._hand_input = HandTargetInput(self, follower, config.frame_id)
         # raw: the command is read in place (haptic_common.cdr), no rclpy message conversion
         self._command_sub = self.create_subscription(
             JointState, contract.CURRENT_COMMAND, self._on_command, INPUT_QOS, raw=True
@@ -268,6 +274,9 @@ class DriverNode(rclpy.lifecycle.Node):
         if self._command_sub is not None:
             self.destroy_subscription(self._command_sub)
             self._command_sub = None
+        if self._hand_input is not None:
+            self._hand_input.destroy()
+            self._hand_input = None
         self._ground_truth = None
 
     def destroy_node(self) -> None:
@@ -335,7 +344,10 @@ class DriverNode(rclpy.lifecycle.Node):
 
     def diagnostics_values(self) -> dict[str, Any]:
         """Everything /diagnostics reports, as name -> value."""
-        return self._diagnostics.values(self.config, self._loop, self.lifecycle_state)
+        values = self._diagnostics.values(self.config, self._loop, self.lifecycle_state)
+        if self._hand_input is not None:
+            values.update(self._hand_input.statistics())
+        return values
 
     def _publish_diagnostics(self) -> None:
         config = self.config

@@ -71,6 +71,13 @@ driver_node:
     type: bool
     default_value: true
     description: 'publish sim/interaction_wrench and sim/true_pose (sim)'
+  hand_follows_target:
+    type: bool
+    default_value: true
+    description: >-
+      sim without user_script: the hand follows sim/hand_target (PoseStamped) and sim/hand_grip
+      (Float64), rate- and workspace-limited (haptic_model.user.FollowedTarget), holding home
+      until the first target
   frame_id:
     type: string
     default_value: 'base'

@@ -92,6 +92,8 @@ class VirtualEnvNode(Node):
         self.cycles = 0
         self.rejected = 0
         self._reset_window()
+        # a front end's 'reset proxy' (frontend_bridge): forget a proxy that got stuck
+        self.create_service(Trigger, '~/reset_proxy', self._on_reset_proxy)
         self.create_timer(1.0 / values['diagnostics_rate'], self._diagnostics)
         self.create_timer(1.0 / values['marker_rate'], self._contact_markers)
         self._init_drilling(values)
@@ -150,6 +152,15 @@ class VirtualEnvNode(Node):
         tooth = self.renderer.tooth
         if tooth is not None and (renderer is not None or {'drill', 'burr_speed'} & set(changed)):
             tooth.set_drill(bool(self.parameters['drill']), float(self.parameters['burr_speed']))
+
+    def _on_reset_proxy(self, request: Trigger.Request, response: Trigger.Response
+                        ) -> Trigger.Response:
+        self.renderer.reset()
+        self._last_pos = None
+        response.success = True
+        response.message = 'proxy forgotten; it restarts at the next pose once the burr is free'
+        self.get_logger().info('proxy reset')
+        return response
 
     # ------------------------------------------------------------------ hot path
     def _on_twist(self, msg: TwistStamped) -> None:
