@@ -3,7 +3,7 @@ parameters, removal events as PointCloud2, tooth meshes, reset/save/load service
 
 import time
 
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import PoseStamped, WrenchStamped
 import numpy as np
 import pytest
 import rclpy
@@ -145,3 +145,42 @@ def test_bad_drilling_parameters_and_scenes_without_a_tooth(ros, tmp_path):
     assert not res.success and 'no voxel tooth' in res.message
     res = call(ex, peer.create_client(Trigger, 'reset_tooth'), Trigger.Request())
     assert not res.success
+
+
+def test_poses_answered_while_meshes_are_built(ros):
+    """Meshing runs in the mesher's thread: the pose callback (executor) answers poses while
+    a batch of chunk meshes is being built, and the whole tooth still goes out on tooth_mesh.
+    (With the meshing in the executor, no pose could be answered during a batch.)"""
+    node, peer, ex = ros
+    worker = node.mesh_worker
+    assert worker is not None and worker._thread.is_alive()
+    meshes, answers = [], []
+    peer.create_subscription(MarkerArray, 'tooth_mesh', meshes.append, 100)
+    peer.create_subscription(WrenchStamped, 'servo_cf',
+                             lambda _: answers.append(time.perf_counter()), 1000)  # fmt: skip
+    pub = peer.create_publisher(PoseStamped, 'measured_cp', 1000)
+    assert spin_until(ex, lambda: pub.get_subscription_count() > 0)
+    msg = PoseStamped()
+    msg.header.frame_id = 'base'
+    msg.pose.orientation.w = 1.0
+    msg.pose.position.z = HOME_Z
+    during_batch = 0
+    end = time.monotonic() + 60.0
+    i = 0
+    tooth = node.renderer.tooth
+    while time.monotonic() < end and (during_batch < 20 or not meshes):
+        if not tooth.dirty.any():
+            tooth.dirty[...] = 1  # as resend_tooth_mesh: keeps the mesher busy
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(i * 1_000_000, 1_000_000_000)
+        pub.publish(msg)
+        n = len(answers)
+        assert spin_until(ex, lambda n=n: len(answers) > n), f'pose {i} not answered'
+        began = worker.busy_since
+        if began is not None and began < answers[-1]:
+            during_batch += 1  # answered after a batch began, and the batch still runs
+        i += 1
+    assert during_batch >= 20, f'{during_batch} of {i} poses answered during mesh batches'
+    assert worker.batches > 0 and worker.errors == 0
+    tri = [m for a in meshes for m in a.markers if m.action == m.ADD]
+    assert tri and all(m.type == m.TRIANGLE_LIST and len(m.points) == len(m.colors) > 0
+                       for m in tri)  # fmt: skip

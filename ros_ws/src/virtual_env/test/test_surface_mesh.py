@@ -75,3 +75,55 @@ def test_only_the_cut_chunks_are_remeshed(tooth):
     assert np.any(np.abs(d - 0.65e-3) < tooth.volume.spacing)
     assert all(m.tissue.shape == (len(m.vertices),) for m in updates)
     assert {int(t) for m in updates for t in m.tissue} <= {1, 2, 3, 4}
+
+
+def test_background_mesher_meshes_in_its_thread_while_the_tooth_is_cut(tooth):
+    """The mesher's thread publishes every chunk while this thread keeps cutting; after the
+    last cut, one more pass re-meshes exactly what it dirtied (no cut is lost between the
+    dirty marks and the copy); replace(None) stops the batches, errors are counted."""
+    import threading
+    import time
+
+    from virtual_env.surface_mesh import BackgroundMesher
+
+    tooth.reset()
+    got, threads = {}, set()
+
+    def publish(mesher, meshes):
+        threads.add(threading.get_ident())
+        for m in meshes:
+            got[m.chunk_id] = m
+
+    worker = BackgroundMesher(0.001, 4, publish)
+    mesher = SurfaceMesher(tooth)
+    worker.replace(mesher)
+    worker.start()
+    try:
+        z_top = tooth.volume.origin[2] + tooth.volume.shape[2] * tooth.volume.spacing
+        for k in range(40):  # cuts while the thread meshes
+            cut(tooth, (0.0, 0.0, z_top - 0.0002 * k), 0.0008)
+        end = time.monotonic() + 60.0
+        while time.monotonic() < end and (tooth.dirty.any() or worker.busy_since is not None):
+            time.sleep(0.01)
+        assert not tooth.dirty.any()
+        assert threads and threading.get_ident() not in threads
+        worker.replace(None)
+        batches = worker.batches
+        # every published chunk is the mesh of the final labels
+        fresh = SurfaceMesher(tooth)
+        for chunk, m in got.items():
+            ref = fresh.mesh_chunk(chunk)
+            assert m.empty == ref.empty and np.array_equal(m.triangles, ref.triangles), chunk
+        tooth.dirty[...] = 1
+        time.sleep(0.05)
+        assert worker.batches == batches  # no mesher: no batches
+        worker.replace(SurfaceMesher(tooth))
+        worker._publish = lambda mesher, meshes: 1 / 0
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end and worker.errors == 0:
+            time.sleep(0.01)
+        assert worker.errors >= 1 and worker._thread.is_alive()
+    finally:
+        worker.stop()
+        tooth.reset()
+    assert not worker._thread.is_alive()

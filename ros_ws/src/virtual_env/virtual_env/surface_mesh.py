@@ -15,7 +15,10 @@ by the newest version; an empty mesh deletes it.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+import threading
+import time
 
 import numpy as np
 from scipy.ndimage import convolve1d
@@ -52,8 +55,19 @@ class SurfaceMesher:
 
     def update(self, max_chunks: int | None = None) -> list[ChunkMesh]:
         """Meshes of the chunks changed since the last call (all of them after a reset), at
-        most ``max_chunks``; the others follow in the next calls."""
-        return [self.mesh_chunk(c) for c in self.tooth.take_dirty_chunks(max_chunks)]
+        most ``max_chunks``; the others follow in the next calls.
+
+        Safe while another thread cuts the tooth (the 1 kHz render, without a lock): the
+        dirty marks are cleared *before* the chunks' labels are copied, and the cut writes a
+        label before it marks the chunk, so a cut is either in the copy or marks its chunk
+        again for the next call; the meshing then runs on the copies."""
+        chunks = self.tooth.take_dirty_chunks(max_chunks)
+        regions = [self._region(c) for c in chunks]
+        out = []
+        for c, region in zip(chunks, regions, strict=True):
+            self.versions[c] += 1
+            out.append(self._mesh_region(c, int(self.versions[c]), region))
+        return out
 
     def mesh_all(self) -> list[ChunkMesh]:
         """Every non-empty chunk, without touching the dirty marks (for a late joiner)."""
@@ -69,10 +83,12 @@ class SurfaceMesher:
         return self._mesh(chunk, int(self.versions[chunk]))
 
     def _mesh(self, chunk, version: int) -> ChunkMesh:
-        from skimage.measure import marching_cubes
+        return self._mesh_region(chunk, version, self._region(chunk))
 
-        t = self.tooth
-        labels = t.labels
+    def _region(self, chunk) -> np.ndarray:
+        """Copy of the labels a chunk's mesh reads (its samples and the filter's halo, the
+        padding empty)."""
+        labels = self.tooth.labels
         shape = np.array(labels.shape)
         # cells with lower corners [lo, hi) of the padded volume use samples [lo, hi]; the
         # filter needs one more on each side. Padded sample s is voxel s - 1.
@@ -88,6 +104,13 @@ class SurfaceMesher:
             sl_dst = tuple(slice(d, d + m) for d, m in zip(dst, n, strict=True))
             sl_src = tuple(slice(s, s + m) for s, m in zip(src_lo, n, strict=True))
             region_labels[sl_dst] = labels[sl_src]
+        return region_labels
+
+    def _mesh_region(self, chunk, version: int, region_labels: np.ndarray) -> ChunkMesh:
+        from skimage.measure import marching_cubes
+
+        t = self.tooth
+        lo = np.array(chunk) * MESH_CHUNK
         region = (region_labels != 0).astype(np.float32)
         if self.smooth:
             for axis in range(3):
@@ -123,3 +146,70 @@ def _vertex_tissue(labels: np.ndarray, at: np.ndarray) -> np.ndarray:
         np.maximum(cell, labels[a : a + n0, b : b + n1, c : c + n2], out=cell)
     idx = np.minimum(np.floor(at).astype(np.int64), np.array(cell.shape) - 1)
     return cell[idx[:, 0], idx[:, 1], idx[:, 2]]
+
+
+class BackgroundMesher:
+    """Re-meshes a tooth in a thread of its own, off the thread that renders and cuts.
+
+    Every ``period`` [s] the thread takes up to ``max_chunks`` dirty chunks of the current
+    :class:`SurfaceMesher` (:meth:`SurfaceMesher.update`) and hands the meshes to
+    ``publish(mesher, meshes)``, in this thread. The render never waits for it (no lock is
+    shared with the cut; see :meth:`SurfaceMesher.update`). :meth:`replace` swaps the mesher
+    (a new scene or tooth) between two batches, so no mesh of the old tooth is published after
+    it returns. An error of a batch is counted and given to ``on_error``; the thread goes on.
+    Numba kernels run without the GIL; the Python part of a batch contends with the render
+    thread for it (see the node's ``main`` for the switch interval).
+    """
+
+    def __init__(self, period: float, max_chunks: int,
+                 publish: Callable[[SurfaceMesher, list[ChunkMesh]], None],
+                 on_error: Callable[[Exception], None] | None = None,
+                 name: str = 'tooth_mesher'):
+        if not (period > 0.0 and max_chunks >= 1):
+            raise ValueError(f'BackgroundMesher: period {period!r} s must be > 0 and '
+                             f'max_chunks {max_chunks!r} >= 1')
+        self.period = float(period)
+        self.max_chunks = int(max_chunks)
+        self._publish = publish
+        self._on_error = on_error
+        self._mesher: SurfaceMesher | None = None
+        self._batch = threading.Lock()  # held while a batch is meshed and published
+        self._stop = threading.Event()
+        self.batches = 0  # batches that meshed at least one chunk
+        self.chunks = 0  # chunk meshes published
+        self.errors = 0
+        self.busy_since: float | None = None  # perf_counter() when the running batch began
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def replace(self, mesher: SurfaceMesher | None) -> None:
+        """Mesh ``mesher`` from the next batch on (None: nothing); waits for a running batch."""
+        with self._batch:
+            self._mesher = mesher
+
+    def stop(self, timeout: float = 5.0) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout)
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.period):
+            with self._batch:
+                mesher = self._mesher
+                if mesher is None:
+                    continue
+                self.busy_since = time.perf_counter()
+                try:
+                    meshes = mesher.update(self.max_chunks)
+                    if meshes:
+                        self._publish(mesher, meshes)
+                        self.batches += 1
+                        self.chunks += len(meshes)
+                except Exception as exc:  # noqa: BLE001 - counted and reported, thread lives on
+                    self.errors += 1
+                    if self._on_error is not None:
+                        self._on_error(exc)
+                finally:
+                    self.busy_since = None

@@ -24,11 +24,11 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import PointCloud2, PointField
-from std_msgs.msg import ColorRGBA
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
 from haptic_common import contract
+from haptic_common.marker_cdr import DELETE, MarkerData, marker_array_cdr
 from haptic_common.node import run_node
 from haptic_common.parameters import ParameterBinding
 from haptic_common.qos import INPUT_QOS, LATCHED_QOS, STREAM_QOS
@@ -47,7 +47,7 @@ from .scene import (
     resolve_scene,
 )
 from .score import TISSUE_COLORS, drilling_score
-from .surface_mesh import SurfaceMesher
+from .surface_mesh import BackgroundMesher, SurfaceMesher
 from .tissue import VolumeError, VolumeObject
 
 TOOL_PARAMS = ('burr_radius', 'shaft_radius', 'shaft_length')
@@ -55,9 +55,12 @@ SETTING_PARAMS = ('max_force', 'max_torque', 'passivity', 'max_passivity_damping
 CUTTING_PARAMS = ('vibration_amplitude',)  # drilling: CuttingModel fields set at run time
 # parameters whose change builds a new renderer (the carved tooth is kept when the scene is)
 REBUILD_PARAMS = {'scene', *TOOL_PARAMS, *SETTING_PARAMS, *CUTTING_PARAMS}
-# Re-meshed chunks per tooth_mesh message (a 1 mm^3 cut changes 4-8): meshing runs in the
-# executor with the 1 kHz pose callback, ~1-2 ms a chunk, so an update delays poses by a few ms
+# Re-meshed chunks per tooth_mesh message (a 1 mm^3 cut changes 4-8; ~1-2 ms a chunk, in the
+# mesher's own thread, never in the executor that runs the 1 kHz pose callback)
 MESH_CHUNKS_PER_UPDATE = 4
+# GIL switch interval of the node's process [s]: a thread that wants the GIL (the executor
+# with a pose) waits at most about this long for the mesher's Python (CPython's default: 5 ms)
+GIL_SWITCH_INTERVAL = 0.0005
 
 
 class VirtualEnvNode(Node):
@@ -331,8 +334,13 @@ class VirtualEnvNode(Node):
         self.create_timer(1.0 / values['removal_events_rate'],
                           self._publish_removal_events)  # fmt: skip
         self._mesh_rate = float(values['mesh_rate'])
+        self._mesher = None
+        self.mesh_worker = None
         if self._mesh_rate > 0.0:
-            self.create_timer(1.0 / self._mesh_rate, self._publish_mesh_updates)
+            self.mesh_worker = BackgroundMesher(1.0 / self._mesh_rate, MESH_CHUNKS_PER_UPDATE,
+                                                self._publish_mesh_updates,
+                                                self._on_mesh_error)  # fmt: skip
+            self.mesh_worker.start()
         tooth = self.renderer.tooth
         if tooth is not None:
             tooth.set_drill(bool(values['drill']), float(values['burr_speed']))
@@ -343,6 +351,13 @@ class VirtualEnvNode(Node):
         # every chunk starts dirty: the whole tooth goes out on tooth_mesh, MESH_CHUNKS_PER_UPDATE
         # chunks per update (a second or so), then only what the drill changes
         self._mesher = SurfaceMesher(tooth) if tooth is not None and self._mesh_rate > 0 else None
+        if self.mesh_worker is not None:
+            self.mesh_worker.replace(self._mesher)
+
+    def destroy_node(self) -> None:
+        if getattr(self, 'mesh_worker', None) is not None:
+            self.mesh_worker.stop()  # before the publisher goes
+        super().destroy_node()
 
     def _no_tooth(self) -> str | None:
         if self.renderer.tooth is None:
@@ -437,38 +452,31 @@ class VirtualEnvNode(Node):
         self.pub_events.publish(msg)
         self.events_published += len(points)
 
-    def _publish_mesh_updates(self) -> None:
-        if self._mesher is None:
-            return
-        updates = self._mesher.update(MESH_CHUNKS_PER_UPDATE)
-        if updates:
-            self.pub_mesh.publish(MarkerArray(markers=self._chunk_markers(updates, ns='tooth')))
+    def _publish_mesh_updates(self, mesher: SurfaceMesher, meshes) -> None:
+        """The mesher thread's batch as one tooth_mesh message (serialised here from the
+        arrays: rclpy's Point objects would cost ~1 ms per 100 triangles)."""
+        self.pub_mesh.publish(marker_array_cdr(self._chunk_markers(mesher, meshes, ns='tooth')))
 
-    def _chunk_markers(self, meshes, ns: str) -> list[Marker]:
+    def _on_mesh_error(self, exc: Exception) -> None:
+        self.get_logger().error(f'tooth mesh update failed: {type(exc).__name__}: {exc}',
+                                throttle_duration_sec=5.0)
+
+    def _chunk_markers(self, mesher: SurfaceMesher, meshes, ns: str) -> list[MarkerData]:
         """One TRIANGLE_LIST marker per chunk (id = the chunk's linear index), coloured per
         vertex by tissue; an empty chunk becomes a DELETE of its marker."""
-        shape = self._mesher.tooth.chunks_shape
-        stamp = self.get_clock().now().to_msg()
-        colors = {k: ColorRGBA(r=c[0], g=c[1], b=c[2], a=1.0) for k, c in TISSUE_COLORS.items()}
-        grey = ColorRGBA(r=0.7, g=0.7, b=0.7, a=1.0)
+        shape = mesher.tooth.chunks_shape
+        t = self.get_clock().now().to_msg()
+        stamp = (t.sec, t.nanosec)
         out = []
         for m in meshes:
-            mk = Marker(ns=ns, id=int(np.ravel_multi_index(m.chunk_id, shape)))
-            mk.header.frame_id = self.frame_id
-            mk.header.stamp = stamp
+            mid = int(np.ravel_multi_index(m.chunk_id, shape))
             if m.empty:
-                mk.action = Marker.DELETE
-                out.append(mk)
+                out.append(MarkerData(ns=ns, id=mid, action=DELETE, frame_id=self.frame_id,
+                                      stamp=stamp))  # fmt: skip
                 continue
-            mk.action = Marker.ADD
-            mk.type = Marker.TRIANGLE_LIST
-            mk.pose.orientation.w = 1.0
-            mk.scale.x = mk.scale.y = mk.scale.z = 1.0
-            mk.color.a = 1.0
             tri = m.triangles.ravel()
-            mk.points = [Point(x=a, y=b, z=c) for a, b, c in m.vertices[tri].tolist()]
-            mk.colors = [colors.get(t, grey) for t in m.tissue[tri].tolist()]
-            out.append(mk)
+            out.append(MarkerData(ns=ns, id=mid, frame_id=self.frame_id, stamp=stamp,
+                                  points=m.vertices[tri], colors=_TISSUE_RGBA[m.tissue[tri]]))
         return out
 
     def _drilling_status(self) -> list[DiagnosticStatus]:
@@ -497,6 +505,12 @@ class VirtualEnvNode(Node):
                 values[k] = str(v)
         st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         return [st]
+
+
+# per-vertex colour of each tissue label of the tooth meshes (grey for an unknown one)
+_TISSUE_RGBA = np.tile(np.array([0.7, 0.7, 0.7, 1.0], np.float32), (256, 1))
+for _label, _rgb in TISSUE_COLORS.items():
+    _TISSUE_RGBA[_label, :3] = _rgb
 
 
 def scene_markers(scene: Scene, frame_id: str, stamp) -> MarkerArray:
@@ -562,6 +576,7 @@ def _set_orientation_z_to(m: Marker, n: np.ndarray) -> None:
 
 
 def main(args=None) -> int:
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL)  # the mesher thread yields the GIL sooner
     # EventsExecutor: two 1 kHz subscriptions cost the SingleThreadedExecutor of rclpy.spin()
     # most of a core here.
     return run_node(VirtualEnvNode, args=args, name='virtual_env', executor='events',

@@ -129,6 +129,7 @@ virtual_env_node:
     default_value: 10.0
     description: >-
       Rate of tooth_mesh updates of the re-meshed chunks [Hz] (read at start; 0 = no meshes).
+      Meshing runs in a thread of its own, never in the executor of the 1 kHz pose callback.
     read_only: true
     validation:
       bounds<>: [0.0, 60.0]
