@@ -184,3 +184,22 @@ def test_poses_answered_while_meshes_are_built(ros):
     tri = [m for a in meshes for m in a.markers if m.action == m.ADD]
     assert tri and all(m.type == m.TRIANGLE_LIST and len(m.points) == len(m.colors) > 0
                        for m in tri)  # fmt: skip
+
+
+def test_drilling_parameters_declared_from_the_spec(ros):
+    """drill, burr_speed, ... come from virtual_env_node_parameters.yaml like every other
+    parameter: description, range, read-only as the spec says."""
+    from virtual_env.node_parameters import VIRTUAL_ENV_NODE_PARAMETERS as SPEC
+
+    node, peer, ex = ros
+    names = ['drill', 'burr_speed', 'vibration_amplitude', 'tooth_state_file',
+             'removal_events_rate', 'removal_events_max_points', 'mesh_rate']
+    for name, desc in zip(names, node.describe_parameters(names), strict=True):
+        assert name in SPEC and desc.description == SPEC[name].description, name
+        assert desc.read_only == SPEC[name].read_only, name
+    read_only = {n for n in names if SPEC[n].read_only}
+    assert read_only == {'removal_events_rate', 'removal_events_max_points', 'mesh_rate'}
+    burr = node.describe_parameters(['burr_speed'])[0].floating_point_range[0]
+    assert (burr.from_value, burr.to_value) == (0.0, 1e5)
+    assert not node.set_parameters([Parameter('mesh_rate', value=5.0)])[0].successful
+    assert not node.set_parameters([Parameter('tooth_state_file', value='')])[0].successful
