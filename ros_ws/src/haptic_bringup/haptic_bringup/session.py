@@ -5,10 +5,12 @@
 For each strategy the real graph is started as separate processes, the installed executables
 of ``virtual_env_node``, ``control_node``, ``recorder_node`` and last ``driver_node`` (sim
 backend, lockstep mode by default so that a loaded machine changes nothing but the wall time).
-The simulated user follows ``config/user_session.yaml``: free-space moves, then pushing into the
-50 N/mm wall. The driver ends the run after the script's duration; the others are then stopped
-with SIGINT, the recorder closes its bag, and finally the report (``haptic_control.report``)
-turns the bags into ``results/metrics.json``, ``results/report.md`` and the figures.
+The simulated user follows ``config/user_session.yaml``: free-space moves in all six DoF at 1,
+0.5 and 0.3 s per move, then pushing into the 50 N/mm wall. Each bag gets a sidecar
+``session.yaml`` (strategy, scene, script) for the report. The driver ends the run after the
+script's duration; the others are then stopped with SIGINT, the recorder closes its bag, and
+finally the report (``haptic_control.report``) turns the bags into ``results/metrics.json``,
+``results/report.md`` and the figures.
 
 ``ros2 launch haptic_bringup haptic.launch.py`` brings up the same graph for users with a full
 ROS 2 install; this runner needs only rclpy, which is why ``make demo`` uses it.
@@ -27,7 +29,9 @@ import subprocess
 import sys
 import time
 
-STRATEGIES = ('open_loop', 'computed_torque', 'computed_torque_pi')
+# open_loop: the paper's baseline; gravity_compensation: open loop plus G(X) only (what every
+# commercial device does), which isolates the gravity step; then the paper's two strategies.
+STRATEGIES = ('open_loop', 'gravity_compensation', 'computed_torque', 'computed_torque_pi')
 STOP_TIMEOUT_S = 15.0
 DISCOVERY_TIMEOUT_S = 30.0
 
@@ -235,8 +239,22 @@ def run_strategy(config: SessionConfig, strategy: str, monitor: _Monitor) -> Pat
     bad = {name: code for name, code in codes.items() if code not in (0, -signal.SIGINT)}
     if bad:
         raise SessionError(f'{strategy}: nodes exited with errors {bad}; logs in {logs}')
+    write_session_file(bag, config, strategy)
     print(f'  [{strategy:<18}] done in {time.monotonic() - started:.1f} s wall, bag {bag}')
     return bag
+
+
+def write_session_file(bag: Path, config: SessionConfig, strategy: str) -> None:
+    """The bag's sidecar session.yaml (haptic_control.bag_io.SESSION_FILE): what the report
+    needs besides the topics -- above all the scene, whose geometry tells free space from
+    contact on the ground truth."""
+    import yaml
+
+    from haptic_control.bag_io import SESSION_FILE
+
+    (bag / SESSION_FILE).write_text(yaml.safe_dump({
+        'strategy': strategy, 'scene': config.scene, 'user_script': str(config.user_script),
+        'mode': config.mode, 'duration_s': float(config.duration_s)}, sort_keys=False))
 
 
 def parse_args(argv: list[str] | None) -> SessionConfig:
@@ -249,7 +267,8 @@ def parse_args(argv: list[str] | None) -> SessionConfig:
     parser.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep')
     parser.add_argument('--duration', type=float, default=None,
                         help='device time per run [s] (default: the script length)')
-    parser.add_argument('--run-timeout', type=float, default=120.0, help='wall-time limit [s]')
+    parser.add_argument('--run-timeout', type=float, default=None,
+                        help='wall-time limit per run [s] (default: 120 s + 6 x the duration)')
     parser.add_argument('--domain-id', type=int, default=None, help='ROS_DOMAIN_ID (random)')
     parser.add_argument('--no-report', action='store_true', help='record only')
     args = parser.parse_args(argv)
@@ -262,7 +281,7 @@ def parse_args(argv: list[str] | None) -> SessionConfig:
         out=args.out.resolve(),
         mode=args.mode,
         duration_s=duration,
-        run_timeout_s=args.run_timeout,
+        run_timeout_s=args.run_timeout if args.run_timeout is not None else 120.0 + 6 * duration,
         domain_id=args.domain_id if args.domain_id is not None else random.randint(1, 200),
         report=not args.no_report,
     )
