@@ -10,6 +10,9 @@
   <exec_depend>haptic_driver</exec_depend>
   <exec_depend>haptic_control</exec_depend>
   <exec_depend>virtual_env</exec_depend>
+  <exec_depend>haptic_model</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>ament_index_python</exec_depend>

@@ -17,6 +17,9 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-rosbags</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <!-- the report decides free space from the scene geometry (virtual_env's ROS-free core) -->
+  <exec_depend>virtual_env</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <exec_depend>haptic_driver</exec_depend>
