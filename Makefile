@@ -14,7 +14,7 @@ SOURCES := $(shell find ros_ws/src config -type f -not -path '*/__pycache__/*' \
 RUN := source $(VENV)/bin/activate && source ros_ws/install/setup.bash && \
        export AMENT_PREFIX_PATH=$$AMENT_PREFIX_PATH:$(CURDIR)/$(VENV) &&
 
-.PHONY: demo test lint bench analysis identify clean setup
+.PHONY: demo test lint bench analysis identify robustness clean setup
 
 setup: $(BUILD_STAMP)
 
@@ -37,6 +37,10 @@ demo: $(BUILD_STAMP)
 
 analysis: $(BUILD_STAMP)
 	$(RUN) python -m haptic_model.analysis --out results/analysis
+
+# N >= 20 random plants through the four strategies (in-process, 2 workers): results/robustness*
+robustness: $(BUILD_STAMP)
+	$(RUN) python -m haptic_bringup.robustness --out results
 
 identify: $(BUILD_STAMP)
 	$(RUN) python -m haptic_driver.identification --out results/identification

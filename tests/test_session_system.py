@@ -2,8 +2,9 @@
 
 Runs ``python -m haptic_bringup.session`` (installed driver_node, control_node,
 virtual_env_node and recorder_node), then checks the recorded bags and the report's metrics:
-every topic is there with one message per device step and no drops, and the paper's ordering
-holds for transparency and contact force.
+every topic is there with one message per device step and no drops, the paper's ordering
+holds for transparency, and the free-space analysis measures the plant: open loop's apparent
+mass is the shipped (mismatched) plant's Cartesian mass, computed from its own model.
 """
 
 import json
@@ -19,9 +20,9 @@ from haptic_control import bag_io
 pytestmark = pytest.mark.system
 
 HERE = Path(__file__).resolve().parent
-DURATION_S = 6.0
+DURATION_S = 7.0
 STEPS = int(DURATION_S * 1000)
-STRATEGIES = ('open_loop', 'computed_torque', 'computed_torque_pi')
+STRATEGIES = ('open_loop', 'gravity_compensation', 'computed_torque', 'computed_torque_pi')
 EVERY_STEP = ('leg_states', 'current_command', 'measured_cp', 'measured_cv', 'measured_cf',
               'sim/interaction_wrench', 'sim/true_pose')
 
@@ -33,7 +34,7 @@ def session(tmp_path_factory):
         [sys.executable, '-m', 'haptic_bringup.session', '--out', str(out),
          '--user-script', str(HERE / 'data' / 'short_session.yaml'),
          '--duration', str(DURATION_S), '--run-timeout', '300'],
-        capture_output=True, text=True, timeout=900,
+        capture_output=True, text=True, timeout=1200,
     )
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     return out, result.stdout

@@ -1,23 +1,27 @@
-# A 6 s version of config/user_session.yaml for the system test of the whole graph: free-space
-# moves, then touching down on and pushing into the wall 10 mm below home. SI units.
+# A 7 s version of config/user_session.yaml for the system test of the whole graph: fast
+# free-space moves (x and yaw, each at 0.3 and 0.5 s per move, so that mass and the static
+# force can be told apart), then touching down on and pushing into the wall 10 mm below home,
+# and letting go. SI units.
 intended_motion:
   reference: home                    # offsets from the home TCP pose
   waypoints:
-    - time: 0.5                      # s: settle at home
+    - time: 0.3                      # s: settle at home
       position: [0.0, 0.0, 0.0]      # m
+      rpy: [0.0, 0.0, 0.0]           # rad
       grip: 1.0
       active_force: [0.0, 0.0, 0.0]  # N
-    - time: 1.3                      # s: free space, 20 mm along +x
-      position: [0.020, 0.0, 0.0]
-    - time: 2.1                      # s: across to -y and up
-      position: [0.0, -0.015, 0.010]
-    - time: 2.9                      # s: back home
-      position: [0.0, 0.0, 0.0]
-    - time: 3.4                      # s: 2 mm above the wall
-      position: [0.0, 0.0, -0.008]
-    - time: 4.0                      # s: target on the surface
-      position: [0.0, 0.0, -0.010]
-    - time: 4.6                      # s: push 4 N down
-      active_force: [0.0, 0.0, -4.0]
-    - time: 6.0                      # s: hold
-      active_force: [0.0, 0.0, -4.0]
+    - {time: 0.6, position: [0.015, 0.0, 0.0]}    # 15 mm along +x in 0.3 s
+    - {time: 0.9, position: [0.0, 0.0, 0.0]}      # back
+    - {time: 1.4, position: [-0.015, 0.0, 0.0]}   # to -x in 0.5 s
+    - {time: 1.9, position: [0.0, 0.0, 0.0]}      # back
+    - {time: 2.0}                                 # hold
+    - {time: 2.3, rpy: [0.0, 0.0, 0.2]}           # yaw +0.2 rad in 0.3 s
+    - {time: 2.6, rpy: [0.0, 0.0, 0.0]}           # back
+    - {time: 3.1, rpy: [0.0, 0.0, -0.2]}          # yaw -0.2 rad in 0.5 s
+    - {time: 3.6, rpy: [0.0, 0.0, 0.0]}           # back
+    - {time: 4.2, position: [0.0, 0.0, -0.008]}   # 2 mm above the wall
+    - {time: 4.8, position: [0.0, 0.0, -0.010]}   # target on the surface
+    - {time: 5.4, active_force: [0.0, 0.0, -4.0]} # push 4 N down
+    - {time: 6.2, active_force: [0.0, 0.0, -4.0]} # hold
+    - {time: 6.4, grip: 0.0, active_force: [0.0, 0.0, 0.0]}  # let go
+    - {time: 7.0}                                 # released

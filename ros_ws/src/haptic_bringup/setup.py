@@ -23,6 +23,7 @@ setup(
     entry_points={
         'console_scripts': [
             'session = haptic_bringup.session:main',
+            'robustness = haptic_bringup.robustness:main',
         ],
     },
 )

@@ -4,9 +4,10 @@
 
 Each draw is a simulated device of its own (haptic_driver.plant.draw_sim_config, ranges in
 config/robustness.yaml: masses, motor constants, amplifier gains, friction per leg and
-direction, attachment points, current sensors), run through every strategy with the session's
-script (config/user_session.yaml) and scene (wall). The controller keeps the nominal
-device.yaml and config/control.yaml, as the control node does.
+direction, attachment points, current sensors), run through every strategy with
+config/robustness_session.yaml (the session's protocol shortened: every DoF at 0.5 and 0.3 s per
+move, the wall push, the release) on the session's scene (wall). The controller keeps the
+nominal device.yaml, config/control.yaml and its calibration, as the control node does.
 
 The closed loop runs in-process, with the same ROS-free cores the nodes call -- the
 controller core (haptic_control.controller), the simulated device (haptic_driver.sim_device)
@@ -56,6 +57,7 @@ class Run:
     script: str  # intended-motion YAML
     scene: str  # virtual_env scene name or YAML
     duration_s: float
+    controller: dict | None = None  # ControllerConfig overrides (None: control.yaml as is)
 
 
 def _config(name: str, package: str) -> Path:
@@ -64,18 +66,21 @@ def _config(name: str, package: str) -> Path:
     return default_config_path(name, package=package)
 
 
-def controller_config(strategy: str):
-    """ControllerConfig of config/control.yaml (the control node's parameters) for strategy."""
+def controller_setup(strategy: str, device, overrides: dict | None = None):
+    """(ControllerConfig, DeviceCalibration) as control_node builds them from
+    config/control.yaml, with ``strategy`` and any ``overrides`` of ControllerConfig fields."""
     import yaml
 
     from haptic_control.controller import ControllerConfig
+    from haptic_model.calibration import DeviceCalibration
 
     data = yaml.safe_load(_config('control.yaml', 'haptic_bringup').read_text())
     params = data['control_node']['ros__parameters']
     known = set(ControllerConfig.__dataclass_fields__)
     values = {k: v for k, v in params.items() if k in known}
-    values['strategy'] = strategy
-    return ControllerConfig(**values)
+    values.update(overrides or {}, strategy=strategy)
+    calibration = DeviceCalibration.load(str(params.get('calibration_file', 'nominal')), device)
+    return ControllerConfig(**values), calibration
 
 
 def closed_loop(run: Run) -> dict:
@@ -89,14 +94,14 @@ def closed_loop(run: Run) -> dict:
     from haptic_model import DeviceModel, default_config_path
     from haptic_model.user import HandParameters, IntendedMotion
     from virtual_env.renderer import Renderer
-    from virtual_env.scene import resolve_scene
+    from virtual_env.scene import quaternion_to_matrix, resolve_scene
 
     device = DeviceModel.from_yaml(default_config_path('device.yaml'))
     hand = HandParameters.from_yaml(default_config_path('user.yaml'))
     motion = IntendedMotion.from_yaml(run.script, device.home_tcp_position,
                                       device.home_pose[:3, :3])
     sim = SimulatedDevice(device, run.sim_config, hand=hand, motion=motion)
-    ctrl = Controller(device, controller_config(run.strategy))
+    ctrl = Controller(device, *controller_setup(run.strategy, device, run.controller))
     renderer = Renderer(resolve_scene(run.scene))
     n = int(round(run.duration_s * 1000.0))
     t = np.empty(n)
@@ -117,7 +122,7 @@ def closed_loop(run: Run) -> dict:
         rec['measured_cv'][k] = ctrl.tcp_twist
         rec['measured_cf'][k] = ctrl.measured_wrench
         pose = ctrl.tcp_pose
-        wrench = renderer.render(pose[:3], Rotation.from_quat(pose[3:]).as_matrix(),
+        wrench = renderer.render(pose[:3], quaternion_to_matrix(*pose[3:].tolist()),
                                  ctrl.tcp_twist[:3])
         if wrench is not None:
             reference = wrench.copy()
@@ -372,7 +377,7 @@ def main(argv: list[str] | None = None) -> int:
                         help='processes (default: 2 or the number of cores)')
     parser.add_argument('--strategies', nargs='+', choices=STRATEGIES, default=list(STRATEGIES))
     parser.add_argument('--user-script', type=Path, default=None,
-                        help='intended-motion YAML (default: config/user_session.yaml)')
+                        help='intended-motion YAML (default: config/robustness_session.yaml)')
     parser.add_argument('--scene', default='wall', help='virtual_env scene name or YAML path')
     parser.add_argument('--duration', type=float, default=None,
                         help='device time per run [s] (default: the script length)')
@@ -382,7 +387,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.draws < 1 or args.workers < 1:
         parser.error('--draws and --workers must be >= 1')
-    script = (args.user_script or _config('user_session.yaml', 'haptic_bringup')).resolve()
+    script = (args.user_script or _config('robustness_session.yaml', 'haptic_bringup')).resolve()
     print(f'Robustness: {args.draws} plants x {len(args.strategies)} strategies, '
           f'{args.workers} workers, script {script}')
     started = time.monotonic()

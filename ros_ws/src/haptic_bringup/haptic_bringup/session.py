@@ -33,6 +33,9 @@ import time
 # commercial device does), which isolates the gravity step; then the paper's two strategies.
 STRATEGIES = ('open_loop', 'gravity_compensation', 'computed_torque', 'computed_torque_pi')
 STOP_TIMEOUT_S = 15.0
+# Lockstep cannot fall behind, only slow down (to ~80 device steps a second on a 2-core machine
+# loaded by other jobs): a run fails when its device time stops advancing, not when it is slow.
+STALL_TIMEOUT_S = 60.0
 DISCOVERY_TIMEOUT_S = 30.0
 
 
@@ -220,6 +223,7 @@ def run_strategy(config: SessionConfig, strategy: str, monitor: _Monitor) -> Pat
                 'lockstep_wait_for_subscribers': 2})),  # control + recorder
         ])
         last_print = 0.0
+        last_progress, progress_wall = -1.0, time.monotonic()
         while driver.poll() is None:
             monitor.spin_for(0.2)
             graph.check_alive()
@@ -232,6 +236,12 @@ def run_strategy(config: SessionConfig, strategy: str, monitor: _Monitor) -> Pat
                       f'device time, {wall:5.1f} s wall', flush=True)
             if wall > config.run_timeout_s:
                 raise SessionError(f'{strategy}: run did not finish in {config.run_timeout_s} s')
+            if lockstep:
+                if monitor.sim_time_s > last_progress:
+                    last_progress, progress_wall = monitor.sim_time_s, time.monotonic()
+                elif time.monotonic() - progress_wall > STALL_TIMEOUT_S:
+                    raise SessionError(f'{strategy}: device time stuck at {last_progress:.3f} s '
+                                       f'for {STALL_TIMEOUT_S:.0f} s; see {logs}')
         if driver.returncode != 0:
             raise SessionError(f'driver exited with {driver.returncode}; see {logs}/driver.log')
     finally:
@@ -268,7 +278,8 @@ def parse_args(argv: list[str] | None) -> SessionConfig:
     parser.add_argument('--duration', type=float, default=None,
                         help='device time per run [s] (default: the script length)')
     parser.add_argument('--run-timeout', type=float, default=None,
-                        help='wall-time limit per run [s] (default: 120 s + 6 x the duration)')
+                        help='wall-time limit per run [s] (default: 120 s + 20 x the duration; '
+                             f'lockstep runs also fail when stuck for {STALL_TIMEOUT_S:.0f} s)')
     parser.add_argument('--domain-id', type=int, default=None, help='ROS_DOMAIN_ID (random)')
     parser.add_argument('--no-report', action='store_true', help='record only')
     args = parser.parse_args(argv)
@@ -281,7 +292,7 @@ def parse_args(argv: list[str] | None) -> SessionConfig:
         out=args.out.resolve(),
         mode=args.mode,
         duration_s=duration,
-        run_timeout_s=args.run_timeout if args.run_timeout is not None else 120.0 + 6 * duration,
+        run_timeout_s=args.run_timeout if args.run_timeout is not None else 120.0 + 20 * duration,
         domain_id=args.domain_id if args.domain_id is not None else random.randint(1, 200),
         report=not args.no_report,
     )

@@ -24,13 +24,19 @@ samples it is judged on.
   its equivalent minimum-jerk duration ``1.875 * path / peak speed`` (exact for the quintic
   blends of haptic_model.user.IntendedMotion, the script format).
 * :func:`fit_apparent_dynamics`: per DoF i, least squares over the samples of the moves of
-  i of ``-F_i = m_i a_i + d_i v_i + c_i tanh(v_i / v_c) + K_i . x + f_0`` (rotations add the
-  three translational accelerations). ``m_i`` is the apparent mass (inertia), ``d_i`` the
-  apparent damping, ``c_i`` a Coulomb force; ``K_i . x`` (all six pose coordinates) takes the
-  pose-dependent static wrench (gravity), ``f_0`` its value at the reference pose. Rotations
-  about the TCP are coupled with translation through the 40 mm tool offset
-  (``M[rx, y] = 0.016 kg m``), and the TCP accelerates a little in a rotation even in a stiff
-  grip, hence the translational accelerations in the torque fit. Checked against the
+  i of ``-F_i = m_i a_i + d_i v_i + c_i tanh(v_i / v_c) + k_i x_i + f_0`` for translations;
+  ``m_i`` is the apparent mass, ``d_i`` the apparent damping, ``c_i`` a Coulomb force,
+  ``k_i x_i + f_0`` the position-dependent static force (gravity). Rotations about the TCP
+  replace ``k_i x_i`` by all six pose coordinates (the weight's torque about the TCP follows
+  the tilt and the position) and add the three translational accelerations: a rotation is
+  coupled with translation through the 40 mm tool offset (``M[rx, y] = 0.016 kg m``) and the
+  TCP accelerates a little even in a stiff grip. Without these terms the open-loop rx inertia
+  came out 60 % low; with all of them in the translations too, the tilt that accompanies a
+  translation (soft rotational grip) is collinear with its acceleration and took 30 % of a
+  short session's x mass. A DoF moved at a single speed lets ``k_i x_i`` and ``m_i a_i`` trade
+  (their shapes are alike in an out-and-back move: variance inflation ~16, mass 20 % off);
+  with two speeds the inflation is ~1.4. The fit is null above ``max_inflation`` (10), and
+  when its standard error exceeds ``max_relative_stderr`` of the value. Checked against the
   Cartesian mass matrix of the full Lagrangian model: in open loop (which adds no force of
   its own) the fit recovers the plant's M within 1-7 % per DoF (test_free_space).
 """
@@ -80,6 +86,7 @@ class FreeSpaceParams:
     coulomb_speed: float = 0.002  # m/s (rotations: /ROTATION_LENGTH_M), tanh width
     min_fit_samples: int = 200  # samples of moves along a DoF needed for its fit
     max_relative_stderr: float = 0.3  # an apparent mass with a larger standard error is null
+    max_inflation: float = 10.0  # variance inflation of the acceleration term above: null
 
 
 @dataclass(frozen=True)
@@ -140,11 +147,13 @@ class AxisFit:
     coulomb: float | None = None  # N (rotations: N m)
     r2: float | None = None
     inertial_share: float | None = None  # RMS(m a) / RMS(force variation)
+    inflation: float | None = None  # variance inflation factor of the acceleration term
     reason: str | None = None
     extra: dict = field(default_factory=dict)
 
     def summary(self) -> dict:
-        keys = ('samples', 'mass', 'mass_stderr', 'damping', 'coulomb', 'r2', 'inertial_share')
+        keys = ('samples', 'mass', 'mass_stderr', 'damping', 'coulomb', 'r2', 'inertial_share',
+                'inflation')
         return {k: (None if getattr(self, k) is None else
                     (getattr(self, k) if k == 'samples' else float(f'{getattr(self, k):.6g}')))
                 for k in keys}
@@ -376,7 +385,10 @@ def fit_apparent_dynamics(kin: Kinematics, felt: np.ndarray, moves: list[Move],
         width = p.coulomb_speed if i < 3 else p.coulomb_speed / ROTATION_LENGTH_M
         a, v = kin.accel[sel], kin.twist[sel]
         cols = [a[:, i], v[:, i], np.tanh(v[:, i] / width), np.ones(fit.samples)]
-        cols += [kin.pose[sel, j] - kin.pose[sel, j].mean() for j in range(6)]
+        # Translations: their own coordinate. Rotations: all six (gravity's torque about the
+        # TCP follows the tilt and the position) and the translational accelerations.
+        coupled = range(6) if i >= 3 else (i,)
+        cols += [kin.pose[sel, j] - kin.pose[sel, j].mean() for j in coupled]
         if i >= 3:
             cols += [a[:, j] for j in range(3)]
         A = np.column_stack(cols)
@@ -410,6 +422,17 @@ def fit_apparent_dynamics(kin: Kinematics, felt: np.ndarray, moves: list[Move],
                           f'identifiable: {mass:.4g} +- {fit.mass_stderr:.2g} (standard error '
                           f'> {100 * p.max_relative_stderr:.0f} %): too little acceleration '
                           'in the moves along it')
+            continue
+        # How much of the acceleration the other regressors explain: moves at one speed only
+        # let the static (position) term and the inertia trade against each other.
+        others, _, _, _ = np.linalg.lstsq(As[:, 1:], As[:, 0], rcond=None)
+        left = float(np.var(As[:, 0] - As[:, 1:] @ others))
+        fit.inflation = float(np.var(As[:, 0]) / left) if left > 0 else math.inf
+        if fit.inflation > p.max_inflation:
+            fit.reason = (f'apparent {"mass" if i < 3 else "inertia"} along {ax} not '
+                          f'separable from the position-dependent force (variance inflation '
+                          f'{fit.inflation:.0f} > {p.max_inflation:.0f}): move it at more than '
+                          'one speed')
             continue
         fit.mass = mass
     return fits

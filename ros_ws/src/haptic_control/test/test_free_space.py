@@ -154,9 +154,9 @@ def test_fit_recovers_a_known_mass_damper_per_axis():
 
 
 def test_unexcited_and_slow_axes_are_null_with_a_reason():
-    moves = [(0, 0.2, 0.3, 0.015), (0, 0.5, 0.3, -0.015), (0, 0.9, 0.3, 0.015),
-             (1, 1.3, 3.0, 0.02)]  # y: slow, little acceleration (peak 0.013 m/s^2)
-    t, pos, quat, felt = synthetic(moves, 4.5, noise=0.2)
+    moves = [(0, 0.2, 0.3, 0.015), (0, 0.5, 0.5, -0.015), (0, 1.1, 0.3, 0.015),
+             (1, 1.5, 3.0, 0.02)]  # y: slow, little acceleration (peak 0.013 m/s^2)
+    t, pos, quat, felt = synthetic(moves, 4.7, noise=0.2)
     _, _, fits = analyse(t, pos, quat, felt)
     assert fits['x'].mass == pytest.approx(MASS[0], rel=0.15)  # 3 standard errors
     assert fits['z'].mass is None and 'not excited' in fits['z'].reason
@@ -164,6 +164,14 @@ def test_unexcited_and_slow_axes_are_null_with_a_reason():
     metrics, why = fs.apparent_metrics(fits)
     assert metrics['apparent_mass']['y'] is None and 'apparent_mass.y' in why
     assert metrics['apparent_damping']['z'] is None and 'apparent_damping.z' in why
+
+
+def test_one_speed_cannot_tell_mass_from_a_spring():
+    moves = [(0, 0.2, 0.3, 0.015), (0, 0.5, 0.3, -0.015)]
+    t, pos, quat, felt = synthetic(moves, 1.0)
+    _, _, fits = analyse(t, pos, quat, felt)
+    assert fits['x'].mass is None and 'more than one speed' in fits['x'].reason
+    assert fits['x'].inflation > 10
 
 
 def test_felt_by_speed_classes():

@@ -17,7 +17,8 @@ T_ON, T_OFF = 1.0, 3.0
 #            apparent mass along x [kg])
 CASES = {'open_loop': (1.5, 4.0, 0.2, 0.85), 'gravity_compensation': (1.2, 3.0, 0.18, 0.85),
          'computed_torque': (1.0, 1.5, 0.15, 0.64), 'computed_torque_pi': (0.5, 0.5, 0.05, 0.6)}
-X_MOVES = [(0.2, 0.3, 0.015), (0.5, 0.3, -0.015), (3.3, 0.3, 0.012), (3.6, 0.3, -0.012)]
+# x moves at two speeds (0.3 and 0.5 s): a single speed cannot tell mass from a spring
+X_MOVES = [(0.2, 0.3, 0.015), (0.5, 0.3, -0.015), (3.25, 0.35, 0.012), (3.6, 0.35, -0.012)]
 Z_APPROACH = (0.8, 0.2)  # s: down to the wall (and back up after T_OFF)
 
 
