@@ -23,8 +23,10 @@ samples it is judged on.
   rotation move). A diagonal motion is a move of each DoF it moves. A move's *duration* is
   its equivalent minimum-jerk duration ``1.875 * path / peak speed`` (exact for the quintic
   blends of haptic_model.user.IntendedMotion, the script format).
-* :func:`fit_apparent_dynamics`: per DoF i, least squares over the samples of the moves of
-  i of ``-F_i = m_i a_i + d_i v_i + c_i tanh(v_i / v_c) + k_i x_i + f_0`` for translations;
+* :func:`fit_apparent_dynamics`: per DoF i, least squares over the samples of its
+  single-axis moves (the other DoF of its kind reach less than a quarter of it: away from home
+  the mass matrix couples x, y and z, and a diagonal move cannot tell M_yy from M_yz) of
+  ``-F_i = m_i a_i + d_i v_i + c_i tanh(v_i / v_c) + k_i x_i + f_0`` for translations;
   ``m_i`` is the apparent mass, ``d_i`` the apparent damping, ``c_i`` a Coulomb force,
   ``k_i x_i + f_0`` the position-dependent static force (gravity). Rotations about the TCP
   replace ``k_i x_i`` by all six pose coordinates (the weight's torque about the TCP follows
@@ -82,6 +84,7 @@ class FreeSpaceParams:
     min_reach: float = 0.003  # m: shorter runs are not moves
     reach_share: float = 0.25  # of the DoF's largest move: smaller runs are ringing
     axis_share: float = 0.5  # of the largest reach of any DoF meanwhile: smaller is coupling
+    pure_share: float = 0.25  # the fit uses moves where the others of its kind reach less
     min_move_duration: float = 0.05  # s
     coulomb_speed: float = 0.002  # m/s (rotations: /ROTATION_LENGTH_M), tanh width
     min_fit_samples: int = 200  # samples of moves along a DoF needed for its fit
@@ -123,6 +126,7 @@ class Move:
     peak_speed: float  # m/s of its DoF (rotations weighed with ROTATION_LENGTH_M)
     path: np.ndarray  # (6,) path length of every DoF over the move [m, rad]
     axes: tuple[str, ...]  # the DoF that moves (one)
+    pure: bool = True  # the other DoF of its kind (translations / rotations) reach < pure_share
 
     @property
     def speed_class(self) -> str:
@@ -131,7 +135,7 @@ class Move:
     def summary(self) -> dict:
         return {'start': round(self.start, 4), 'duration': round(self.duration, 4),
                 'span': round(self.span, 4), 'peak_speed': round(self.peak_speed, 5),
-                'axes': list(self.axes), 'speed_class': self.speed_class,
+                'axes': list(self.axes), 'pure': self.pure, 'speed_class': self.speed_class,
                 'path': {a: round(float(v), 6) for a, v in zip(AXES, self.path, strict=True)}}
 
 
@@ -315,22 +319,27 @@ def find_moves(kin: Kinematics, free: np.ndarray, p: FreeSpaceParams) -> list[Mo
             continue
         # Another DoF moving further at the same time (a rotation coupled into a translation
         # through the tool offset) makes this one a side effect, not a move of its own.
-        if reach < p.axis_share * float(np.ptp(pose[i0:i1], axis=0).max()):
+        reaches = np.ptp(pose[i0:i1], axis=0)
+        if reach < p.axis_share * float(reaches.max()):
             continue
+        kind = slice(0, 3) if i < 3 else slice(3, 6)
+        others = np.delete(reaches[kind], i % 3)
+        pure = bool(np.all(others < p.pure_share * reach))
         all_paths = np.sum(np.abs(kin.twist[i0:i1]) * np.diff(kin.t[i0 - 1:i1])[:, None],
                            axis=0)
         moves.append(Move(i0, i1, float(kin.t[i0]), float(kin.t[i1 - 1] - kin.t[i0]),
-                          QUINTIC_PEAK * path / peak, peak, all_paths, (AXES[i],)))
+                          QUINTIC_PEAK * path / peak, peak, all_paths, (AXES[i],), pure))
     moves.sort(key=lambda m: (m.i0, AXES.index(m.axes[0])))
     return moves
 
 
 def move_mask(n: int, moves: list[Move], axis: str | None = None,
-              speed_label: str | None = None) -> np.ndarray:
+              speed_label: str | None = None, pure: bool = False) -> np.ndarray:
     mask = np.zeros(n, bool)
     for m in moves:
-        if (axis is None or axis in m.axes) and (speed_label is None
-                                                 or m.speed_class == speed_label):
+        if ((axis is None or axis in m.axes)
+                and (speed_label is None or m.speed_class == speed_label)
+                and (m.pure or not pure)):
             mask[m.i0:m.i1] = True
     return mask
 
@@ -376,11 +385,16 @@ def fit_apparent_dynamics(kin: Kinematics, felt: np.ndarray, moves: list[Move],
     for i, ax in enumerate(AXES):
         fit = AxisFit(ax)
         fits[ax] = fit
-        sel = move_mask(len(felt), moves, ax) & ok
+        sel = move_mask(len(felt), moves, ax, pure=True) & ok
         fit.samples = int(sel.sum())
         if fit.samples < p.min_fit_samples:
-            fit.reason = (f'{fit.samples} samples of free-space moves along {ax} '
-                          f'(need {p.min_fit_samples}): that DoF was not excited')
+            along = sum(1 for m in moves if ax in m.axes)
+            fit.reason = (f'{fit.samples} samples of single-axis free-space moves along {ax} '
+                          f'(need {p.min_fit_samples}; {along} moves along {ax} in all): '
+                          + ('that DoF was not excited' if not along else
+                             'it moved only together with another DoF of its kind, whose '
+                             'coupling (the mass matrix is not diagonal away from home) the '
+                             'per-axis fit cannot separate'))
             continue
         width = p.coulomb_speed if i < 3 else p.coulomb_speed / ROTATION_LENGTH_M
         a, v = kin.accel[sel], kin.twist[sel]

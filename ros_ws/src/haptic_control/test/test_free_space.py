@@ -130,6 +130,9 @@ def test_diagonal_moves_count_for_both_axes_and_ringing_and_coupling_do_not():
     kin = fs.tcp_kinematics(t, pos, quat)
     found = fs.find_moves(kin, np.ones(len(t), bool), fs.FreeSpaceParams())
     assert [m.axes[0] for m in found] == ['x', 'y', 'z', 'x']
+    assert [m.pure for m in found] == [False, False, True, True]
+    fits = fs.fit_apparent_dynamics(kin, felt, found, fs.FreeSpaceParams())
+    assert fits['y'].mass is None and 'together with another DoF' in fits['y'].reason
     free = t < 1.5
     assert [m.axes[0] for m in fs.find_moves(kin, free, fs.FreeSpaceParams())] == \
         ['x', 'y', 'z']
