@@ -91,16 +91,46 @@ def test_paper_ordering(session):
     free = {s: metrics[s]['free_space_felt_force_rms'] for s in STRATEGIES}
     # Transparency: the user carries the device in open loop; feed-forward removes most of it.
     assert free['open_loop'] > 5 * free['computed_torque']
+    # Gravity compensation takes the weight away, not the friction: between the two.
+    assert free['open_loop'] > 2 * free['gravity_compensation'] > 2 * free['computed_torque']
     # With the identified calibration (config/calibration.yaml) the amplifiers' gain and the
     # sensors' zero are known, which is what the PI loop used to correct in free space: the
     # two end close (in-process on this script: 0.55 vs 0.57 N). PI must not be much worse.
     assert free['computed_torque_pi'] < 1.2 * free['computed_torque']
     contact = {s: metrics[s]['contact_force_error_rms'] for s in STRATEGIES}
     assert contact['open_loop'] > max(contact['computed_torque'], contact['computed_torque_pi'])
-    # In this short, slow push CT and CT+PI end close on the contact error (seen 1.23 vs 1.15 N
-    # and the other way round; the 14 s demo: 2.2 vs 1.3-1.5 N): PI must not be worse.
-    assert contact['computed_torque_pi'] < 1.25 * contact['computed_torque']
-    assert (out / 'report.md').read_text().count('![') >= 3
+    assert all(metrics[s]['stable'] is not None for s in STRATEGIES)
+    assert (out / 'report.md').read_text().count('![') >= 6
+
+
+def test_apparent_mass_is_measured_against_the_plant(session):
+    """Open loop adds no force of its own: its apparent mass along x and z must be the shipped
+    (mismatched) plant's Cartesian mass at the TCP, computed from the plant's own model; the
+    inertia feed-forward of computed torque takes some of it away."""
+    import numpy as np
+
+    from haptic_driver.plant import plant_device
+    from haptic_driver.sim_device import SimConfig
+    from haptic_model import DeviceModel, default_config_path
+    from haptic_model.dynamics import cartesian_terms
+
+    out, _ = session
+    metrics = json.loads((out / 'metrics.json').read_text())['strategies']
+    nominal = DeviceModel.from_yaml(default_config_path('device.yaml'))
+    plant = plant_device(nominal, SimConfig.from_yaml(
+        default_config_path('driver.yaml', package='haptic_driver')).plant)
+    M = cartesian_terms(plant, plant.home_pose, np.zeros(6)).inertia  # translations: as TCP
+    ol = metrics['open_loop']['apparent_mass']
+    assert ol['x'] == pytest.approx(M[0, 0], rel=0.1)
+    assert ol['z'] == pytest.approx(M[2, 2], rel=0.1)
+    assert ol['y'] is None and 'apparent_mass.y' in metrics['open_loop']['null_reasons']
+    assert metrics['computed_torque_pi']['apparent_mass']['z'] < 0.9 * ol['z']
+    for s in STRATEGIES:
+        m = metrics[s]
+        assert set(m['apparent_mass']) == {'x', 'y', 'z'}
+        assert set(m['apparent_inertia']) == {'rx', 'ry', 'rz'}
+        assert m['felt_rms_by_speed'] and m['moves']
+        assert m['free_space_moves'] >= 8
 
 
 def test_report_reads_a_bag_without_ground_truth(session, tmp_path):

@@ -1,5 +1,5 @@
 # A 7 s version of config/user_session.yaml for the system test of the whole graph: fast
-# free-space moves (x and yaw, each at 0.3 and 0.5 s per move, so that mass and the static
+# free-space moves (x and z, each at 0.3 and 0.5 s per move, so that mass and the static
 # force can be told apart), then touching down on and pushing into the wall 10 mm below home,
 # and letting go. SI units.
 intended_motion:
@@ -15,10 +15,10 @@ intended_motion:
     - {time: 1.4, position: [-0.015, 0.0, 0.0]}   # to -x in 0.5 s
     - {time: 1.9, position: [0.0, 0.0, 0.0]}      # back
     - {time: 2.0}                                 # hold
-    - {time: 2.3, rpy: [0.0, 0.0, 0.2]}           # yaw +0.2 rad in 0.3 s
-    - {time: 2.6, rpy: [0.0, 0.0, 0.0]}           # back
-    - {time: 3.1, rpy: [0.0, 0.0, -0.2]}          # yaw -0.2 rad in 0.5 s
-    - {time: 3.6, rpy: [0.0, 0.0, 0.0]}           # back
+    - {time: 2.3, position: [0.0, 0.0, 0.015]}    # 15 mm up in 0.3 s
+    - {time: 2.6, position: [0.0, 0.0, 0.0]}      # back
+    - {time: 3.1, position: [0.0, 0.0, 0.015]}    # up in 0.5 s
+    - {time: 3.6, position: [0.0, 0.0, 0.0]}      # back
     - {time: 4.2, position: [0.0, 0.0, -0.008]}   # 2 mm above the wall
     - {time: 4.8, position: [0.0, 0.0, -0.010]}   # target on the surface
     - {time: 5.4, active_force: [0.0, 0.0, -4.0]} # push 4 N down
