@@ -7,7 +7,11 @@ config/robustness.yaml: masses, motor constants, amplifier gains, friction per l
 direction, attachment points, current sensors), run through every strategy with
 config/robustness_session.yaml (the session's protocol shortened: every DoF at 0.5 and 0.3 s per
 move, the wall push, the release) on the session's scene (wall). The controller keeps the
-nominal device.yaml, config/control.yaml and its calibration, as the control node does.
+nominal device.yaml and config/control.yaml, as the control node does. Its calibration
+(``--calibration``): by default each drawn device first identifies itself
+(haptic_driver.device_identification, what its user does before using it, ~35 s of device
+time); ``shipped`` gives every draw config/calibration.yaml, identified on the shipped plant
+(a batch of devices sharing one calibration); ``nominal`` the datasheet values.
 
 The closed loop runs in-process, with the same ROS-free cores the nodes call -- the
 controller core (haptic_control.controller), the simulated device (haptic_driver.sim_device)
@@ -58,6 +62,7 @@ class Run:
     scene: str  # virtual_env scene name or YAML
     duration_s: float
     controller: dict | None = None  # ControllerConfig overrides (None: control.yaml as is)
+    calibration: object = None  # DeviceCalibration or calibration_file value; None: control.yaml
 
 
 def _config(name: str, package: str) -> Path:
@@ -66,9 +71,11 @@ def _config(name: str, package: str) -> Path:
     return default_config_path(name, package=package)
 
 
-def controller_setup(strategy: str, device, overrides: dict | None = None):
+def controller_setup(strategy: str, device, overrides: dict | None = None, calibration=None):
     """(ControllerConfig, DeviceCalibration) as control_node builds them from
-    config/control.yaml, with ``strategy`` and any ``overrides`` of ControllerConfig fields."""
+    config/control.yaml, with ``strategy`` and any ``overrides`` of ControllerConfig fields;
+    ``calibration`` (a DeviceCalibration or a calibration_file value) replaces its
+    calibration_file."""
     import yaml
 
     from haptic_control.controller import ControllerConfig
@@ -79,7 +86,9 @@ def controller_setup(strategy: str, device, overrides: dict | None = None):
     known = set(ControllerConfig.__dataclass_fields__)
     values = {k: v for k, v in params.items() if k in known}
     values.update(overrides or {}, strategy=strategy)
-    calibration = DeviceCalibration.load(str(params.get('calibration_file', 'nominal')), device)
+    if not isinstance(calibration, DeviceCalibration):
+        name = params.get('calibration_file', 'nominal') if calibration is None else calibration
+        calibration = DeviceCalibration.load(str(name), device)
     return ControllerConfig(**values), calibration
 
 
@@ -101,7 +110,8 @@ def closed_loop(run: Run) -> dict:
     motion = IntendedMotion.from_yaml(run.script, device.home_tcp_position,
                                       device.home_pose[:3, :3])
     sim = SimulatedDevice(device, run.sim_config, hand=hand, motion=motion)
-    ctrl = Controller(device, *controller_setup(run.strategy, device, run.controller))
+    ctrl = Controller(device, *controller_setup(run.strategy, device, run.controller,
+                                                run.calibration))
     renderer = Renderer(resolve_scene(run.scene))
     n = int(round(run.duration_s * 1000.0))
     t = np.empty(n)
@@ -170,6 +180,21 @@ def evaluate(run: Run) -> dict:
         'null_reasons': res['null_reasons'],
         'wall_s': time.perf_counter() - started,
     }
+
+
+CALIBRATIONS = ('identified', 'shipped', 'nominal')
+
+
+def identify_device(sim_config):
+    """The calibration a user gets by identifying this device (haptic_driver.
+    device_identification: sensor zeros, amplifier gains, Kt/r, friction per leg and
+    direction, from set-points, encoders and measured currents; ~35 s of device time)."""
+    from haptic_driver import device_identification as di
+    from haptic_model import DeviceModel, default_config_path
+
+    device = DeviceModel.from_yaml(default_config_path('device.yaml'))
+    return di.identify(di.run_procedure(device, sim_config, seed=sim_config.seed), device
+                       ).calibration
 
 
 def draw_configs(draws: int, seed: int, ranges_path: Path | None = None) -> list:
@@ -264,8 +289,9 @@ def summary_markdown(results: dict, order: dict, details: dict) -> str:
     lines = ['# Robustness: the strategies on random plants', '',
              f'{n} plants drawn from `{details["ranges"]}` (seed {details["seed"]}), each '
              f'run through {", ".join(results["strategies"])} with `{details["script"]}` on '
-             f'scene `{details["scene"]}` ({details["duration_s"]:g} s each). Wall time '
-             f'{details["wall_s"]:.0f} s with {details["workers"]} workers.', '',
+             f'scene `{details["scene"]}` ({details["duration_s"]:g} s each), controller '
+             f'calibration: {details["calibration"]}. Wall time {details["wall_s"]:.0f} s with '
+             f'{details["workers"]} workers.', '',
              f"- the paper's ordering (open_loop > computed_torque > computed_torque_pi) holds "
              f'on the free-space felt force in {c.get("paper_free_space", 0)} of {n} draws, on '
              f'the contact force error in {c.get("paper_contact", 0)}, on both in '
@@ -309,23 +335,35 @@ def summary_markdown(results: dict, order: dict, details: dict) -> str:
 
 def run_study(draws: int, seed: int, workers: int, strategies: tuple[str, ...], script: Path,
               scene: str, duration_s: float | None, out: Path, ranges: Path | None = None,
-              progress=print) -> tuple[dict, dict]:
+              progress=None, calibration: str = 'identified') -> tuple[dict, dict]:
     """Draw the plants, run every (draw, strategy), write the results; returns (robustness
-    results, details)."""
+    results, details). ``calibration``: 'identified' (each drawn device identifies itself
+    first, as its user would), 'shipped' (config/calibration.yaml, identified on the shipped
+    plant, on every draw) or 'nominal' (device.yaml's datasheet values)."""
+    if calibration not in CALIBRATIONS:
+        raise ValueError(f'calibration must be one of {CALIBRATIONS}, got {calibration!r}')
     import yaml
 
     from haptic_driver.plant import default_ranges_path
 
+    if progress is None:
+        def progress(line):
+            print(line, flush=True)
     if duration_s is None:
         data = yaml.safe_load(Path(script).read_text())
         duration_s = float(data['intended_motion']['waypoints'][-1]['time'])
     configs = draw_configs(draws, seed, ranges)
-    runs = [Run(i, s, cfg, str(script), scene, duration_s)
-            for i, cfg in enumerate(configs) for s in strategies]
     started = time.monotonic()
     done: list[dict] = []
     context = multiprocessing.get_context('spawn')  # no fork after numba/MuJoCo start
     with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        if calibration == 'identified':
+            calibrations = list(pool.map(identify_device, configs))
+            progress(f'  identified {draws} devices ({time.monotonic() - started:.0f} s)')
+        else:
+            calibrations = [{'shipped': '', 'nominal': 'nominal'}[calibration]] * draws
+        runs = [Run(i, s, cfg, str(script), scene, duration_s, None, calibrations[i])
+                for i, cfg in enumerate(configs) for s in strategies]
         for result in pool.map(evaluate, runs):
             done.append(result)
             progress(f'  [{len(done):3d}/{len(runs)}] draw {result["draw"]:2d} '
@@ -340,7 +378,7 @@ def run_study(draws: int, seed: int, workers: int, strategies: tuple[str, ...], 
     order = orderings(per_draw)
     details = {
         'draws': draws, 'seed': seed, 'script': str(script), 'scene': scene,
-        'duration_s': duration_s, 'workers': workers,
+        'duration_s': duration_s, 'workers': workers, 'calibration': calibration,
         'ranges': str(ranges or default_ranges_path()),
         'wall_s': time.monotonic() - started, 'ordering': order,
         'plants': [_plain(asdict(cfg)) for cfg in configs],
@@ -383,17 +421,20 @@ def main(argv: list[str] | None = None) -> int:
                         help='device time per run [s] (default: the script length)')
     parser.add_argument('--ranges', type=Path, default=None,
                         help='plant ranges YAML (default: config/robustness.yaml)')
+    parser.add_argument('--calibration', choices=CALIBRATIONS, default='identified',
+                        help="the controller's calibration per draw: identified on the drawn "
+                             'device (default), the shipped config/calibration.yaml, or nominal')
     parser.add_argument('--out', type=Path, default=Path('results'), help='output folder')
     args = parser.parse_args(argv)
     if args.draws < 1 or args.workers < 1:
         parser.error('--draws and --workers must be >= 1')
     script = (args.user_script or _config('robustness_session.yaml', 'haptic_bringup')).resolve()
     print(f'Robustness: {args.draws} plants x {len(args.strategies)} strategies, '
-          f'{args.workers} workers, script {script}')
+          f'{args.workers} workers, calibration {args.calibration}, script {script}')
     started = time.monotonic()
     results, details = run_study(args.draws, args.seed, args.workers, tuple(args.strategies),
                                  script, args.scene, args.duration, args.out.resolve(),
-                                 args.ranges)
+                                 args.ranges, calibration=args.calibration)
     c = details['ordering']['counts']
     print(f"paper's ordering on both free space and contact in {c.get('paper_both', 0)} of "
           f"{args.draws} draws; all stable in {c.get('all_stable', 0)}; "

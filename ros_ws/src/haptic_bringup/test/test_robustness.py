@@ -71,9 +71,13 @@ def test_orderings_count_the_draws():
 
 
 def test_study_writes_the_promised_format(script, tmp_path):
+    """Two drawn devices, each identified first (the default), through two strategies."""
     strategies = ('open_loop', 'computed_torque_pi')
     results, details = rb.run_study(2, 0, 2, strategies, script, 'wall', None, tmp_path,
                                     progress=lambda _line: None)
+    assert details['calibration'] == 'identified'
+    with pytest.raises(ValueError, match='calibration'):
+        rb.run_study(1, 0, 1, strategies, script, 'wall', None, tmp_path, calibration='guess')
     data = json.loads((tmp_path / 'robustness.json').read_text())
     assert data == json.loads(json.dumps(results))
     assert set(data) == {'draws', 'strategies'} and data['draws'] == 2

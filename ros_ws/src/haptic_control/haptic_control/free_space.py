@@ -437,11 +437,16 @@ def fit_apparent_dynamics(kin: Kinematics, felt: np.ndarray, moves: list[Move],
                           f'> {100 * p.max_relative_stderr:.0f} %): too little acceleration '
                           'in the moves along it')
             continue
-        # How much of the acceleration the other regressors explain: moves at one speed only
-        # let the static (position) term and the inertia trade against each other.
-        others, _, _, _ = np.linalg.lstsq(As[:, 1:], As[:, 0], rcond=None)
-        left = float(np.var(As[:, 0] - As[:, 1:] @ others))
-        fit.inflation = float(np.var(As[:, 0]) / left) if left > 0 else math.inf
+        # How much of the acceleration the basic regressors explain (rate, Coulomb, constant,
+        # own coordinate): moves at one speed only let the position term and the inertia
+        # trade against each other. (The coupling terms of the rotations are left out: they
+        # correlate with the acceleration by design, which biases nothing.)
+        basic = np.column_stack([v[:, i], np.tanh(v[:, i] / width), np.ones(fit.samples),
+                                 kin.pose[sel, i] - kin.pose[sel, i].mean()])
+        basic /= np.where(np.abs(basic).max(axis=0) > 0, np.abs(basic).max(axis=0), 1.0)
+        others, _, _, _ = np.linalg.lstsq(basic, a[:, i], rcond=None)
+        left = float(np.var(a[:, i] - basic @ others))
+        fit.inflation = float(np.var(a[:, i]) / left) if left > 0 else math.inf
         if fit.inflation > p.max_inflation:
             fit.reason = (f'apparent {"mass" if i < 3 else "inertia"} along {ax} not '
                           f'separable from the position-dependent force (variance inflation '

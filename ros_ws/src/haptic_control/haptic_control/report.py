@@ -617,11 +617,19 @@ def discussion(results: dict[str, dict], verdict: dict, dverdict: dict) -> list[
     if known:
         ratios = ', '.join(f'{ax} {_fmt(pi_m[ax])} vs {_fmt(ol_m[ax])} kg '
                            f'({_change(ol_m[ax], pi_m[ax])})' for ax in known)
+        kept = min(pi_m[ax] / ol_m[ax] for ax in known)
+        if kept > 0.5:
+            verdict_text = ('most of the mass remains: the inertia feed-forward ships scaled '
+                            'down (control.yaml inertia_compensation) and acts on a lagged '
+                            'acceleration estimate, so full inertia compensation is not '
+                            'achieved.')
+        elif kept > 0.1:
+            verdict_text = 'a substantial part of the mass is compensated.'
+        else:
+            verdict_text = 'the device feels nearly massless along these axes.'
         out.append(f'Apparent mass the hand feels in free space, computed_torque_pi vs '
-                   f"open_loop: {ratios}. Open loop feels the plant's own Cartesian mass; "
-                   'what computed torque removes of it is the inertia feed-forward, which '
-                   'ships scaled down (control.yaml inertia_compensation), so most of the '
-                   'mass remains: full inertia compensation is not achieved.')
+                   f'open_loop: {ratios}. Open loop adds no force of its own, so it feels the '
+                   f"plant's own Cartesian mass; with computed torque and PI {verdict_text}")
     missing_axes = [ax for ax in fs.TRANSLATIONS if ol_m.get(ax) is None]
     if g and missing_axes:
         out.append(f'Apparent mass along {", ".join(missing_axes)} is null in open loop: see '
