@@ -120,9 +120,9 @@ METRIC_DOCS = {
     'recorder_drops': ('-', 'Messages the recorder counted as dropped (null: not recorded '
                        'by recorder_node).'),
     'stable': ('bool', 'Bounded felt force (<= 100 N) and pose (<= 50 mm from the start), no '
-               'growing oscillation of the felt force above 10 Hz, device at rest (RMS speed '
-               '< 5 mm/s over the last 0.5 s) after the hand lets go (haptic_control.stability; '
-               'ground truth).'),
+               'growing oscillation of the felt force above 10 Hz (to > 3 N), device at rest '
+               '(RMS speed < 5 mm/s over the last 0.5 s) after the hand lets go '
+               '(haptic_control.stability; ground truth).'),
 }
 NESTED_METRICS = ('felt_rms_by_speed', 'apparent_mass', 'apparent_damping', 'apparent_inertia',
                   'apparent_rotational_damping', 'apparent_fit')
@@ -893,7 +893,10 @@ def write_report(results: dict[str, dict], out: Path, p: Params) -> dict:
     md += ['', '## Free-space transparency by move speed', '',
            'Moves found in the true TCP motion, classed by their equivalent minimum-jerk '
            'duration (count per strategy in brackets). "along x" is the RMS of the felt '
-           'component along the DoF over the moves along it.', ''] + speed_table(results)
+           'component along the DoF over the moves along it; null there means no move along '
+           'that DoF fell into that class for that strategy (classes are those of the motion '
+           'as performed: a rotation scripted at 1 s often swings faster in the soft '
+           'rotational grip).', ''] + speed_table(results)
     md += ['', '## Apparent dynamics the hand feels', '',
            'Least-squares fit of the true felt wrench against the true TCP acceleration, '
            'velocity and pose over the free-space moves along each DoF (value ± standard '

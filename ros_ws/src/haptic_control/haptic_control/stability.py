@@ -10,8 +10,11 @@ A run is ``stable`` when all three hold:
   ``oscillation_hz`` (10 Hz: above what a hand does on purpose; even a 0.3 s minimum-jerk move
   has little content there), as RMS over consecutive ``window`` (0.25 s) windows -- never
   grows over ``growth_windows`` (4, i.e. 1 s) consecutive windows by a factor
-  ``growth_factor`` (2) to above ``oscillation_floor`` (1 N). An impact on a wall rings down;
-  an unstable loop rings up;
+  ``growth_factor`` (2) to above ``oscillation_floor`` (3 N). An impact on a wall rings down;
+  an unstable loop rings up. (Stable sessions stay at 1-1.5 N of this content, also with
+  0.2 s moves; the unstable runs seen -- inertia compensation 1.5, a borrowed calibration --
+  reach 5-68 N. A 1 N floor called a run of fast moves after a slow one a growing
+  oscillation.)
 * **at rest after release**: if the hand lets go (the felt wrench is exactly zero from some
   point to the end, for at least ``rest_window``), the true TCP speed (|v| + 0.1 m |w|) over
   the last ``rest_window`` (0.5 s) has an RMS below ``rest_speed`` (5 mm/s). The released
@@ -38,7 +41,7 @@ class StabilityParams:
     window: float = 0.25  # s
     growth_windows: int = 4
     growth_factor: float = 2.0
-    oscillation_floor: float = 1.0  # N
+    oscillation_floor: float = 3.0  # N
     rest_window: float = 0.5  # s
     rest_speed: float = 0.005  # m/s
 
