@@ -1,4 +1,4 @@
-# A 7 s version of config/user_session.yaml for the system test of the whole graph: fast
+# A 7 s version of haptic_bringup's config/user_session.yaml for the system test of the whole graph: fast
 # free-space moves (x and z, each at 0.3 and 0.5 s per move, so that mass and the static
 # force can be told apart), then touching down on and pushing into the wall 10 mm below home,
 # and letting go. SI units.

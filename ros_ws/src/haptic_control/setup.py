@@ -6,12 +6,13 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
+    package_data={package_name: ['*_parameters.yaml']},  # the nodes' parameter specs
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         # config/calibration.yaml: the device's identified actuator constants, the default of
         # control_node's calibration_file (python -m haptic_driver.identification writes it)
-        ('share/' + package_name + '/config', ['../../../config/calibration.yaml']),
+        ('share/' + package_name + '/config', ['config/calibration.yaml']),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -25,7 +26,6 @@ setup(
     entry_points={
         'console_scripts': [
             'control_node = haptic_control.control_node:main',
-            'recorder_node = haptic_control.recorder_node:main',
         ],
     },
 )

@@ -3,23 +3,24 @@
     python -m haptic_bringup.robustness [--draws 20] [--seed 0] [--workers 2] [--out results]
 
 Each draw is a simulated device of its own (haptic_driver.plant.draw_sim_config, ranges in
-config/robustness.yaml: masses, motor constants, amplifier gains, friction per leg and
-direction, attachment points, current sensors), run through every strategy with
-config/robustness_session.yaml (the session's protocol shortened: every DoF at 0.5 and 0.3 s per
-move, the wall push, the release) on the session's scene (wall). The controller keeps the
-nominal device.yaml and config/control.yaml, as the control node does. Its calibration
+haptic_driver's config/robustness.yaml: masses, motor constants, amplifier gains, friction per
+leg and direction, attachment points, current sensors), run through every strategy with
+haptic_bringup's config/robustness_session.yaml (the session's protocol shortened: every DoF at
+0.5 and 0.3 s per move, the wall push, the release) on the session's scene (wall). The
+controller keeps the nominal device.yaml and control_node's declared defaults
+(control_node_parameters.yaml), as the control node does. Its calibration
 (``--calibration``): by default each drawn device first identifies itself
 (haptic_driver.device_identification, what its user does before using it, ~35 s of device
-time); ``shipped`` gives every draw config/calibration.yaml, identified on the shipped plant
-(a batch of devices sharing one calibration); ``nominal`` the datasheet values.
+time); ``shipped`` gives every draw haptic_control's config/calibration.yaml, identified on the
+shipped plant (a batch of devices sharing one calibration); ``nominal`` the datasheet values.
 
 The closed loop runs in-process, with the same ROS-free cores the nodes call -- the
 controller core (haptic_control.controller), the simulated device (haptic_driver.sim_device)
 and the virtual environment's scene and renderer (virtual_env) -- in the order of the lockstep
 graph: sample k -> controller (reference rendered at the pose of sample k-1) -> command ->
 the plant's next period. A process pool runs the (draw, strategy) runs on the cores. The
-metrics are the report's (haptic_control.report.analyse_series on the in-memory series, so
-each metric has one definition) and ``stable`` is haptic_control.stability's verdict.
+metrics are the report's (haptic_tools.report.analyse_series on the in-memory series, so
+each metric has one definition) and ``stable`` is haptic_tools.run_stability's verdict.
 
 Writes ``results/robustness.json``::
 
@@ -65,43 +66,40 @@ class Run:
     calibration: object = None  # DeviceCalibration or calibration_file value; None: control.yaml
 
 
-def _config(name: str, package: str) -> Path:
-    from haptic_model.paths import default_config_path
+def _config(package: str, name: str) -> Path:
+    """``config/<name>`` shipped by ``package``."""
+    from haptic_common.paths import package_file
 
-    return default_config_path(name, package=package)
+    return package_file(package, 'config', name)
 
 
 def controller_setup(strategy: str, device, overrides: dict | None = None, calibration=None):
-    """(ControllerConfig, DeviceCalibration) as control_node builds them from
-    config/control.yaml, with ``strategy`` and any ``overrides`` of ControllerConfig fields;
-    ``calibration`` (a DeviceCalibration or a calibration_file value) replaces its
-    calibration_file."""
-    import yaml
-
-    from haptic_control.controller import ControllerConfig
+    """(ControllerConfig, DeviceCalibration) as control_node builds them from its declared
+    defaults (control_node_parameters.yaml), with ``strategy`` and any ``overrides`` of
+    ControllerConfig fields; ``calibration`` (a DeviceCalibration or a calibration_file value)
+    replaces the declared calibration_file."""
+    from haptic_control.controller import CONTROL_NODE_PARAMETERS, ControllerConfig
     from haptic_model.calibration import DeviceCalibration
 
-    data = yaml.safe_load(_config('control.yaml', 'haptic_bringup').read_text())
-    params = data['control_node']['ros__parameters']
-    known = set(ControllerConfig.__dataclass_fields__)
-    values = {k: v for k, v in params.items() if k in known}
-    values.update(overrides or {}, strategy=strategy)
+    config = ControllerConfig(**{**(overrides or {}), 'strategy': strategy})
+    config.validate()
     if not isinstance(calibration, DeviceCalibration):
-        name = params.get('calibration_file', 'nominal') if calibration is None else calibration
+        name = (CONTROL_NODE_PARAMETERS['calibration_file'].default if calibration is None
+                else calibration)
         calibration = DeviceCalibration.load(str(name), device)
-    return ControllerConfig(**values), calibration
+    return config, calibration
 
 
 def closed_loop(run: Run) -> dict:
     """Run the graph's cores in-process; returns the series the recorder would have stored
-    (``{contract topic: bag_io.Series}``) for haptic_control.report.analyse_series."""
+    (``{contract topic: bag_io.Series}``) for haptic_tools.report.analyse_series."""
     from scipy.spatial.transform import Rotation
 
-    from haptic_control.bag_io import Series
     from haptic_control.controller import Controller
     from haptic_driver.sim_device import SimulatedDevice
     from haptic_model import DeviceModel, default_config_path
     from haptic_model.user import HandParameters, IntendedMotion
+    from haptic_tools.bag_io import Series
     from virtual_env.renderer import Renderer
     from virtual_env.scene import quaternion_to_matrix, resolve_scene
 
@@ -162,7 +160,7 @@ def closed_loop(run: Run) -> dict:
 
 def evaluate(run: Run) -> dict:
     """One run's metrics (the report's) and stability verdict; runs in a pool worker."""
-    from haptic_control import report
+    from haptic_tools import report
 
     started = time.perf_counter()
     series = closed_loop(run)
@@ -202,7 +200,7 @@ def draw_configs(draws: int, seed: int, ranges_path: Path | None = None) -> list
     from haptic_driver.plant import PlantRanges, default_ranges_path, draw_sim_config
     from haptic_driver.sim_device import SimConfig
 
-    base = SimConfig.from_yaml(_config('driver.yaml', 'haptic_driver'))
+    base = SimConfig.from_yaml(_config('haptic_driver', 'driver.yaml'))
     ranges = PlantRanges.from_yaml(ranges_path or default_ranges_path())
     rng = np.random.default_rng(seed)
     return [draw_sim_config(rng, ranges, base) for _ in range(draws)]
@@ -319,7 +317,7 @@ def summary_markdown(results: dict, order: dict, details: dict) -> str:
                      f'{sum(r["stable"])}/{n} |')
     lines += ['', '![robustness](fig_robustness.png)', '',
               '`stable` = bounded felt force and pose, no growing oscillation, device at rest '
-              'after release (haptic_control.stability). Unstable runs are marked with x in '
+              'after release (haptic_tools.run_stability). Unstable runs are marked with x in '
               'the figure.', '']
     unstable = [(r['draw'], r['strategy'], r['stability']) for r in details['runs']
                 if not r['stable']]
@@ -338,8 +336,9 @@ def run_study(draws: int, seed: int, workers: int, strategies: tuple[str, ...], 
               progress=None, calibration: str = 'identified') -> tuple[dict, dict]:
     """Draw the plants, run every (draw, strategy), write the results; returns (robustness
     results, details). ``calibration``: 'identified' (each drawn device identifies itself
-    first, as its user would), 'shipped' (config/calibration.yaml, identified on the shipped
-    plant, on every draw) or 'nominal' (device.yaml's datasheet values)."""
+    first, as its user would), 'shipped' (haptic_control's config/calibration.yaml,
+    identified on the shipped plant, on every draw) or 'nominal' (device.yaml's datasheet
+    values)."""
     if calibration not in CALIBRATIONS:
         raise ValueError(f'calibration must be one of {CALIBRATIONS}, got {calibration!r}')
     import yaml
@@ -415,20 +414,21 @@ def main(argv: list[str] | None = None) -> int:
                         help='processes (default: 2 or the number of cores)')
     parser.add_argument('--strategies', nargs='+', choices=STRATEGIES, default=list(STRATEGIES))
     parser.add_argument('--user-script', type=Path, default=None,
-                        help='intended-motion YAML (default: config/robustness_session.yaml)')
+                        help="intended-motion YAML (default: haptic_bringup's "
+                             'config/robustness_session.yaml)')
     parser.add_argument('--scene', default='wall', help='virtual_env scene name or YAML path')
     parser.add_argument('--duration', type=float, default=None,
                         help='device time per run [s] (default: the script length)')
     parser.add_argument('--ranges', type=Path, default=None,
-                        help='plant ranges YAML (default: config/robustness.yaml)')
+                        help="plant ranges YAML (default: haptic_driver's config/robustness.yaml)")
     parser.add_argument('--calibration', choices=CALIBRATIONS, default='identified',
                         help="the controller's calibration per draw: identified on the drawn "
-                             'device (default), the shipped config/calibration.yaml, or nominal')
+                             'device (default), the shipped calibration.yaml, or nominal')
     parser.add_argument('--out', type=Path, default=Path('results'), help='output folder')
     args = parser.parse_args(argv)
     if args.draws < 1 or args.workers < 1:
         parser.error('--draws and --workers must be >= 1')
-    script = (args.user_script or _config('robustness_session.yaml', 'haptic_bringup')).resolve()
+    script = (args.user_script or _config('haptic_bringup', 'robustness_session.yaml')).resolve()
     print(f'Robustness: {args.draws} plants x {len(args.strategies)} strategies, '
           f'{args.workers} workers, calibration {args.calibration}, script {script}')
     started = time.monotonic()

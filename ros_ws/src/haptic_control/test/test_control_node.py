@@ -1,8 +1,6 @@
 """control_node in-process with its own rclpy Context: topics, bad input, timeout, parameters."""
 
 import math
-import os
-import random
 
 import numpy as np
 import pytest
@@ -13,24 +11,26 @@ from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PoseStamped, WrenchStamped  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.qos import QoSProfile  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
-from haptic_control.control_node import ControlNode, make_executor  # noqa: E402
-from haptic_model import LEG_NAMES  # noqa: E402
+from haptic_common.contract import LEG_NAMES  # noqa: E402
+from haptic_common.domain import reserve_domain_id  # noqa: E402
+from haptic_common.node import make_executor  # noqa: E402
+from haptic_common.qos import INPUT_QOS  # noqa: E402
+from haptic_control.control_node import ControlNode  # noqa: E402
 
 
 class Graph:
     """A control node plus a fake driver/virtual_env node on one private context."""
 
     def __init__(self, device, parameters=None, executor='single'):
-        os.environ['ROS_DOMAIN_ID'] = str(random.randint(100, 200))
+        self._domain = reserve_domain_id()
         self.ctx = rclpy.context.Context()
-        rclpy.init(context=self.ctx, domain_id=int(os.environ['ROS_DOMAIN_ID']))
+        rclpy.init(context=self.ctx, domain_id=self._domain.domain_id)
         overrides = [Parameter(k, value=v) for k, v in (parameters or {}).items()]
         self.node = ControlNode(context=self.ctx, parameter_overrides=overrides)
         self.peer = Node('fake_peer', context=self.ctx)
-        qos = QoSProfile(depth=10)
+        qos = INPUT_QOS
         self.legs_pub = self.peer.create_publisher(JointState, 'leg_states', qos)
         self.servo_pub = self.peer.create_publisher(WrenchStamped, 'servo_cf', qos)
         self.commands, self.poses, self.wrenches, self.diags = [], [], [], []
@@ -38,7 +38,7 @@ class Graph:
         self.peer.create_subscription(PoseStamped, 'measured_cp', self.poses.append, qos)
         self.peer.create_subscription(WrenchStamped, 'measured_cf', self.wrenches.append, qos)
         self.peer.create_subscription(DiagnosticArray, '/diagnostics', self.diags.append, 10)
-        self.executor = make_executor(self.ctx, executor)
+        self.executor = make_executor(executor, self.ctx)
         self.executor.add_node(self.node)
         self.executor.add_node(self.peer)
         self.device = device
@@ -90,6 +90,7 @@ class Graph:
         self.node.destroy_node()
         self.peer.destroy_node()
         rclpy.shutdown(context=self.ctx)
+        self._domain.release()
 
 
 @pytest.fixture
@@ -163,6 +164,10 @@ def test_bad_inputs_are_rejected_with_zero_current(graph):
     # Recovers on good input; never non-finite.
     cmd = graph.cycle()
     assert np.all(np.isfinite(effort(cmd))) and np.abs(effort(cmd)).max() > 0.1
+    # A periodic report published before the rejections may still be queued: read only the
+    # one published now.
+    graph.spin_until(lambda: False, 0.2)
+    graph.diags.clear()
     graph.node._publish_diagnostics()
     assert graph.spin_until(lambda: graph.diags, 2.0)
     values = {kv.key: kv.value for kv in graph.diags[-1].status[0].values}
@@ -188,14 +193,39 @@ def test_strategy_parameter_switches_at_run_time(graph):
 
 
 def test_parameters_have_descriptions_and_ranges(graph):
-    from haptic_control.control_node import NODE_ONLY, PARAMETERS
+    from haptic_control.controller import CONTROL_NODE_PARAMETERS
 
-    for name in list(PARAMETERS) + list(NODE_ONLY):
+    assert len(CONTROL_NODE_PARAMETERS.parameters) == 34  # calibration_file among them
+    for name, spec in CONTROL_NODE_PARAMETERS.parameters.items():
         desc = graph.node.describe_parameter(name)
-        assert desc.description, name
-        bounds = (PARAMETERS.get(name) or NODE_ONLY.get(name))[2]
-        if bounds is not None:
-            assert desc.floating_point_range or desc.integer_range, name
+        assert desc.description == spec.description, name
+        assert desc.read_only == spec.read_only, name
+        if spec.bounds is not None:
+            ranges = desc.floating_point_range or desc.integer_range
+            assert (ranges[0].from_value, ranges[0].to_value) == spec.bounds, name
+    strategy = graph.node.describe_parameter('strategy')
+    assert strategy.additional_constraints == (
+        'one of: open_loop, gravity_compensation, computed_torque, computed_torque_pi')
+    assert graph.node.describe_parameter('device_config').read_only
+
+
+def test_controller_defaults_are_the_declared_ones(graph):
+    """ControllerConfig's defaults come from the node's spec: one declaration."""
+    from haptic_control.controller import CONTROL_NODE_PARAMETERS, ControllerConfig
+
+    config = ControllerConfig()
+    for name, value in vars(config).items():
+        assert value == CONTROL_NODE_PARAMETERS[name].default, name
+        assert graph.node.get_parameter(name).value == value, name
+
+
+def test_cross_parameter_rule_is_refused_and_nothing_changes(graph):
+    before = graph.node.controller.config
+    result = graph.node.set_parameters_atomically([
+        Parameter('singularity_low', value=0.5), Parameter('singularity_high', value=0.1)])
+    assert not result.successful and 'singularity_low' in result.reason
+    assert graph.node.controller.config is before
+    assert graph.node.get_parameter('singularity_low').value == before.singularity_low
 
 
 @pytest.mark.parametrize('graph', [{'strategy': 'open_loop', 'sync_servo_cf': True,

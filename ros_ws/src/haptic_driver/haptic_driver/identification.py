@@ -1,7 +1,8 @@
 """Identification on the simulated device from what a device measures: ``make identify``.
 
     python -m haptic_driver.identification [--out results/identification]
-        [--sim-config driver.yaml] [--write-calibration config/calibration.yaml]
+        [--sim-config driver.yaml]
+        [--write-calibration ros_ws/src/haptic_control/config/calibration.yaml]
 
 Two experiments, both using only what a real device has -- the set-points it commands, the
 encoder positions and the measured motor currents -- and never the simulator's state:
@@ -37,6 +38,7 @@ import time
 
 import numpy as np
 
+from haptic_common.paths import package_file
 from haptic_model import DeviceModel, cartesian_terms, default_config_path
 from haptic_model.calibration import DeviceCalibration
 from haptic_model.dynamics import inverse_dynamics
@@ -94,7 +96,7 @@ def run_experiment(
     from haptic_driver.sim_device import SimConfig, SimulatedDevice
 
     if sim_config is None:
-        sim_config = SimConfig.from_yaml(default_config_path('driver.yaml', 'haptic_driver'))
+        sim_config = SimConfig.from_yaml(package_file('haptic_driver', 'config', 'driver.yaml'))
     cal = DeviceCalibration.nominal(device) if calibration is None else calibration
     sim = SimulatedDevice(device, replace(sim_config, seed=seed), hand=hand, motion=None,
                           seed=seed)
@@ -280,12 +282,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--write-calibration', type=Path, default=None, metavar='PATH',
                         help='also write the identified calibration here (e.g. '
-                        'config/calibration.yaml, the control node default)')
+                        'ros_ws/src/haptic_control/config/calibration.yaml, the control '
+                        'node default)')
     parser.add_argument('--skip-hand', action='store_true', help='device identification only')
     parser.add_argument('--no-plots', action='store_true')
     args = parser.parse_args(argv)
     device = DeviceModel.from_yaml(default_config_path('device.yaml'))
-    sim_path = args.sim_config or default_config_path('driver.yaml', 'haptic_driver')
+    sim_path = args.sim_config or package_file('haptic_driver', 'config', 'driver.yaml')
     sim_config = SimConfig.from_yaml(sim_path)
     args.out.mkdir(parents=True, exist_ok=True)
 

@@ -8,7 +8,6 @@ on a loaded 2-core machine; no test asserts tight timing.
 """
 
 import math
-import random
 import threading
 import time
 
@@ -21,8 +20,11 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+from haptic_common.domain import reserve_domain_id
+from haptic_common.parameter_spec import InvalidParameterError
 from haptic_driver.backend import DeviceBackend, LegSample
-from haptic_driver.driver_node import PARAMETERS, DriverNode
+from haptic_driver.driver_config import DRIVER_NODE_PARAMETERS
+from haptic_driver.driver_node import DriverNode
 
 LEGS = [f'leg_{i + 1}' for i in range(6)]
 
@@ -66,11 +68,12 @@ class Harness:
 
     def __init__(self, overrides=None, backend=ToyBackend, autostart=True):
         self.ctx = rclpy.context.Context()
-        rclpy.init(context=self.ctx, domain_id=random.randint(1, 200))
+        self._domain = reserve_domain_id()
+        rclpy.init(context=self.ctx, domain_id=self._domain.domain_id)
         self.backends = []
 
-        def factory(node):
-            b = backend(node.period_ns * 1e-9)
+        def factory(config):
+            b = backend(config.period_s)
             self.backends.append(b)
             return b
 
@@ -123,6 +126,7 @@ class Harness:
         self.node.destroy_node()
         self.peer.destroy_node()
         rclpy.try_shutdown(context=self.ctx)
+        self._domain.release()
 
 
 @pytest.fixture
@@ -145,7 +149,7 @@ REALTIME = {'rate_hz': 200.0, 'command_timeout': 0.05, 'fade_time': 0.05,
 
 def test_parameters_declared_with_descriptions_and_ranges(harness_factory):
     h = harness_factory(autostart=False)
-    names = list(PARAMETERS)
+    names = list(DRIVER_NODE_PARAMETERS)
     descriptors = h.node.describe_parameters(names)
     by_name = dict(zip(names, descriptors, strict=True))
     for name, d in by_name.items():
@@ -293,10 +297,13 @@ def test_lockstep_rejected_answer_advances_without_applying(harness_factory):
     assert values['commands_rejected.non_finite'] >= 29
 
 
-def test_bad_backend_and_missing_files_fail_configure(harness_factory, tmp_path):
-    h = harness_factory({'backend': 'nonsense'}, backend=None, autostart=False)
-    assert not h.node.start()
-    assert h.node.lifecycle_state == 'unconfigured'
+def test_bad_choice_refused_at_start(ros_context):
+    with pytest.raises(InvalidParameterError, match="unknown backend 'nonsense'"):
+        DriverNode(context=ros_context, parameter_overrides=[
+            Parameter('backend', value='nonsense')])
+
+
+def test_missing_files_fail_configure(harness_factory, tmp_path):
     h2 = harness_factory({'device_config': str(tmp_path / 'missing.yaml')}, autostart=False)
     assert not h2.node.start()
     h3 = harness_factory({'sim_config': str(tmp_path / 'missing.yaml')}, backend=None,
@@ -392,9 +399,13 @@ def test_malformed_and_reordered_commands_over_the_wire(harness_factory):
     raw_pub.publish(b'\x00\x01\x00\x00garbage')  # not a JointState
     # legs named in another order: read the slow way and re-ordered
     stamp = h.states[-1].header.stamp
+    sent_at = len(h.backend.last_calls(10**9))
     h.command([6.0, 5.0, 4.0, 3.0, 2.0, 1.0], stamp, names=list(reversed(LEGS)))
     assert h.spin_until(lambda: h.diagnostics and int(
         h.diag_values().get('commands_rejected.malformed', 0)) == 1)
+    # applied re-ordered for command_timeout, then faded by the watchdog: look at every
+    # exchange since it was sent, not only the latest ones (diagnostics come every 0.2 s)
     assert h.spin_until(lambda: any(
-        np.allclose(sp, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]) for sp, _ in h.backend.last_calls(20))
+        np.allclose(sp, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+        for sp, _ in h.backend.last_calls(10**9)[sent_at:])
     )

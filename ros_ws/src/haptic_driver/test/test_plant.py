@@ -1,11 +1,12 @@
 """The simulated device is a different device: the plant, its physics, random plants."""
 
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
+
+from haptic_common.paths import package_file
 
 pytest.importorskip('mujoco')
 
@@ -23,23 +24,22 @@ from haptic_driver.sim_device import SimConfig, SimConfigError, SimulatedDevice 
 from haptic_model import DeviceModel  # noqa: E402
 from haptic_model.dynamics import inverse_dynamics  # noqa: E402
 
-CONFIG_DIR = Path(__file__).resolve().parents[4] / 'config'
 PERIOD = 1e-3
 
 
 @pytest.fixture(scope='module')
 def device():
-    return DeviceModel.from_yaml(CONFIG_DIR / 'device.yaml')
+    return DeviceModel.from_yaml(package_file('haptic_model', 'config', 'device.yaml'))
 
 
 @pytest.fixture(scope='module')
 def shipped():
-    return SimConfig.from_yaml(CONFIG_DIR / 'driver.yaml')
+    return SimConfig.from_yaml(package_file('haptic_driver', 'config', 'driver.yaml'))
 
 
 @pytest.fixture(scope='module')
 def ranges():
-    return PlantRanges.from_yaml(CONFIG_DIR / 'robustness.yaml')
+    return PlantRanges.from_yaml(package_file('haptic_driver', 'config', 'robustness.yaml'))
 
 
 def test_default_plant_config_is_the_nominal_device(device):
@@ -214,7 +214,7 @@ def test_a_drawn_plant_simulates_and_holds_its_load(device, ranges, seed):
 
 
 def test_ranges_validation(tmp_path):
-    data = yaml.safe_load((CONFIG_DIR / 'robustness.yaml').read_text())
+    data = yaml.safe_load((package_file('haptic_driver', 'config', 'robustness.yaml')).read_text())
     bad = {**data['plant_ranges'], 'slider_mass_scale': [1.1, 0.9]}
     with pytest.raises(PlantConfigError, match='low <= high'):
         PlantRanges.from_dict({'plant_ranges': bad})
@@ -230,11 +230,12 @@ def test_a_drawn_plant_written_as_driver_yaml_runs_the_sim_backend(device, range
     """What the robustness runner does for a driver process: draw, write, load."""
     from haptic_driver.sim_backend import SimBackend
 
-    config = draw_sim_config(np.random.default_rng(5), ranges,
-                             SimConfig.from_yaml(CONFIG_DIR / 'driver.yaml'))
+    shipped = SimConfig.from_yaml(package_file('haptic_driver', 'config', 'driver.yaml'))
+    config = draw_sim_config(np.random.default_rng(5), ranges, shipped)
     path = tmp_path / 'driver.yaml'
     path.write_text(yaml.safe_dump({'sim': config.to_dict()}))
-    backend = SimBackend.from_config_files(device, path, config_dir=CONFIG_DIR)
+    hand_dir = package_file('haptic_model', 'config', 'user.yaml').parent
+    backend = SimBackend.from_config_files(device, path, config_dir=hand_dir)
     with backend:
         backend.exchange(np.zeros(6), True)
         assert backend.sim.plant.device.slider_mass == pytest.approx(

@@ -143,9 +143,11 @@ class DeviceCalibration:
         if name == NOMINAL:
             return cls.nominal(device)
         if not name:
-            from haptic_model.paths import default_config_path
+            # Shipped by the controller's package, found by name through the ament index (no
+            # import of haptic_control).
+            from haptic_common.paths import package_file
 
-            name = str(default_config_path('calibration.yaml', package='haptic_control'))
+            name = str(package_file('haptic_control', 'config', 'calibration.yaml'))
         return cls.from_yaml(name)
 
     def to_dict(self) -> dict[str, Any]:

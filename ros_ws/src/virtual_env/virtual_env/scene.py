@@ -34,6 +34,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from haptic_common.rotations import matrix_from_quaternion, matrix_from_rpy
+
 
 class SceneError(ValueError):
     """Base class of every scene problem; the message names the file and the problem."""
@@ -183,37 +185,6 @@ def _number(src: str, where: str, value, low: float = -math.inf, positive=False)
     return x
 
 
-def _rotation_rpy(r: float, p: float, y: float) -> np.ndarray:
-    cr, sr, cp, sp, cy, sy = (
-        math.cos(r),
-        math.sin(r),
-        math.cos(p),
-        math.sin(p),
-        math.cos(y),
-        math.sin(y),
-    )
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
-
-
-def quaternion_to_matrix(x: float, y: float, z: float, w: float) -> np.ndarray:
-    """Rotation matrix of a (not necessarily normalised, non-zero) quaternion (x, y, z, w)."""
-    n = math.sqrt(x * x + y * y + z * z + w * w)
-    x, y, z, w = x / n, y / n, z / n, w / n
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
 def _pose(src: str, where: str, value) -> Pose:
     if value is None:
         return Pose(_frozen(np.zeros(3)), _frozen(np.eye(3)))
@@ -229,9 +200,9 @@ def _pose(src: str, where: str, value) -> Pose:
         q = _vector(src, f'{where}.pose.quaternion', value['quaternion'], 4)
         if np.linalg.norm(q) < 1e-9:
             raise SceneFormatError(f'{src}: {where}.pose.quaternion must be non-zero')
-        rotation = quaternion_to_matrix(*q)
+        rotation = matrix_from_quaternion(*q)
     else:
-        rotation = _rotation_rpy(*_vector(src, f'{where}.pose.rpy', value.get('rpy', [0, 0, 0])))
+        rotation = matrix_from_rpy(*_vector(src, f'{where}.pose.rpy', value.get('rpy', [0, 0, 0])))
     return Pose(_frozen(position), _frozen(rotation))
 
 

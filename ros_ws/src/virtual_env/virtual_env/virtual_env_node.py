@@ -13,17 +13,16 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PoseStamped, TwistStamped, WrenchStamped
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
-import rclpy
-from rclpy._rclpy_pybind11 import RCLError
-from rclpy.executors import ExternalShutdownException
-from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from visualization_msgs.msg import Marker, MarkerArray
 
-from .renderer import Renderer, RenderSettings, Tool
+from haptic_common import contract
+from haptic_common.node import run_node
+from haptic_common.parameters import ParameterBinding
+from haptic_common.qos import INPUT_QOS, LATCHED_QOS, STREAM_QOS
+from haptic_common.rotations import matrix_from_quaternion, quaternion_from_matrix
+
+from .renderer import VIRTUAL_ENV_NODE_PARAMETERS, Renderer, RenderSettings, Tool
 from .scene import (
     Box,
     HalfSpace,
@@ -31,7 +30,6 @@ from .scene import (
     Scene,
     SceneError,
     Sphere,
-    quaternion_to_matrix,
     resolve_scene,
 )
 
@@ -39,34 +37,27 @@ TOOL_PARAMS = ('burr_radius', 'shaft_radius', 'shaft_length')
 SETTING_PARAMS = ('max_force', 'max_torque', 'passivity', 'max_passivity_damping')
 
 
-def _float_range(low: float, high: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
-
-
 class VirtualEnvNode(Node):
     """Renders the contact wrench of the dental drill against the selected scene."""
 
     def __init__(self, **kwargs):
         super().__init__('virtual_env_node', **kwargs)
-        self._declare()
-        self.frame_id = self.get_parameter('frame_id').value
-        self.twist_timeout = float(self.get_parameter('twist_timeout').value)
-        self.renderer = self._make_renderer(
-            self.get_parameter('scene').value, self._param_values()
-        )
-        qos = QoSProfile(depth=10)
-        latched = QoSProfile(
-            depth=1,
-            durability=DurabilityPolicy.TRANSIENT_LOCAL,
-            reliability=ReliabilityPolicy.RELIABLE,
-        )
-        # servo_cf is a 1 kHz stream: 1 s of history for recorders (docs/interfaces.md).
-        self.pub_wrench = self.create_publisher(WrenchStamped, 'servo_cf', QoSProfile(depth=1000))
-        self.pub_scene = self.create_publisher(MarkerArray, 'scene_markers', latched)
-        self.pub_contacts = self.create_publisher(MarkerArray, 'contact_markers', qos)
-        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', qos)
-        self.create_subscription(PoseStamped, 'measured_cp', self._on_pose, qos)
-        self.create_subscription(TwistStamped, 'measured_cv', self._on_twist, qos)
+        self._candidate: Renderer | None = None
+        self.renderer: Renderer | None = None  # built below, from the start values
+        self.parameters = ParameterBinding(self, VIRTUAL_ENV_NODE_PARAMETERS,
+                                           validate=self._validate_parameters,
+                                           apply=self._apply_parameters)
+        values = self.parameters.values
+        self.frame_id = values['frame_id']
+        self.twist_timeout = values['twist_timeout']
+        self.renderer = self._make_renderer(values['scene'], values)
+        self.pub_wrench = self.create_publisher(WrenchStamped, contract.SERVO_CF, STREAM_QOS)
+        self.pub_scene = self.create_publisher(MarkerArray, contract.SCENE_MARKERS, LATCHED_QOS)
+        self.pub_contacts = self.create_publisher(MarkerArray, contract.CONTACT_MARKERS,
+                                                  INPUT_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, INPUT_QOS)
+        self.create_subscription(PoseStamped, contract.MEASURED_CP, self._on_pose, INPUT_QOS)
+        self.create_subscription(TwistStamped, contract.MEASURED_CV, self._on_twist, INPUT_QOS)
         self._velocity = np.zeros(3)
         self._twist_time = -math.inf
         self._last_pos = None
@@ -78,9 +69,8 @@ class VirtualEnvNode(Node):
         self.cycles = 0
         self.rejected = 0
         self._reset_window()
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.create_timer(1.0 / self.get_parameter('diagnostics_rate').value, self._diagnostics)
-        self.create_timer(1.0 / self.get_parameter('marker_rate').value, self._contact_markers)
+        self.create_timer(1.0 / values['diagnostics_rate'], self._diagnostics)
+        self.create_timer(1.0 / values['marker_rate'], self._contact_markers)
         self._publish_scene()
         self.get_logger().info(
             f'scene {self.renderer.scene.name!r} '
@@ -89,97 +79,6 @@ class VirtualEnvNode(Node):
         )
 
     # ------------------------------------------------------------------ parameters
-    def _declare(self) -> None:
-        d = Tool()
-        s = RenderSettings()
-        specs = [
-            (
-                'scene',
-                'wall',
-                'Scene: a YAML file path or a shipped scene name (wall, tooth). '
-                'A bad scene set at run time is refused and the old one kept.',
-                None,
-            ),
-            (
-                'frame_id',
-                'base',
-                'Frame of the input poses and of servo_cf (read at start).',
-                None,
-            ),
-            (
-                'burr_radius',
-                d.burr_radius,
-                'Radius of the spherical burr [m]; its centre is the TCP.',
-                _float_range(1e-4, 5e-3),
-            ),
-            (
-                'shaft_radius',
-                d.shaft_radius,
-                'Radius of the shaft above the burr [m] (< burr_radius).',
-                _float_range(5e-5, 4e-3),
-            ),
-            (
-                'shaft_length',
-                d.shaft_length,
-                'Shaft length from the burr centre along tool +z [m].',
-                _float_range(1e-3, 0.1),
-            ),
-            (
-                'max_force',
-                s.max_force,
-                'Clamp of the output force magnitude [N].',
-                _float_range(0.0, 500.0),
-            ),
-            (
-                'max_torque',
-                s.max_torque,
-                'Clamp of the output torque magnitude [N m].',
-                _float_range(0.0, 20.0),
-            ),
-            (
-                'passivity',
-                s.passivity,
-                'Enable the time-domain passivity observer/controller.',
-                None,
-            ),
-            (
-                'max_passivity_damping',
-                s.max_passivity_damping,
-                'Cap of the passivity controller damping [N s/m].',
-                _float_range(0.0, 5000.0),
-            ),
-            (
-                'twist_timeout',
-                0.05,
-                'Use measured_cv if younger than this [s], else a finite difference of the poses.',
-                _float_range(0.0, 1.0),
-            ),
-            (
-                'diagnostics_rate',
-                1.0,
-                'Rate of /diagnostics [Hz] (read at start).',
-                _float_range(0.1, 50.0),
-            ),
-            (
-                'marker_rate',
-                30.0,
-                'Rate of contact_markers [Hz] (read at start).',
-                _float_range(0.1, 200.0),
-            ),
-        ]
-        for name, default, text, fr in specs:
-            desc = ParameterDescriptor(description=text)
-            if fr is not None:
-                desc.floating_point_range = fr
-            if name in ('frame_id', 'diagnostics_rate', 'marker_rate'):
-                desc.read_only = True
-            self.declare_parameter(name, default, desc)
-
-    def _param_values(self, overrides: dict | None = None) -> dict:
-        values = {n: self.get_parameter(n).value for n in TOOL_PARAMS + SETTING_PARAMS}
-        values.update(overrides or {})
-        return values
-
     @staticmethod
     def _make_renderer(scene_name: str, values: dict, scene: Scene | None = None) -> Renderer:
         tool = Tool(**{k: float(values[k]) for k in TOOL_PARAMS})
@@ -191,25 +90,31 @@ class VirtualEnvNode(Node):
         )
         return Renderer(scene if scene is not None else resolve_scene(scene_name), tool, settings)
 
-    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        changed = {p.name: p.value for p in params}
-        if 'twist_timeout' in changed:
-            self.twist_timeout = float(changed['twist_timeout'])
+    def _validate_parameters(self, values: dict, changed: dict) -> str | None:
+        """On-set: a new scene, tool or setting must give a renderer (the scene file loads,
+        the tool is consistent); it is built here and put in place by the post-set."""
+        if self.renderer is None:
+            return None  # the start values: __init__ builds the renderer (a bad scene: exit 1)
         if not set(changed) & ({'scene'} | set(TOOL_PARAMS) | set(SETTING_PARAMS)):
-            return SetParametersResult(successful=True)
-        scene_name = changed.get('scene', self.get_parameter('scene').value)
+            return None
         keep = None if 'scene' in changed else self.renderer.scene
         try:
-            renderer = self._make_renderer(scene_name, self._param_values(changed), keep)
+            self._candidate = self._make_renderer(values['scene'], values, keep)
         except (SceneError, ValueError) as exc:
             self.get_logger().error(
                 f'parameter change refused, keeping scene {self.renderer.scene.name!r}: {exc}'
             )
-            return SetParametersResult(successful=False, reason=str(exc))
-        self.renderer = renderer
-        self._publish_scene()
-        self.get_logger().info(f'scene {renderer.scene.name!r} loaded')
-        return SetParametersResult(successful=True)
+            return str(exc)
+        return None
+
+    def _apply_parameters(self, changed: dict) -> None:
+        if 'twist_timeout' in changed:
+            self.twist_timeout = changed['twist_timeout']
+        renderer, self._candidate = self._candidate, None
+        if renderer is not None:
+            self.renderer = renderer
+            self._publish_scene()
+            self.get_logger().info(f'scene {renderer.scene.name!r} loaded')
 
     # ------------------------------------------------------------------ hot path
     def _on_twist(self, msg: TwistStamped) -> None:
@@ -233,7 +138,7 @@ class VirtualEnvNode(Node):
         t0 = time.perf_counter()
         pos = self._position
         pos[0], pos[1], pos[2] = p.x, p.y, p.z
-        rot = quaternion_to_matrix(q.x, q.y, q.z, q.w)
+        rot = matrix_from_quaternion(q.x, q.y, q.z, q.w)
         stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
         dt = 0.001
         if self._last_stamp is not None and 0.0 < stamp - self._last_stamp < 0.1:
@@ -399,18 +304,9 @@ def scene_markers(scene: Scene, frame_id: str, stamp) -> MarkerArray:
 
 
 def _set_orientation(m: Marker, R: np.ndarray) -> None:
-    w = math.sqrt(max(0.0, 1.0 + R[0, 0] + R[1, 1] + R[2, 2])) / 2.0
-    x = math.copysign(
-        math.sqrt(max(0.0, 1.0 + R[0, 0] - R[1, 1] - R[2, 2])) / 2.0, R[2, 1] - R[1, 2]
-    )
-    y = math.copysign(
-        math.sqrt(max(0.0, 1.0 - R[0, 0] + R[1, 1] - R[2, 2])) / 2.0, R[0, 2] - R[2, 0]
-    )
-    z = math.copysign(
-        math.sqrt(max(0.0, 1.0 - R[0, 0] - R[1, 1] + R[2, 2])) / 2.0, R[1, 0] - R[0, 1]
-    )
-    m.pose.orientation.x, m.pose.orientation.y = float(x), float(y)
-    m.pose.orientation.z, m.pose.orientation.w = float(z), float(w)
+    x, y, z, w = quaternion_from_matrix(R).tolist()
+    m.pose.orientation.x, m.pose.orientation.y = x, y
+    m.pose.orientation.z, m.pose.orientation.w = z, w
 
 
 def _set_orientation_z_to(m: Marker, n: np.ndarray) -> None:
@@ -431,34 +327,12 @@ def _set_orientation_z_to(m: Marker, n: np.ndarray) -> None:
     m.pose.orientation.w = math.cos(angle / 2)
 
 
-def main(args=None):
-    rclpy.init(args=args)
-    try:
-        node = VirtualEnvNode()
-    except (SceneError, ValueError) as exc:
-        rclpy.logging.get_logger('virtual_env').fatal(f'cannot start: {exc}')
-        rclpy.try_shutdown()
-        sys.exit(1)
+def main(args=None) -> int:
     # EventsExecutor: two 1 kHz subscriptions cost the SingleThreadedExecutor of rclpy.spin()
-    # most of a core here; spin_once in a loop, since its spin() never runs callbacks in the
-    # Jazzy wheels.
-    executor = EventsExecutor()
-    executor.add_node(node)
-    try:
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.05)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RCLError:
-        # Ctrl-C shuts the context down under a running callback or wait set; only an error
-        # while the context is still up is a real failure.
-        if node.context.ok():
-            raise
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
+    # most of a core here.
+    return run_node(VirtualEnvNode, args=args, name='virtual_env', executor='events',
+                    startup_errors={SceneError: 1, ValueError: 1})
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())
