@@ -109,6 +109,7 @@ def test_apparent_mass_is_measured_against_the_plant(session):
     inertia feed-forward of computed torque takes some of it away."""
     import numpy as np
 
+    from haptic_common.paths import package_file
     from haptic_driver.plant import plant_device
     from haptic_driver.sim_device import SimConfig
     from haptic_model import DeviceModel, default_config_path
@@ -118,7 +119,7 @@ def test_apparent_mass_is_measured_against_the_plant(session):
     metrics = json.loads((out / 'metrics.json').read_text())['strategies']
     nominal = DeviceModel.from_yaml(default_config_path('device.yaml'))
     plant = plant_device(nominal, SimConfig.from_yaml(
-        default_config_path('driver.yaml', package='haptic_driver')).plant)
+        package_file('haptic_driver', 'config', 'driver.yaml')).plant)
     M = cartesian_terms(plant, plant.home_pose, np.zeros(6)).inertia  # translations: as TCP
     ol = metrics['open_loop']['apparent_mass']
     assert ol['x'] == pytest.approx(M[0, 0], rel=0.1)

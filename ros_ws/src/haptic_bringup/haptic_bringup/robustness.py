@@ -95,13 +95,14 @@ def closed_loop(run: Run) -> dict:
     (``{contract topic: bag_io.Series}``) for haptic_tools.report.analyse_series."""
     from scipy.spatial.transform import Rotation
 
+    from haptic_common.rotations import matrix_from_quaternion
     from haptic_control.controller import Controller
     from haptic_driver.sim_device import SimulatedDevice
     from haptic_model import DeviceModel, default_config_path
     from haptic_model.user import HandParameters, IntendedMotion
     from haptic_tools.bag_io import Series
     from virtual_env.renderer import Renderer
-    from virtual_env.scene import quaternion_to_matrix, resolve_scene
+    from virtual_env.scene import resolve_scene
 
     device = DeviceModel.from_yaml(default_config_path('device.yaml'))
     hand = HandParameters.from_yaml(default_config_path('user.yaml'))
@@ -130,7 +131,7 @@ def closed_loop(run: Run) -> dict:
         rec['measured_cv'][k] = ctrl.tcp_twist
         rec['measured_cf'][k] = ctrl.measured_wrench
         pose = ctrl.tcp_pose
-        wrench = renderer.render(pose[:3], quaternion_to_matrix(*pose[3:].tolist()),
+        wrench = renderer.render(pose[:3], matrix_from_quaternion(*pose[3:].tolist()),
                                  ctrl.tcp_twist[:3])
         if wrench is not None:
             reference = wrench.copy()

@@ -41,7 +41,7 @@ def test_a_stable_and_an_unstable_controller(script):
     README: > ~0.7 oscillates with the lagged acceleration estimate) is not, on every count."""
     from haptic_driver.sim_device import SimConfig
 
-    base = SimConfig.from_yaml(rb._config('driver.yaml', 'haptic_driver'))
+    base = SimConfig.from_yaml(rb._config('haptic_driver', 'driver.yaml'))
     good = rb.evaluate(rb.Run(0, 'gravity_compensation', base, str(script), 'wall', 4.0))
     assert good['stable'] and good['stability']['at_rest'] is True
     assert good['free_space_felt_force_rms'] > 0 and good['contact_force_error_rms'] > 0
