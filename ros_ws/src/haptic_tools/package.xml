@@ -16,6 +16,11 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-rosbags</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <!-- the report's ground-truth analysis: free space from the scene geometry (virtual_env's
+       renderer) and the gravity feed-forward at the measured pose (haptic_model) -->
+  <exec_depend>haptic_model</exec_depend>
+  <exec_depend>virtual_env</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 
