@@ -19,7 +19,7 @@ WEB_STAMP := $(WEB)/dist/.built
 RUN := source $(VENV)/bin/activate && source ros_ws/install/setup.bash && \
        export AMENT_PREFIX_PATH=$$AMENT_PREFIX_PATH:$(CURDIR)/$(VENV) &&
 
-.PHONY: demo test lint bench analysis identify clean setup sim browser
+.PHONY: demo test lint bench analysis identify robustness clean setup sim browser
 
 setup: $(BUILD_STAMP)
 
@@ -51,6 +51,10 @@ demo: $(BUILD_STAMP)
 
 analysis: $(BUILD_STAMP)
 	$(RUN) python -m haptic_model.analysis --out results/analysis
+
+# N >= 20 random plants through the four strategies (in-process, 2 workers): results/robustness*
+robustness: $(BUILD_STAMP)
+	$(RUN) python -m haptic_bringup.robustness --out results
 
 identify: $(BUILD_STAMP)
 	$(RUN) python -m haptic_driver.identification --out results/identification

@@ -24,6 +24,7 @@ setup(
         'console_scripts': [
             'session = haptic_bringup.session:main',
             'sim = haptic_bringup.sim:main',
+            'robustness = haptic_bringup.robustness:main',
         ],
     },
 )
