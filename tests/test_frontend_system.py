@@ -227,7 +227,6 @@ class RosPeer:
 @pytest.fixture(scope='module')
 def sim(tmp_path_factory):
     from haptic_bringup.sim import SimConfig, start
-
     from haptic_common.domain import reserve_domain_id
 
     logs = tmp_path_factory.mktemp('sim')
