@@ -388,3 +388,15 @@ def test_scripted_too_deep_run_reports_the_pulp_exposure(sessions):
     s, first = scores['too_deep'], scores['class_1']
     assert s['pulp_exposed'] and r.tooth.removed[PULP] > 0
     assert first['time_s'] < s['pulp_exposure_time_s'] < s['time_s']  # after the cavity
+
+
+def test_session_problems_name_what_a_session_failed_to_show(sessions):
+    from virtual_env.drill_session import session_problems
+
+    _, scores, _ = sessions
+    assert session_problems(scores) == []  # what make demo checks
+    bad = {'class_1': dict(scores['class_1'], caries_removed_share=0.5, pulp_exposed=True,
+                           pulp_exposure_time_s=3.0),
+           'too_deep': dict(scores['too_deep'], pulp_exposed=False)}  # fmt: skip
+    problems = session_problems(bad)
+    assert len(problems) == 3 and '50%' in problems[0] and 'exposed' in problems[1]

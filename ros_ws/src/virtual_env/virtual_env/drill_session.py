@@ -271,7 +271,29 @@ def main(argv: list[str] | None = None) -> int:
     print(f'  too_deep: {deep}', flush=True)
     (out / 'metrics.json').write_text(json.dumps(scores, indent=2, sort_keys=True) + '\n')
     print(f'{out / "metrics.json"}, {out}/cavity_*.png')
-    return 0
+    problems = session_problems(scores)
+    for p in problems:
+        print(f'drilling session FAILED: {p}', file=sys.stderr, flush=True)
+    return 1 if problems else 0
+
+
+CARIES_REMOVED_SHARE = 0.95  # the class I cavity has removed the caries (tests: the same)
+
+
+def session_problems(scores: dict) -> list[str]:
+    """What the two sessions failed to show (empty: the class I cavity removed the caries
+    without exposing the pulp, and drilling on reported the exposure)."""
+    c1, deep = scores['class_1'], scores['too_deep']
+    problems = []
+    share = c1['caries_removed_share']
+    if not share >= CARIES_REMOVED_SHARE:  # also NaN (no caries in the volume)
+        problems.append(f'class_1 removed {share:.0%} of the caries '
+                        f'(< {CARIES_REMOVED_SHARE:.0%})')
+    if c1['pulp_exposed']:
+        problems.append(f'class_1 exposed the pulp at {c1["pulp_exposure_time_s"]:.1f} s')
+    if not deep['pulp_exposed']:
+        problems.append('too_deep did not reach (or did not report) the pulp')
+    return problems
 
 
 def _summary(s: dict) -> str:
