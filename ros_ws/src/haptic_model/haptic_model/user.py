@@ -593,7 +593,8 @@ class FollowedTarget:
         if er == [0.0, 0.0, 0.0] and w == [0.0, 0.0, 0.0]:
             self._R = target_R
         else:
-            self._R = _matmul(_rotmat_list(w[0] * dt, w[1] * dt, w[2] * dt), self._R)
+            self._R = self._inside_tilt(
+                _matmul(_rotmat_list(w[0] * dt, w[1] * dt, w[2] * dt), self._R))
         dg = target_g - self._grip
         step = lim.grip_rate * dt
         self._grip = target_g if abs(dg) <= step else self._grip + math.copysign(step, dg)
@@ -621,6 +622,19 @@ class FollowedTarget:
         if out > 0.0:
             v[:] = [v[0] - out * n[0], v[1] - out * n[1], v[2] - out * n[2]]
         return [h[0] + radius * n[0], h[1] + radius * n[1], h[2] + radius * n[2]]
+
+    def _inside_tilt(self, R: list[list[float]]) -> list[list[float]]:
+        """Keep the intended orientation in the tilt cone although the target is: the
+        rotation towards a new target, started while turning, can carry it past max_tilt
+        (by ~1 mrad). The angular velocity is left to the braking profile (removing its
+        outward part at once would be an acceleration step)."""
+        tx, ty, tz = _rotation_error(R, self._home_R_list)
+        tilt = math.sqrt(tx * tx + ty * ty + tz * tz)
+        limit = self.limits.max_tilt
+        if tilt <= limit:
+            return R
+        s = limit / tilt
+        return _matmul(_rotmat_list(s * tx, s * ty, s * tz), self._home_R_list)
 
     def _state(self) -> IntendedState:
         if self._rest is not None:

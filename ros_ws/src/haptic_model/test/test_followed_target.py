@@ -2,7 +2,7 @@
 
 import math
 
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 import numpy as np
 import pytest
@@ -143,6 +143,8 @@ def test_limits_are_validated():
 
 
 @settings(max_examples=40, deadline=None)
+@example([(0.0, 0.0, 0.0, 0.0, 1), (0.0, 0.0, 0.0, 1.0, 116), (0.0, 0.0, 0.0, 1.0, 116),
+          (0.0, 0.05859375, 0.0, 1.0, 102)])  # turning towards a new target: tilt past the cone
 @given(st.lists(st.tuples(st.floats(-0.06, 0.06), st.floats(-0.06, 0.06),
                           st.floats(-0.06, 0.06), st.floats(-1.5, 1.5),
                           st.integers(1, 120)), min_size=1, max_size=6))
