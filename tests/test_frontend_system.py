@@ -345,7 +345,7 @@ def test_services_act_on_the_ros_side_and_bad_requests_fail(sim, tmp_path):
             ('reset', {'target': 'everything'}, "'target' must be one of"),
             ('recording', {'action': 'stop'}, 'not recording'),
             ('recording', {'action': 'start', 'name': '../escape'}, 'not a path'),
-            ('drill', {'enabled': True}, 'drilling not available'),
+            ('drill', {'enabled': True}, 'no voxel tooth'),
             ('drill', {'burr_speed_rpm': -5}, 'burr_speed_rpm'),
         ]
         for service, request, expected in bad:
@@ -353,6 +353,16 @@ def test_services_act_on_the_ros_side_and_bad_requests_fail(sim, tmp_path):
             assert not ok and expected in message, (service, request, message)
         assert peer.parameter('virtual_env_node', 'scene') == 'wall'
         await client.next('/measured_cp', 5.0)  # still serving
+        # the drill on the voxel tooth (virtual_env's drill / burr_speed [rad/s])
+        ok, answer = await client.call('select_scene', {'scene': 'drill_tooth'})
+        assert ok, answer
+        ok, answer = await client.call('drill', {'enabled': True, 'burr_speed_rpm': 150000})
+        assert ok, answer
+        assert peer.parameter('virtual_env_node', 'drill') is True
+        assert peer.parameter('virtual_env_node', 'burr_speed') == pytest.approx(
+            150000 * 2 * math.pi / 60)
+        ok, answer = await client.call('drill', {'enabled': False})
+        assert ok and peer.parameter('virtual_env_node', 'drill') is False, answer
         ok, answer = await client.call('select_scene', {'scene': 'tooth'})
         assert ok, answer
         await client.ws.close()

@@ -140,6 +140,9 @@ def test_bad_drilling_parameters_and_scenes_without_a_tooth(ros, tmp_path):
     assert not res.successful
     assert node.renderer.tooth is not None
     assert node.set_parameters([Parameter('scene', value='wall')])[0].successful
+    res = node.set_parameters([Parameter('drill', value=True)])[0]
+    assert not res.successful and 'no voxel tooth' in res.reason
+    assert node.get_parameter('drill').value is False
     drill = peer.create_client(SetBool, 'drill')
     res = call(ex, drill, SetBool.Request(data=True))
     assert not res.success and 'no voxel tooth' in res.message

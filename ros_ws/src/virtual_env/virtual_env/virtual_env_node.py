@@ -128,16 +128,20 @@ class VirtualEnvNode(Node):
         self._candidate = None
         if self.renderer is None:
             return None  # the start values: __init__ builds the renderer (a bad scene: exit 1)
-        if not set(changed) & REBUILD_PARAMS:
-            return None
-        keep = None if 'scene' in changed else self.renderer.scene
-        try:
-            self._candidate = self._make_renderer(values['scene'], values, keep)
-        except (SceneError, ValueError) as exc:
-            self.get_logger().error(
-                f'parameter change refused, keeping scene {self.renderer.scene.name!r}: {exc}'
-            )
-            return str(exc)
+        if set(changed) & REBUILD_PARAMS:
+            keep = None if 'scene' in changed else self.renderer.scene
+            try:
+                self._candidate = self._make_renderer(values['scene'], values, keep)
+            except (SceneError, ValueError) as exc:
+                self.get_logger().error(
+                    f'parameter change refused, keeping scene {self.renderer.scene.name!r}: '
+                    f'{exc}')
+                return str(exc)
+        after = self._candidate if self._candidate is not None else self.renderer
+        if changed.get('drill') is True and after.tooth is None:
+            # switching the drill on where nothing can be cut is a mistake worth naming
+            self._candidate = None
+            return f'scene {after.scene.name!r} has no voxel tooth to drill (use drill_tooth)'
         return None
 
     def _apply_parameters(self, changed: dict) -> None:

@@ -85,7 +85,8 @@ virtual_env_node:
     default_value: false
     description: >-
       Drill on (the burr cuts the voxel tooth) or off; also the drill service
-      (std_srvs/SetBool). Kept across scene changes; without a voxel tooth it has no effect.
+      (std_srvs/SetBool). Switching it on is refused on a scene without a voxel tooth; kept
+      across scene changes.
   burr_speed:
     type: double
     default_value: 20943.951023931954
