@@ -16,22 +16,36 @@ class Logger(Protocol):
     def warning(self, message: str) -> object: ...
 
 
-_PR_SET_TIMERSLACK = 29  # linux/prctl.h
+_PR_SET_NAME = 15  # linux/prctl.h
+_PR_SET_TIMERSLACK = 29
 
 
-def set_timer_slack(slack_s: float) -> bool:
-    """Set the calling thread's timer slack (Linux; normal threads default to 50 us, by which
-    every sleep may overshoot). True when set; False where not supported."""
+def _prctl(option: int, value) -> bool:
     if not sys.platform.startswith('linux'):
         return False
     try:
         import ctypes
 
         libc = ctypes.CDLL(None, use_errno=True)
-        nanoseconds = max(1, round(slack_s * 1e9))
-        return libc.prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(nanoseconds), 0, 0, 0) == 0
+        return libc.prctl(option, value, 0, 0, 0) == 0
     except (OSError, AttributeError):
         return False
+
+
+def set_thread_name(name: str) -> bool:
+    """Name the calling thread for the OS (``/proc/<pid>/task/<tid>/comm``, ``top -H``; at
+    most 15 bytes). True when set."""
+    import ctypes
+
+    return _prctl(_PR_SET_NAME, ctypes.c_char_p(name.encode()[:15]))
+
+
+def set_timer_slack(slack_s: float) -> bool:
+    """Set the calling thread's timer slack (Linux; normal threads default to 50 us, by which
+    every sleep may overshoot). True when set; False where not supported."""
+    import ctypes
+
+    return _prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(max(1, round(slack_s * 1e9))))
 
 
 def set_fifo_priority(priority: int, *, whole_process: bool = False) -> None:

@@ -25,7 +25,7 @@ from typing import Protocol
 import numpy as np
 
 from haptic_common.contract import LEG_NAMES
-from haptic_common.realtime import set_timer_slack, try_fifo_priority
+from haptic_common.realtime import set_thread_name, set_timer_slack, try_fifo_priority
 from haptic_model.stats import SampleWindow
 
 from .backend import N_LEGS, BackendError, BoardTimeoutError, DeviceBackend, LegSample
@@ -66,6 +66,14 @@ def zero_counters() -> dict[str, int]:
             'late_answers': 0}
 
 
+def zero_loop_time() -> dict[str, float]:
+    """The real-time loop's cumulative time split [s]: ``exchange`` (the backend: for the
+    simulator the simulated period), ``publish`` (the sample and ground truth out),
+    ``answer_wait`` (blocked until the answer or the cut-off; no CPU), ``busy_wait`` (the
+    pacer's spin before a deadline; CPU). The benchmark divides them by the cycles."""
+    return {'exchange_s': 0.0, 'publish_s': 0.0, 'answer_wait_s': 0.0, 'busy_wait_s': 0.0}
+
+
 class DeviceLoop:
     """The device loop of one configuration (see the module docstring)."""
 
@@ -92,6 +100,9 @@ class DeviceLoop:
         self.last_sample_ns: int | None = None
         self.stats_lock = threading.Lock()
         self.counters = zero_counters()
+        self.loop_time = zero_loop_time()
+        """Where the loop thread's time went (real time; cumulative seconds, see
+        :func:`zero_loop_time`)."""
         # real time: sample stamp -> matching command received here [s] (executor thread)
         self.command_latency = SampleWindow(16384)  # a 10 s diagnostics window at 1 kHz
         self._stop = threading.Event()
@@ -197,6 +208,7 @@ class DeviceLoop:
         config, gate = self.config, self.gate
         period_ns = config.period_ns
         period_s = config.period_s
+        set_thread_name('device_loop')  # its own line in top -H and /proc (the benchmark)
         # Sleep to the deadline without the default 50 us timer slack (SCHED_FIFO has none).
         set_timer_slack(1e-6)
         try_fifo_priority(config.realtime_priority, self._log, what='the device loop')
@@ -226,7 +238,10 @@ class DeviceLoop:
                 sample = self._simulate_period(now_ns / NS_PER_S, woke, active)
             else:
                 setpoints = gate.setpoints(now_ns / NS_PER_S) if active else zeros
+                begin = time.monotonic()
                 sample = self.exchange(setpoints, active)
+                self.loop_time['exchange_s'] += time.monotonic() - begin
+            self.loop_time['busy_wait_s'] = pacer.spin_s
             if sample is None:
                 continue
             if deferred:
@@ -275,7 +290,10 @@ class DeviceLoop:
             update = (gate.setpoints(received), received - stamp_s)
         begin = time.monotonic()
         sample = self.exchange(held, True, update)
-        error = time.monotonic() - begin - self._sim_wall_s
+        end = time.monotonic()
+        self.loop_time['answer_wait_s'] += begin - woke
+        self.loop_time['exchange_s'] += end - begin
+        error = end - begin - self._sim_wall_s
         self._sim_wall_s += 0.05 * error
         self._sim_wall_dev_s += 0.05 * (abs(error) - self._sim_wall_dev_s)
         return sample
@@ -284,7 +302,9 @@ class DeviceLoop:
         """Publish a real-time sample stamped ``now_ns`` and count the cycle."""
         self.gate.set_sample_stamp(now_ns / NS_PER_S)
         self.last_sample_ns = now_ns
+        begin = time.monotonic()
         self._outputs.publish_sample(sample, now_ns)
+        self.loop_time['publish_s'] += time.monotonic() - begin
         with self.stats_lock:
             self.monitor.tick(time.monotonic())
             self.counters['cycles'] += 1

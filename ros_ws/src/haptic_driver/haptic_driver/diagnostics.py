@@ -59,6 +59,7 @@ class DriverDiagnostics:
             return values
         if loop.pacer is not None and not config.lockstep:
             values.update({f'pacer.{k}': v for k, v in loop.pacer.statistics().items()})
+            values.update({f'loop_time.{k}': v for k, v in loop.loop_time.items()})
         if loop.last_sample_ns is not None:
             values['sample_time_s'] = loop.last_sample_ns / NS_PER_S
         if not config.lockstep:

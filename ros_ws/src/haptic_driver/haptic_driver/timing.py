@@ -175,6 +175,8 @@ class LoopPacer:
         self.resyncs = 0
         self.max_lateness_s = 0.0
         """Largest wake-up lateness (return time - deadline) seen."""
+        self.spin_s = 0.0
+        """Time spent busy-waiting in total [s] (CPU burnt; the sleeps are not counted)."""
 
     @property
     def next_deadline(self) -> float | None:
@@ -209,9 +211,10 @@ class LoopPacer:
             sleep_s = deadline - now - self.busy_wait_s
             if sleep_s > 0:
                 self._sleep(sleep_s)
-            now = self._clock()
+            now = spin_from = self._clock()
             while now < deadline:
                 now = self._clock()
+            self.spin_s += now - spin_from
         self._k += 1
         self.cycles += 1
         lateness = max(0.0, now - deadline)
@@ -226,4 +229,5 @@ class LoopPacer:
             'skipped_cycles': self.skipped_cycles,
             'resyncs': self.resyncs,
             'max_wakeup_lateness_s': self.max_lateness_s,
+            'busy_wait_total_s': self.spin_s,
         }
