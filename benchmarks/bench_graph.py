@@ -60,8 +60,14 @@ OBSERVER_WINDOW_S = 10.0
 LAYOUTS: dict[str, dict[str, list[str]]] = {
     # whatever the nodes declare as their defaults
     'default': {},
-    # the driver busy-waits the last 0.2 ms before each deadline (the defaults before issue 17)
-    'busy_wait': {'driver': ['busy_wait:=0.0002']},
+    # the driver busy-waits the last 0.2 ms before each deadline (the default before issue 17)
+    'spin200': {'driver': ['busy_wait:=0.0002']},
+    # a short sleep to 20 us before the deadline, then a brief spin
+    'spin20': {'driver': ['busy_wait:=0.00002']},
+    # the real-time round trip (driver, control) on the last CPU, the rest anywhere
+    'pinned': {'driver': ['cpu_affinity:=last'], 'control': ['cpu_affinity:=last']},
+    # every process on every CPU
+    'unpinned': {'driver': ["cpu_affinity:=''"], 'control': ["cpu_affinity:=''"]},
 }
 
 NODES = ('driver', 'control', 'virtual_env', 'recorder')
@@ -381,6 +387,14 @@ def run(args: argparse.Namespace) -> dict:
     run_s = args.warmup + args.seconds + 1.0
     script = out / 'tooth_contact_script.yaml'
     script.write_text(yaml.safe_dump(tooth_script(run_s + 5.0), sort_keys=False))
+    if args.sim_timestep is not None:
+        from haptic_common.paths import package_file
+
+        sim = yaml.safe_load(package_file('haptic_driver', 'config', 'driver.yaml').read_text())
+        sim['sim']['timestep_s'] = args.sim_timestep
+        sim_config = out / 'driver_sim.yaml'
+        sim_config.write_text(yaml.safe_dump(sim, sort_keys=False))
+        params['driver'].append(f'sim_config:={sim_config}')
     arrivals_file = out / 'observer_arrivals.bin'
     if arrivals_file.exists():
         arrivals_file.unlink()
@@ -396,6 +410,7 @@ def run(args: argparse.Namespace) -> dict:
 
     diagnostics = Diagnostics(domain)
     result: dict = {'layout': args.layout, 'parameters': params, 'rate_hz': args.rate,
+                    'sim_timestep_s': args.sim_timestep,
                     'seconds': args.seconds, 'observer': args.observer,
                     'with_recorder': not args.no_recorder, 'domain_id': domain}
     try:
@@ -586,6 +601,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--layout', choices=sorted(LAYOUTS), default='default')
     parser.add_argument('--param', nargs=2, action='append', metavar=('NODE', 'NAME:=VALUE'),
                         help='a ROS parameter for one node (repeatable)')
+    parser.add_argument('--sim-timestep', type=float, default=None,
+                        help="the simulated plant's MuJoCo step [s] (default: driver.yaml's)")
     parser.add_argument('--diagnostics-period', type=float, default=5.0,
                         help="the driver's latency window [s] (<= 16 s at 1 kHz)")
     parser.add_argument('--out', type=Path, default=REPO / 'results' / 'bench_graph')

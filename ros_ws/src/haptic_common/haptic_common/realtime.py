@@ -3,6 +3,9 @@
 The driver's device loop runs SCHED_FIFO with 1 us timer slack; the driver's other threads
 and the whole control process run SCHED_FIFO one level lower, so the path driver -> control
 -> driver is not queued behind other processes on a 2-core machine (README, benchmarks).
+A CPU affinity (:func:`parse_cpu_list`, :func:`try_cpu_affinity`; the nodes' ``cpu_affinity``
+parameter) keeps that sequential round trip on one core and leaves the other cores to the
+normally scheduled processes (virtual_env, the recorder, observers).
 """
 
 from __future__ import annotations
@@ -78,3 +81,72 @@ def try_fifo_priority(priority: int, logger: Logger, *, whole_process: bool = Fa
                        'running with normal scheduling')
         return False
     return True
+
+
+class CpuListError(ValueError):
+    """A CPU list that does not parse or names CPUs this process may not use."""
+
+
+def allowed_cpus() -> set[int]:
+    """The CPUs the calling thread may run on (all of them on non-Linux systems)."""
+    try:
+        return set(os.sched_getaffinity(0))
+    except AttributeError:
+        return set(range(os.cpu_count() or 1))
+
+
+def parse_cpu_list(text: str, allowed: set[int] | None = None) -> set[int] | None:
+    """A CPU list as ``taskset -c`` writes it (``'1'``, ``'0,2-3'``), or ``'last'`` (the
+    highest-numbered allowed CPU) / ``'first'``; ``''`` gives None (keep the inherited
+    affinity). Raises :class:`CpuListError` for bad syntax or CPUs not in ``allowed``
+    (default: :func:`allowed_cpus`)."""
+    text = text.strip()
+    if not text:
+        return None
+    allowed = allowed_cpus() if allowed is None else allowed
+    if text in ('last', 'first'):
+        return {max(allowed) if text == 'last' else min(allowed)}
+    cpus: set[int] = set()
+    for part in text.split(','):
+        lo, sep, hi = part.strip().partition('-')
+        try:
+            first, last = int(lo), int(hi) if sep else int(lo)
+        except ValueError:
+            raise CpuListError(f'CPU list {text!r}: {part!r} is not a CPU number or a range '
+                               "(e.g. '1', '0,2-3', 'last')") from None
+        if first < 0 or last < first:
+            raise CpuListError(f'CPU list {text!r}: bad range {part!r}')
+        cpus.update(range(first, last + 1))
+    missing = cpus - allowed
+    if missing:
+        raise CpuListError(f'CPU list {text!r}: CPU(s) {sorted(missing)} not available to this '
+                           f'process (allowed: {sorted(allowed)})')
+    return cpus
+
+
+def set_cpu_affinity(cpus: set[int], *, whole_process: bool = True) -> None:
+    """Restrict the calling thread, or every thread the process has now (threads started
+    later inherit it from their creator), to ``cpus``. Raises OSError when refused."""
+    if not whole_process:
+        os.sched_setaffinity(0, cpus)
+        return
+    for task in os.listdir('/proc/self/task'):
+        try:
+            os.sched_setaffinity(int(task), cpus)
+        except ProcessLookupError:
+            pass  # the thread ended meanwhile
+
+
+def try_cpu_affinity(spec: str, logger: Logger, *, what: str = 'this process') -> set[int] | None:
+    """:func:`set_cpu_affinity` for the whole process from a :func:`parse_cpu_list` spec;
+    an empty spec changes nothing. A bad spec raises :class:`CpuListError`; when the system
+    refuses, a warning is logged and the affinity stays. Returns the CPUs set, or None."""
+    cpus = parse_cpu_list(spec)
+    if cpus is None:
+        return None
+    try:
+        set_cpu_affinity(cpus)
+    except (OSError, AttributeError) as exc:
+        logger.warning(f'CPU affinity {sorted(cpus)} for {what} not set ({exc})')
+        return None
+    return cpus

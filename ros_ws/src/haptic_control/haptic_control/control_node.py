@@ -36,7 +36,7 @@ from haptic_common.node import make_executor, run_node
 from haptic_common.parameter_spec import config_from
 from haptic_common.parameters import ParameterBinding
 from haptic_common.qos import INPUT_QOS, STREAM_QOS
-from haptic_common.realtime import try_fifo_priority
+from haptic_common.realtime import try_cpu_affinity, try_fifo_priority
 from haptic_control.controller import CONTROL_NODE_PARAMETERS, Controller, ControllerConfig
 from haptic_model import DeviceModel, default_config_path
 from haptic_model.calibration import DeviceCalibration
@@ -323,6 +323,8 @@ def _spin(node: ControlNode, executor: Any) -> None:
     # Real-time graphs: the whole process at SCHED_FIFO realtime_priority, so that a cycle
     # runs as soon as leg_states arrives, not after whatever else shares the cores.
     if not node.get_parameter('use_sim_time').value:
+        try_cpu_affinity(node.parameters['cpu_affinity'], node.get_logger(),
+                         what='the control process')
         try_fifo_priority(node.parameters['realtime_priority'], node.get_logger(),
                           whole_process=True, what='the control process')
     spin(node, executor)

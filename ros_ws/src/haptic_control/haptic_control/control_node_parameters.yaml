@@ -219,3 +219,12 @@ control_node:
     read_only: true
     validation:
       bounds<>: [0, 99]
+  cpu_affinity:
+    type: string
+    default_value: ''
+    description: >-
+      CPUs of the whole process, set at start with wall-clock time only ('1', '0,2-3' as taskset
+      -c writes them; 'last' = the highest-numbered CPU it may use; '' = inherited, every CPU);
+      the same as the driver's cpu_affinity keeps the round trip driver -> control -> driver on
+      one core
+    read_only: true

@@ -195,7 +195,7 @@ def test_strategy_parameter_switches_at_run_time(graph):
 def test_parameters_have_descriptions_and_ranges(graph):
     from haptic_control.controller import CONTROL_NODE_PARAMETERS
 
-    assert len(CONTROL_NODE_PARAMETERS.parameters) == 34  # calibration_file among them
+    assert len(CONTROL_NODE_PARAMETERS.parameters) == 35  # calibration_file, cpu_affinity
     for name, spec in CONTROL_NODE_PARAMETERS.parameters.items():
         desc = graph.node.describe_parameter(name)
         assert desc.description == spec.description, name

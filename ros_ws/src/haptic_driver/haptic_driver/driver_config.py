@@ -70,6 +70,7 @@ class DriverConfig:
     max_catch_up: float
     realtime_priority: int
     communication_priority: int
+    cpu_affinity: str
     executor: str
     udp: UdpParameters
 

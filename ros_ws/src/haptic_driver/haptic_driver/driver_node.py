@@ -67,7 +67,7 @@ from haptic_common.node import make_executor, run_node, spin_until
 from haptic_common.parameter_spec import InvalidParameterError, config_from
 from haptic_common.parameters import ParameterBinding
 from haptic_common.qos import INPUT_QOS, STREAM_QOS
-from haptic_common.realtime import try_fifo_priority
+from haptic_common.realtime import CpuListError, try_cpu_affinity, try_fifo_priority
 
 from .backend import BackendError, LegSample
 from .backend_factory import BackendFactory, make_backend
@@ -358,7 +358,13 @@ class DriverNode(rclpy.lifecycle.Node):
 
 def _spin(node: DriverNode, executor: Any) -> int:
     if node.param('mode') == 'realtime':
-        # before start(): the loop thread inherits this, then raises its own priority
+        # before start(): the loop thread inherits both, then raises its own priority
+        try:
+            try_cpu_affinity(node.param('cpu_affinity'), node.get_logger(),
+                             what='the driver process')
+        except CpuListError as exc:
+            node.get_logger().fatal(f'cpu_affinity: {exc}')
+            return 2
         try_fifo_priority(node.param('communication_priority'), node.get_logger(),
                           whole_process=True, what='the communication threads')
     if node.param('autostart') and not node.start():

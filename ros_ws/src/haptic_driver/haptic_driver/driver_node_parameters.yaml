@@ -149,6 +149,14 @@ driver_node:
       controller's process the same (control_node realtime_priority); 0 = normal scheduling
     validation:
       bounds<>: [0, 99]
+  cpu_affinity:
+    type: string
+    default_value: ''
+    description: >-
+      realtime: CPUs of the whole driver process, set at start ('1', '0,2-3' as taskset -c writes
+      them; 'last' = the highest-numbered CPU it may use; '' = inherited, every CPU); give the
+      control node the same, so the sequential round trip driver -> control -> driver shares one
+      core and the normally scheduled nodes keep the others (README, bench_graph)
   executor:
     type: string
     default_value: 'events'

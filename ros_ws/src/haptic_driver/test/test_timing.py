@@ -143,6 +143,18 @@ def test_pacer_busy_waits_the_last_part():
     assert clock.sleeps and clock.sleeps[0] == pytest.approx(0.0008, abs=2e-5)
     assert 0 <= lateness <= 1e-5 + 1e-12
     assert calls['n'] > 10  # spun on the clock after the sleep
+    # the spin is accounted: from the end of the sleep to the deadline
+    assert pacer.spin_s == pytest.approx(0.0002, abs=2e-5)
+    assert pacer.statistics()['busy_wait_total_s'] == pacer.spin_s
+
+
+def test_pacer_without_busy_wait_only_sleeps():
+    clock = FakeClock()
+    pacer = LoopPacer(0.001, busy_wait_s=0.0, clock=clock, sleep=clock.sleep)
+    pacer.start(t0=clock.t + 0.001)
+    pacer.wait()
+    assert clock.sleeps == [pytest.approx(0.001)]
+    assert pacer.spin_s == 0.0
 
 
 def test_pacer_argument_checks():
