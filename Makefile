@@ -14,7 +14,7 @@ SOURCES := $(shell find ros_ws/src -type f -not -path '*/__pycache__/*' \
 RUN := source $(VENV)/bin/activate && source ros_ws/install/setup.bash && \
        export AMENT_PREFIX_PATH=$$AMENT_PREFIX_PATH:$(CURDIR)/$(VENV) &&
 
-.PHONY: demo test lint bench analysis identify clean setup
+.PHONY: demo test lint bench bench-graph analysis identify clean setup
 
 setup: $(BUILD_STAMP)
 
@@ -49,6 +49,17 @@ lint: $(VENV_STAMP)
 
 bench: $(BUILD_STAMP)
 	$(RUN) python -m pytest benchmarks -o python_files='bench_*.py' --benchmark-enable -q
+
+# The whole graph in real time against issue 17's acceptance (benchmarks/bench_graph.py):
+# 60 s without, then 20 s with a normally scheduled observer; JSON in results/bench_graph/.
+# Extra arguments: make bench-graph BENCH_GRAPH_ARGS='--rate 2000 --layout unpinned'
+BENCH_GRAPH_SECONDS ?= 60
+BENCH_GRAPH_ARGS ?=
+bench-graph: $(BUILD_STAMP)
+	$(RUN) python benchmarks/bench_graph.py --seconds $(BENCH_GRAPH_SECONDS) --tag graph \
+	  $(BENCH_GRAPH_ARGS); \
+	$(RUN) python benchmarks/bench_graph.py --seconds 20 --observer --tag observer \
+	  $(BENCH_GRAPH_ARGS)
 
 clean:
 	rm -rf ros_ws/build ros_ws/install ros_ws/log

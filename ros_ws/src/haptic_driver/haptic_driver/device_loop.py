@@ -215,6 +215,7 @@ class DeviceLoop:
         self.pacer = pacer = LoopPacer(
             period_s,
             busy_wait_s=config.busy_wait,
+            adaptive_margin=config.busy_wait_adaptive,
             resync_after=max(1.0, config.max_catch_up / period_s),
         )
         zeros = self._zeros
@@ -227,7 +228,7 @@ class DeviceLoop:
         pacer.start()
         t_start = time.monotonic()
         while not self._stop.is_set():
-            pacer.wait()
+            lateness = pacer.wait()
             woke = time.monotonic()
             now_ns = time.time_ns()
             active = self.active
@@ -235,7 +236,7 @@ class DeviceLoop:
                 self._emit_sample(pending, now_ns)
                 steps += 1
                 pending = None
-                sample = self._simulate_period(now_ns / NS_PER_S, woke, active)
+                sample = self._simulate_period(now_ns / NS_PER_S, woke - lateness, active)
             else:
                 setpoints = gate.setpoints(now_ns / NS_PER_S) if active else zeros
                 begin = time.monotonic()
@@ -256,9 +257,10 @@ class DeviceLoop:
                              f'pacer {pacer.statistics()}')
                 return
 
-    def _simulate_period(self, stamp_s: float, woke: float, active: bool) -> LegSample | None:
+    def _simulate_period(self, stamp_s: float, deadline: float,
+                         active: bool) -> LegSample | None:
         """Simulate the period that starts at the sample just published (``stamp_s``, wall
-        clock; ``woke``: monotonic time of that deadline).
+        clock; ``deadline``: monotonic time of that deadline).
 
         A board applies a command when it arrives, mid-period. So wait for the answer to the
         sample -- at most ``answer_wait``, and no longer than still lets the simulation end by
@@ -274,7 +276,11 @@ class DeviceLoop:
         # the next deadline
         slow_s = self._sim_wall_s + 3.0 * self._sim_wall_dev_s
         wait_s = min(self.config.answer_wait, self.config.period_s - slow_s - 2e-5)
-        latest = woke + max(0.0, wait_s)
+        # from the deadline, not from the (possibly late) wake-up: a loop that woke late waits
+        # less and is back on time by the next deadline, instead of staying late (under load
+        # it used to fall to ~750 cycles a second: wake late, wait the whole answer_wait,
+        # simulate, wake late again)
+        latest = deadline + max(0.0, wait_s)
         received = gate.answer_received(stamp_s)
         while received is None and not self._stop.is_set():
             remaining = latest - time.monotonic()
@@ -291,7 +297,7 @@ class DeviceLoop:
         begin = time.monotonic()
         sample = self.exchange(held, True, update)
         end = time.monotonic()
-        self.loop_time['answer_wait_s'] += begin - woke
+        self.loop_time['answer_wait_s'] += begin - deadline
         self.loop_time['exchange_s'] += end - begin
         error = end - begin - self._sim_wall_s
         self._sim_wall_s += 0.05 * error

@@ -67,6 +67,7 @@ class DriverConfig:
     diagnostics_period: float
     answer_wait: float
     busy_wait: float
+    busy_wait_adaptive: bool
     max_catch_up: float
     realtime_priority: int
     communication_priority: int

@@ -121,9 +121,17 @@ driver_node:
   busy_wait:
     type: double
     default_value: 0.0002
-    description: 'realtime: busy-wait this long before each deadline [s]'
+    description: >-
+      realtime: busy-wait at most this long before each deadline [s] (all of it without
+      busy_wait_adaptive)
     validation:
       bounds<>: [0.0, 0.005]
+  busy_wait_adaptive:
+    type: bool
+    default_value: true
+    description: >-
+      realtime: sleep until the 90th percentile of the sleep's own overshoot before the deadline
+      (at most busy_wait), then spin: the spin is as short as this machine's timer needs
   max_catch_up:
     type: double
     default_value: 0.05

@@ -6,7 +6,11 @@
   statistics of the window since the last report (one report per diagnostics period).
 * :class:`LoopPacer` paces a loop on absolute deadlines ``t0 + k * period``: it sleeps until
   shortly before the deadline (``time.sleep`` wakes up late by tens of microseconds on a loaded
-  Linux machine) and busy-waits the rest. Absolute deadlines do not accumulate the error of
+  Linux machine) and busy-waits the rest. With ``adaptive_margin`` the margin is not the whole
+  ``busy_wait_s`` but follows the 90th percentile of the sleeps' own overshoot (at most
+  ``busy_wait_s``), so the loop spins only as long as the sleep needs on this machine: a
+  fixed 0.2 ms spin burnt ~0.15 ms of CPU a cycle for lateness the sleep mostly avoids
+  (``benchmarks/bench_pacer.py``). Absolute deadlines do not accumulate the error of
   each sleep, so the mean rate is exact as long as the loop keeps up; a cycle that starts late
   does not move the later deadlines (the loop catches up), unless it is more than
   ``resync_after`` periods late -- then the grid restarts at now and the lost cycles are
@@ -149,6 +153,7 @@ class LoopPacer:
         period_s: float,
         *,
         busy_wait_s: float = 0.0002,
+        adaptive_margin: bool = False,
         resync_after: float = 10.0,
         clock: Callable[[], float] = time.monotonic,
         sleep: Callable[[float], None] = time.sleep,
@@ -161,6 +166,10 @@ class LoopPacer:
             raise ValueError('resync_after must be >= 1 period')
         self.period_s = float(period_s)
         self.busy_wait_s = float(busy_wait_s)
+        self.adaptive_margin = bool(adaptive_margin)
+        self.margin_s = self.busy_wait_s
+        """How long before the deadline the sleep ends (then the spin): busy_wait_s, or with
+        adaptive_margin the running 90th percentile of the sleep's overshoot."""
         self.resync_after = float(resync_after)
         self._clock = clock
         self._sleep = sleep
@@ -208,9 +217,11 @@ class LoopPacer:
                 self._k = 0
                 deadline = now
         else:
-            sleep_s = deadline - now - self.busy_wait_s
+            sleep_s = deadline - now - self.margin_s
             if sleep_s > 0:
                 self._sleep(sleep_s)
+                if self.adaptive_margin:
+                    self._track_overshoot(self._clock() - (now + sleep_s))
             now = spin_from = self._clock()
             while now < deadline:
                 now = self._clock()
@@ -222,6 +233,12 @@ class LoopPacer:
             self.max_lateness_s = lateness
         return lateness
 
+    def _track_overshoot(self, overshoot_s: float) -> None:
+        """Move the margin towards the 90th percentile of the overshoot (stochastic quantile
+        steps: up 9 us when exceeded, down 1 us otherwise), within [0, busy_wait_s]."""
+        step = 9e-6 if overshoot_s > self.margin_s else -1e-6
+        self.margin_s = min(self.busy_wait_s, max(0.0, self.margin_s + step))
+
     def statistics(self) -> dict[str, float | int]:
         return {
             'cycles': self.cycles,
@@ -230,4 +247,5 @@ class LoopPacer:
             'resyncs': self.resyncs,
             'max_wakeup_lateness_s': self.max_lateness_s,
             'busy_wait_total_s': self.spin_s,
+            'margin_s': self.margin_s,
         }

@@ -157,6 +157,53 @@ def test_pacer_without_busy_wait_only_sleeps():
     assert pacer.spin_s == 0.0
 
 
+def test_adaptive_margin_follows_the_sleeps_overshoot():
+    """Sleeps that overshoot by 30-60 us (uniform): the margin settles near their 90th
+    percentile (57 us), far below the 200 us cap, so the spin per cycle is a few tens of us,
+    and most deadlines are still met by the spin, not overslept."""
+    import random
+
+    clock = FakeClock()
+    rng = random.Random(1)
+
+    def oversleeping(s):
+        clock.sleeps.append(s)
+        clock.t += s + rng.uniform(30e-6, 60e-6)
+
+    def ticking_clock():  # every read takes 1 us, so the spin ends
+        clock.t += 1e-6
+        return clock.t
+
+    pacer = LoopPacer(0.001, busy_wait_s=0.0002, adaptive_margin=True, clock=ticking_clock,
+                      sleep=oversleeping)
+    pacer.start(t0=clock.t + 0.001)
+    lateness = [pacer.wait() for _ in range(3000)]
+    assert pacer.late_cycles < 400
+    assert 45e-6 < pacer.margin_s < 70e-6
+    assert pacer.statistics()['margin_s'] == pacer.margin_s
+    late = sum(1 for x in lateness[-1000:] if x > 2e-6)  # beyond a clock read
+    assert 20 < late < 250  # about the 10 % that overshoot beyond the margin
+    spin_per_cycle = pacer.spin_s / pacer.cycles
+    assert spin_per_cycle < 40e-6
+
+
+def test_fixed_margin_spins_the_whole_busy_wait():
+    clock = FakeClock()
+
+    def ticking_clock():  # every read takes 1 us, so the spin ends
+        clock.t += 1e-6
+        return clock.t
+
+    pacer = LoopPacer(0.001, busy_wait_s=0.0002, clock=ticking_clock, sleep=clock.sleep)
+    pacer.start(t0=clock.t + 0.001)
+    for _ in range(10):
+        pacer.wait()
+        clock.advance(0.0001)
+    assert pacer.margin_s == 0.0002
+    assert all(s == pytest.approx(0.0007, abs=5e-6) for s in clock.sleeps[1:])
+    assert pacer.spin_s == pytest.approx(10 * 0.0002, rel=0.05)
+
+
 def test_pacer_argument_checks():
     with pytest.raises(ValueError):
         LoopPacer(0.0)

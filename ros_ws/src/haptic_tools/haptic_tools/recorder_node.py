@@ -315,11 +315,13 @@ class RecorderNode(Node):
         super().destroy_node()
 
 
-def spin_draining(node: RecorderNode, executor, idle_wait_s: float = 0.0005) -> None:
+def spin_draining(node: RecorderNode, executor, idle_wait_s: float = 0.05) -> None:
     """Spin until shutdown: drain the data subscriptions, let the executor run the rest.
 
     The executor still serves timers (topic discovery), parameter services and QoS events;
-    when no data is waiting it blocks for at most ``idle_wait_s``.
+    when no data is waiting it blocks until a message (or a timer) is ready, at most
+    ``idle_wait_s``: a message wakes it at once, so a long wait costs no latency, where a
+    0.5 ms poll woke the process 2000 times a second for nothing (issue 17).
     """
     context = node.context
     while context.ok():
