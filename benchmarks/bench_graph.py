@@ -286,8 +286,9 @@ def driver_figures(windows, t0: float, t1: float) -> dict:
     before = [(t, v) for t, v in windows if t < t0]
     if not inside:
         return {'error': 'no driver diagnostics in the window'}
-    first = before[-1][1] if before else inside[0][1]
-    last = inside[-1][1]
+    t_first, first = before[-1] if before else inside[0]
+    t_last, last = inside[-1]
+    span = t_last - t_first  # the counters' own time base (a lost report widens it)
 
     def delta(key: str) -> float:
         return _f(last, key) - _f(first, key)
@@ -296,6 +297,8 @@ def driver_figures(windows, t0: float, t1: float) -> dict:
     p99s = np.array([_f(v, 'command_latency_p99_s') for _, v in inside])
     late_wakeups = [_f(v, 'period_p99_abs_jitter_s') for _, v in inside]
     out = {
+        'counter_span_s': span,
+        'cycles_per_s': delta('cycles') / span if span > 0 else math.nan,
         'cycles': delta('cycles'),
         'late_answers': delta('late_answers'),
         'watchdog_trips': delta('watchdog_trips'),
@@ -486,8 +489,9 @@ def run(args: argparse.Namespace) -> dict:
         arrivals.frombytes(arrivals_file.read_bytes())
         result['observer_rates'] = observer_rates(list(arrivals), t0, t1)
 
-    # CPU: per process, per thread name, per device cycle
-    cycles = driver.get('cycles') or math.nan
+    # CPU: per process, per thread name, per device cycle (the driver's cycle rate over the
+    # window: its counters may span a little more or less than the window)
+    cycles = (driver.get('cycles_per_s') or math.nan) * (t1 - t0)
     period_s = 1.0 / args.rate
     ncpu = os.cpu_count() or 1
     cpu = {}
@@ -576,6 +580,8 @@ def print_table(r: dict) -> None:
         print(f'| {name} | {p["cores"]:.3f} | {p["us_per_cycle"]:.0f} | {threads} |')
     print(f'| graph | {c["graph_cores"]:.3f} | {c["graph_us_per_cycle"]:.0f} | |')
     d = r['driver']
+    print(f'driver: {d.get("cycles_per_s", math.nan):.1f} cycles/s over '
+          f'{d.get("counter_span_s", math.nan):.1f} s of its counters')
     split = {k.split('.', 1)[1]: 1e6 * v / d['cycles'] for k, v in d.items()
              if k.startswith('loop_time.') and d.get('cycles')}
     if split:
