@@ -13,6 +13,7 @@
   <exec_depend>haptic_control</exec_depend>
   <exec_depend>haptic_tools</exec_depend>
   <exec_depend>virtual_env</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
