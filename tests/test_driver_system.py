@@ -217,6 +217,8 @@ def test_lockstep_is_deterministic(driver, peer):
         (('-p', 'backend:=warp_drive'), "unknown backend 'warp_drive'"),
         (('-p', 'device_config:=/nonexistent/device.yaml'), '/nonexistent/device.yaml'),
         (('-p', 'rate_hz:=0.0'), 'rate_hz'),
+        (('-p', 'cpu_affinity:=0,4096'), 'cpu_affinity'),
+        (('-p', 'cpu_affinity:=core one'), 'not a CPU number'),
     ],
 )
 def test_bad_start_exits_non_zero_naming_the_problem(driver, args, needle):

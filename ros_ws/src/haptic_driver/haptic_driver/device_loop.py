@@ -277,9 +277,8 @@ class DeviceLoop:
         slow_s = self._sim_wall_s + 3.0 * self._sim_wall_dev_s
         wait_s = min(self.config.answer_wait, self.config.period_s - slow_s - 2e-5)
         # from the deadline, not from the (possibly late) wake-up: a loop that woke late waits
-        # less and is back on time by the next deadline, instead of staying late (under load
-        # it used to fall to ~750 cycles a second: wake late, wait the whole answer_wait,
-        # simulate, wake late again)
+        # less and is back on time by the next deadline, instead of carrying the lateness over
+        # (wake late, wait the whole answer_wait, end the period late, wake late again)
         latest = deadline + max(0.0, wait_s)
         received = gate.answer_received(stamp_s)
         while received is None and not self._stop.is_set():
