@@ -592,6 +592,10 @@ def print_table(r: dict) -> None:
               f'control {r["control"]}')
 
 
+def _stop_on_sigterm(signum, frame) -> None:
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == 'observe':
@@ -614,6 +618,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--out', type=Path, default=REPO / 'results' / 'bench_graph')
     parser.add_argument('--tag', default='', help='name of the JSON file (default: layout)')
     args = parser.parse_args(argv)
+    # SIGTERM (timeout, a CI job cancelled) must stop the graph too: the nodes run in sessions
+    # of their own and would otherwise outlive the benchmark, SCHED_FIFO ones included.
+    signal.signal(signal.SIGTERM, _stop_on_sigterm)
     result = run(args)
     name = args.tag or args.layout
     path = args.out / f'bench_graph_{name}.json'
