@@ -69,7 +69,8 @@ def zero_counters() -> dict[str, int]:
 def zero_loop_time() -> dict[str, float]:
     """The real-time loop's cumulative time split [s]: ``exchange`` (the backend: for the
     simulator the simulated period), ``publish`` (the sample and ground truth out),
-    ``answer_wait`` (blocked until the answer or the cut-off; no CPU), ``busy_wait`` (the
+    ``answer_wait`` (simulator: from the deadline to the start of the simulated period, i.e.
+    ``publish`` plus the time blocked until the answer or the cut-off), ``busy_wait`` (the
     pacer's spin before a deadline; CPU). The benchmark divides them by the cycles."""
     return {'exchange_s': 0.0, 'publish_s': 0.0, 'answer_wait_s': 0.0, 'busy_wait_s': 0.0}
 
