@@ -25,7 +25,7 @@ from typing import Protocol
 import numpy as np
 
 from haptic_common.contract import LEG_NAMES
-from haptic_common.realtime import set_timer_slack, try_fifo_priority
+from haptic_common.realtime import set_thread_name, set_timer_slack, try_fifo_priority
 from haptic_model.stats import SampleWindow
 
 from .backend import N_LEGS, BackendError, BoardTimeoutError, DeviceBackend, LegSample
@@ -66,6 +66,15 @@ def zero_counters() -> dict[str, int]:
             'late_answers': 0}
 
 
+def zero_loop_time() -> dict[str, float]:
+    """The real-time loop's cumulative time split [s]: ``exchange`` (the backend: for the
+    simulator the simulated period), ``publish`` (the sample and ground truth out),
+    ``answer_wait`` (simulator: from the deadline to the start of the simulated period, i.e.
+    ``publish`` plus the time blocked until the answer or the cut-off), ``busy_wait`` (the
+    pacer's spin before a deadline; CPU). The benchmark divides them by the cycles."""
+    return {'exchange_s': 0.0, 'publish_s': 0.0, 'answer_wait_s': 0.0, 'busy_wait_s': 0.0}
+
+
 class DeviceLoop:
     """The device loop of one configuration (see the module docstring)."""
 
@@ -92,6 +101,9 @@ class DeviceLoop:
         self.last_sample_ns: int | None = None
         self.stats_lock = threading.Lock()
         self.counters = zero_counters()
+        self.loop_time = zero_loop_time()
+        """Where the loop thread's time went (real time; cumulative seconds, see
+        :func:`zero_loop_time`)."""
         # real time: sample stamp -> matching command received here [s] (executor thread)
         self.command_latency = SampleWindow(16384)  # a 10 s diagnostics window at 1 kHz
         self._stop = threading.Event()
@@ -197,12 +209,14 @@ class DeviceLoop:
         config, gate = self.config, self.gate
         period_ns = config.period_ns
         period_s = config.period_s
+        set_thread_name('device_loop')  # its own line in top -H and /proc (the benchmark)
         # Sleep to the deadline without the default 50 us timer slack (SCHED_FIFO has none).
         set_timer_slack(1e-6)
         try_fifo_priority(config.realtime_priority, self._log, what='the device loop')
         self.pacer = pacer = LoopPacer(
             period_s,
             busy_wait_s=config.busy_wait,
+            adaptive_margin=config.busy_wait_adaptive,
             resync_after=max(1.0, config.max_catch_up / period_s),
         )
         zeros = self._zeros
@@ -215,7 +229,7 @@ class DeviceLoop:
         pacer.start()
         t_start = time.monotonic()
         while not self._stop.is_set():
-            pacer.wait()
+            lateness = pacer.wait()
             woke = time.monotonic()
             now_ns = time.time_ns()
             active = self.active
@@ -223,10 +237,13 @@ class DeviceLoop:
                 self._emit_sample(pending, now_ns)
                 steps += 1
                 pending = None
-                sample = self._simulate_period(now_ns / NS_PER_S, woke, active)
+                sample = self._simulate_period(now_ns / NS_PER_S, woke - lateness, active)
             else:
                 setpoints = gate.setpoints(now_ns / NS_PER_S) if active else zeros
+                begin = time.monotonic()
                 sample = self.exchange(setpoints, active)
+                self.loop_time['exchange_s'] += time.monotonic() - begin
+            self.loop_time['busy_wait_s'] = pacer.spin_s
             if sample is None:
                 continue
             if deferred:
@@ -241,9 +258,10 @@ class DeviceLoop:
                              f'pacer {pacer.statistics()}')
                 return
 
-    def _simulate_period(self, stamp_s: float, woke: float, active: bool) -> LegSample | None:
+    def _simulate_period(self, stamp_s: float, deadline: float,
+                         active: bool) -> LegSample | None:
         """Simulate the period that starts at the sample just published (``stamp_s``, wall
-        clock; ``woke``: monotonic time of that deadline).
+        clock; ``deadline``: monotonic time of that deadline).
 
         A board applies a command when it arrives, mid-period. So wait for the answer to the
         sample -- at most ``answer_wait``, and no longer than still lets the simulation end by
@@ -259,7 +277,10 @@ class DeviceLoop:
         # the next deadline
         slow_s = self._sim_wall_s + 3.0 * self._sim_wall_dev_s
         wait_s = min(self.config.answer_wait, self.config.period_s - slow_s - 2e-5)
-        latest = woke + max(0.0, wait_s)
+        # from the deadline, not from the (possibly late) wake-up: a loop that woke late waits
+        # less and is back on time by the next deadline, instead of carrying the lateness over
+        # (wake late, wait the whole answer_wait, end the period late, wake late again)
+        latest = deadline + max(0.0, wait_s)
         received = gate.answer_received(stamp_s)
         while received is None and not self._stop.is_set():
             remaining = latest - time.monotonic()
@@ -275,7 +296,10 @@ class DeviceLoop:
             update = (gate.setpoints(received), received - stamp_s)
         begin = time.monotonic()
         sample = self.exchange(held, True, update)
-        error = time.monotonic() - begin - self._sim_wall_s
+        end = time.monotonic()
+        self.loop_time['answer_wait_s'] += begin - deadline
+        self.loop_time['exchange_s'] += end - begin
+        error = end - begin - self._sim_wall_s
         self._sim_wall_s += 0.05 * error
         self._sim_wall_dev_s += 0.05 * (abs(error) - self._sim_wall_dev_s)
         return sample
@@ -284,7 +308,9 @@ class DeviceLoop:
         """Publish a real-time sample stamped ``now_ns`` and count the cycle."""
         self.gate.set_sample_stamp(now_ns / NS_PER_S)
         self.last_sample_ns = now_ns
+        begin = time.monotonic()
         self._outputs.publish_sample(sample, now_ns)
+        self.loop_time['publish_s'] += time.monotonic() - begin
         with self.stats_lock:
             self.monitor.tick(time.monotonic())
             self.counters['cycles'] += 1

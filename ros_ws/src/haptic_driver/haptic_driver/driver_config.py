@@ -68,9 +68,11 @@ class DriverConfig:
     diagnostics_period: float
     answer_wait: float
     busy_wait: float
+    busy_wait_adaptive: bool
     max_catch_up: float
     realtime_priority: int
     communication_priority: int
+    cpu_affinity: str
     executor: str
     udp: UdpParameters
 

@@ -128,9 +128,17 @@ driver_node:
   busy_wait:
     type: double
     default_value: 0.0002
-    description: 'realtime: busy-wait this long before each deadline [s]'
+    description: >-
+      realtime: busy-wait at most this long before each deadline [s] (all of it without
+      busy_wait_adaptive)
     validation:
       bounds<>: [0.0, 0.005]
+  busy_wait_adaptive:
+    type: bool
+    default_value: true
+    description: >-
+      realtime: sleep until the 90th percentile of the sleep's own overshoot before the deadline
+      (at most busy_wait), then spin: the spin is as short as this machine's timer needs
   max_catch_up:
     type: double
     default_value: 0.05
@@ -156,6 +164,14 @@ driver_node:
       controller's process the same (control_node realtime_priority); 0 = normal scheduling
     validation:
       bounds<>: [0, 99]
+  cpu_affinity:
+    type: string
+    default_value: 'last'
+    description: >-
+      realtime: CPUs of the whole driver process, set at start ('1', '0,2-3' as taskset -c writes
+      them; 'last' = the highest-numbered CPU it may use; '' = inherited, every CPU); give the
+      control node the same, so the sequential round trip driver -> control -> driver shares one
+      core and the normally scheduled nodes keep the others (README, bench_graph)
   executor:
     type: string
     default_value: 'events'
