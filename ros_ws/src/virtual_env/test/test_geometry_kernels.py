@@ -63,13 +63,15 @@ def test_project_on_planes_is_the_qp_optimum(normals, offsets, x):
         assert not ref.success or np.any(n @ ref.x < planes[:k, 3] - 1e-6)
         return
     q = np.array([q0, q1, q2])
-    assert np.all(n @ q >= planes[:k, 3] - 1e-9)  # feasible
-    if ref.success and np.all(n @ ref.x >= planes[:k, 3] - 1e-9):
-        assert np.sum((q - x) ** 2) <= np.sum((ref.x - x) ** 2) + 1e-7
+    # rounding grows with the length of the step (near-parallel planes need long ones)
+    tol = 1e-9 * (1.0 + np.linalg.norm(q - x))
+    assert np.all(n @ q >= planes[:k, 3] - tol)  # feasible
+    if ref.success and np.all(n @ ref.x >= planes[:k, 3] - tol):
+        assert np.sum((q - x) ** 2) <= np.sum((ref.x - x) ** 2) * (1.0 + 1e-6) + 1e-7
     # the reported active planes hold with equality
     for i in range(k):
         if mask & (1 << i):
-            assert n[i] @ q == pytest.approx(planes[i, 3], abs=1e-9)
+            assert n[i] @ q == pytest.approx(planes[i, 3], abs=tol)
 
 
 def test_feature_distance_matches_nearest(tooth):

@@ -335,11 +335,15 @@ def _project_on_planes(x0, x1, x2, planes, k):
             # q = x + sum(lam_i n_i) with n_j . q = b_j on the active set
             q0, q1, q2 = x0, x1, x2
             ok = True
+            # rounding in q grows with the multipliers (near-parallel active planes need large
+            # ones): the feasibility tolerance scales with them
+            scale = 1.0
             if size == 1:
                 a = planes[idx0]
                 lam = a[3] - (a[0] * x0 + a[1] * x1 + a[2] * x2)
                 if lam < 0.0:
                     continue
+                scale += lam
                 q0, q1, q2 = x0 + lam * a[0], x1 + lam * a[1], x2 + lam * a[2]
             elif size == 2:
                 a, b = planes[idx0], planes[idx1]
@@ -353,6 +357,7 @@ def _project_on_planes(x0, x1, x2, planes, k):
                 lb = (rb - g01 * ra) / det
                 if la < 0.0 or lb < 0.0:
                     continue
+                scale += la + lb
                 q0 = x0 + la * a[0] + lb * b[0]
                 q1 = x1 + la * a[1] + lb * b[1]
                 q2 = x2 + la * a[2] + lb * b[2]
@@ -376,12 +381,13 @@ def _project_on_planes(x0, x1, x2, planes, k):
                 lc = (j02 * ra + j12 * rb + j22 * rc) / det
                 if la < 0.0 or lb < 0.0 or lc < 0.0:
                     continue
+                scale += la + lb + lc
                 q0 = x0 + la * a[0] + lb * b[0] + lc * c[0]
                 q1 = x1 + la * a[1] + lb * b[1] + lc * c[1]
                 q2 = x2 + la * a[2] + lb * b[2] + lc * c[2]
             for i in range(k):
                 pl = planes[i]
-                if pl[0] * q0 + pl[1] * q1 + pl[2] * q2 < pl[3] - 1e-12:
+                if pl[0] * q0 + pl[1] * q1 + pl[2] * q2 < pl[3] - 1e-12 * scale:
                     ok = False
                     break
             if ok:
