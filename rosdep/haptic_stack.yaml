@@ -37,3 +37,17 @@ python3-numba:
   debian:
     pip:
       packages: [numba]
+python3-pynrrd:
+  ubuntu:
+    pip:
+      packages: [pynrrd]
+  debian:
+    pip:
+      packages: [pynrrd]
+python3-foxglove-sdk:
+  ubuntu:
+    pip:
+      packages: [foxglove-sdk]
+  debian:
+    pip:
+      packages: [foxglove-sdk]

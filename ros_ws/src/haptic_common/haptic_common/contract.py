@@ -23,8 +23,12 @@ MEASURED_CV = 'measured_cv'
 MEASURED_CF = 'measured_cf'
 SIM_INTERACTION_WRENCH = 'sim/interaction_wrench'
 SIM_TRUE_POSE = 'sim/true_pose'
+SIM_HAND_TARGET = 'sim/hand_target'  # PoseStamped: the simulated hand's intended TCP pose
+SIM_HAND_GRIP = 'sim/hand_grip'  # Float64: its grip, 0 released .. 1 firm
 SCENE_MARKERS = 'scene_markers'
 CONTACT_MARKERS = 'contact_markers'
+REMOVAL_EVENTS = 'removal_events'  # drill scenes: removed voxels (PointCloud2)
+TOOTH_MESH = 'tooth_mesh'  # drill scenes: re-meshed chunks of the carved tooth
 CLOCK = '/clock'
 DIAGNOSTICS = '/diagnostics'
 

@@ -59,6 +59,7 @@ class DriverConfig:
     user_script: str
     seed: int
     publish_ground_truth: bool
+    hand_follows_target: bool
     frame_id: str
     max_steps: int
     duration: float

@@ -2,6 +2,13 @@
 
 Thin layer over :class:`virtual_env.renderer.Renderer`: it translates messages, parameters and
 timing; all geometry and force computation is ROS-free.
+
+With a voxel tooth in the scene (``drill_tooth``) it also runs the drill: the ``drill`` and
+``burr_speed`` parameters and the ``drill`` service (std_srvs/SetBool) switch it,
+``reset_tooth``/``save_tooth``/``load_tooth`` (std_srvs/Trigger, the file is the
+``tooth_state_file`` parameter) manage the carved state, ``removal_events``
+(sensor_msgs/PointCloud2) carries the removed voxels at a bounded rate, ``tooth_mesh``
+(visualization_msgs/MarkerArray) the re-meshed chunks, and /diagnostics the trainee's score.
 """
 
 from __future__ import annotations
@@ -14,15 +21,22 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PoseStamped, TwistStamped, WrenchStamped
 import numpy as np
 from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
+from sensor_msgs.msg import PointCloud2, PointField
+from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
 from haptic_common import contract
+from haptic_common.marker_cdr import DELETE, MarkerData, marker_array_cdr
 from haptic_common.node import run_node
 from haptic_common.parameters import ParameterBinding
 from haptic_common.qos import INPUT_QOS, LATCHED_QOS, STREAM_QOS
 from haptic_common.rotations import matrix_from_quaternion, quaternion_from_matrix
 
-from .renderer import VIRTUAL_ENV_NODE_PARAMETERS, Renderer, RenderSettings, Tool
+from .drilling import RPM, CuttingModel, removal_cloud_data
+from .node_parameters import VIRTUAL_ENV_NODE_PARAMETERS
+from .renderer import Renderer, RenderSettings, Tool
 from .scene import (
     Box,
     HalfSpace,
@@ -32,9 +46,21 @@ from .scene import (
     Sphere,
     resolve_scene,
 )
+from .score import TISSUE_COLORS, drilling_score
+from .surface_mesh import BackgroundMesher, SurfaceMesher
+from .tissue import VolumeError, VolumeObject
 
 TOOL_PARAMS = ('burr_radius', 'shaft_radius', 'shaft_length')
 SETTING_PARAMS = ('max_force', 'max_torque', 'passivity', 'max_passivity_damping')
+CUTTING_PARAMS = ('vibration_amplitude',)  # drilling: CuttingModel fields set at run time
+# parameters whose change builds a new renderer (the carved tooth is kept when the scene is)
+REBUILD_PARAMS = {'scene', *TOOL_PARAMS, *SETTING_PARAMS, *CUTTING_PARAMS}
+# Re-meshed chunks per tooth_mesh message (a 1 mm^3 cut changes 4-8; ~1-2 ms a chunk, in the
+# mesher's own thread, never in the executor that runs the 1 kHz pose callback)
+MESH_CHUNKS_PER_UPDATE = 4
+# GIL switch interval of the node's process [s]: a thread that wants the GIL (the executor
+# with a pose) waits at most about this long for the mesher's Python (CPython's default: 5 ms)
+GIL_SWITCH_INTERVAL = 0.0005
 
 
 class VirtualEnvNode(Node):
@@ -69,8 +95,11 @@ class VirtualEnvNode(Node):
         self.cycles = 0
         self.rejected = 0
         self._reset_window()
+        # a front end's 'reset proxy' (frontend_bridge): forget a proxy that got stuck
+        self.create_service(Trigger, '~/reset_proxy', self._on_reset_proxy)
         self.create_timer(1.0 / values['diagnostics_rate'], self._diagnostics)
         self.create_timer(1.0 / values['marker_rate'], self._contact_markers)
+        self._init_drilling(values)
         self._publish_scene()
         self.get_logger().info(
             f'scene {self.renderer.scene.name!r} '
@@ -88,23 +117,31 @@ class VirtualEnvNode(Node):
             passivity=bool(values['passivity']),
             max_passivity_damping=float(values['max_passivity_damping']),
         )
-        return Renderer(scene if scene is not None else resolve_scene(scene_name), tool, settings)
+        cutting = CuttingModel(vibration_amplitude=float(values['vibration_amplitude']))
+        return Renderer(scene if scene is not None else resolve_scene(scene_name), tool, settings,
+                        cutting)  # fmt: skip
 
     def _validate_parameters(self, values: dict, changed: dict) -> str | None:
-        """On-set: a new scene, tool or setting must give a renderer (the scene file loads,
-        the tool is consistent); it is built here and put in place by the post-set."""
+        """On-set: a new scene, tool, setting or cutting model must give a renderer (the scene
+        file loads, the tool is consistent); it is built here and put in place by the post-set.
+        drill and burr_speed need only their spec's rules."""
+        self._candidate = None
         if self.renderer is None:
             return None  # the start values: __init__ builds the renderer (a bad scene: exit 1)
-        if not set(changed) & ({'scene'} | set(TOOL_PARAMS) | set(SETTING_PARAMS)):
-            return None
-        keep = None if 'scene' in changed else self.renderer.scene
-        try:
-            self._candidate = self._make_renderer(values['scene'], values, keep)
-        except (SceneError, ValueError) as exc:
-            self.get_logger().error(
-                f'parameter change refused, keeping scene {self.renderer.scene.name!r}: {exc}'
-            )
-            return str(exc)
+        if set(changed) & REBUILD_PARAMS:
+            keep = None if 'scene' in changed else self.renderer.scene
+            try:
+                self._candidate = self._make_renderer(values['scene'], values, keep)
+            except (SceneError, ValueError) as exc:
+                self.get_logger().error(
+                    f'parameter change refused, keeping scene {self.renderer.scene.name!r}: '
+                    f'{exc}')
+                return str(exc)
+        after = self._candidate if self._candidate is not None else self.renderer
+        if changed.get('drill') is True and after.tooth is None:
+            # switching the drill on where nothing can be cut is a mistake worth naming
+            self._candidate = None
+            return f'scene {after.scene.name!r} has no voxel tooth to drill (use drill_tooth)'
         return None
 
     def _apply_parameters(self, changed: dict) -> None:
@@ -112,9 +149,25 @@ class VirtualEnvNode(Node):
             self.twist_timeout = changed['twist_timeout']
         renderer, self._candidate = self._candidate, None
         if renderer is not None:
+            old = self.renderer
+            if 'scene' not in changed and old.tooth is not None and renderer.tooth is not None:
+                renderer.tooth.adopt(old.tooth)  # same scene, new burr or settings: keep cavity
             self.renderer = renderer
+            self._new_mesher()
             self._publish_scene()
             self.get_logger().info(f'scene {renderer.scene.name!r} loaded')
+        tooth = self.renderer.tooth
+        if tooth is not None and (renderer is not None or {'drill', 'burr_speed'} & set(changed)):
+            tooth.set_drill(bool(self.parameters['drill']), float(self.parameters['burr_speed']))
+
+    def _on_reset_proxy(self, request: Trigger.Request, response: Trigger.Response
+                        ) -> Trigger.Response:
+        self.renderer.reset()
+        self._last_pos = None
+        response.success = True
+        response.message = 'proxy forgotten; it restarts at the next pose once the burr is free'
+        self.get_logger().info('proxy reset')
+        return response
 
     # ------------------------------------------------------------------ hot path
     def _on_twist(self, msg: TwistStamped) -> None:
@@ -209,7 +262,7 @@ class VirtualEnvNode(Node):
             'passivity_damping': f'{r.passivity_damping:.3g}',
         }
         st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
-        msg = DiagnosticArray(status=[st])
+        msg = DiagnosticArray(status=[st] + self._drilling_status())
         msg.header.stamp = self.get_clock().now().to_msg()
         self.pub_diag.publish(msg)
         self._reset_window()
@@ -266,6 +319,203 @@ class VirtualEnvNode(Node):
             scene_markers(self.renderer.scene, self.frame_id, self.get_clock().now().to_msg())
         )
 
+    # ------------------------------------------------------------------ drilling
+    # Everything of the drill lives below and in _init_drilling; the renderer does the work
+    # (virtual_env.drilling, _drill_kernels), this only translates.
+    def _init_drilling(self, values: dict) -> None:
+        self.events_max = int(values['removal_events_max_points'])
+        self.events_published = 0
+        self.pub_events = self.create_publisher(
+            PointCloud2, contract.REMOVAL_EVENTS, QoSProfile(depth=100)
+        )
+        self.pub_mesh = self.create_publisher(MarkerArray, contract.TOOTH_MESH,
+                                              QoSProfile(depth=100))  # fmt: skip
+        self.create_service(SetBool, 'drill', self._on_drill)
+        self.create_service(Trigger, 'reset_tooth', self._on_reset_tooth)
+        self.create_service(Trigger, 'save_tooth', self._on_save_tooth)
+        self.create_service(Trigger, 'load_tooth', self._on_load_tooth)
+        self.create_service(Trigger, 'resend_tooth_mesh', self._on_resend_mesh)
+        self.create_timer(1.0 / values['removal_events_rate'],
+                          self._publish_removal_events)  # fmt: skip
+        self._mesh_rate = float(values['mesh_rate'])
+        self._mesher = None
+        self.mesh_worker = None
+        if self._mesh_rate > 0.0:
+            self.mesh_worker = BackgroundMesher(1.0 / self._mesh_rate, MESH_CHUNKS_PER_UPDATE,
+                                                self._publish_mesh_updates,
+                                                self._on_mesh_error)  # fmt: skip
+            self.mesh_worker.start()
+        tooth = self.renderer.tooth
+        if tooth is not None:
+            tooth.set_drill(bool(values['drill']), float(values['burr_speed']))
+        self._new_mesher()
+
+    def _new_mesher(self) -> None:
+        tooth = self.renderer.tooth
+        # every chunk starts dirty: the whole tooth goes out on tooth_mesh, MESH_CHUNKS_PER_UPDATE
+        # chunks per update (a second or so), then only what the drill changes
+        self._mesher = SurfaceMesher(tooth) if tooth is not None and self._mesh_rate > 0 else None
+        if self.mesh_worker is not None:
+            self.mesh_worker.replace(self._mesher)
+
+    def destroy_node(self) -> None:
+        if getattr(self, 'mesh_worker', None) is not None:
+            self.mesh_worker.stop()  # before the publisher goes
+        super().destroy_node()
+
+    def _no_tooth(self) -> str | None:
+        if self.renderer.tooth is None:
+            return f'scene {self.renderer.scene.name!r} has no voxel tooth (use drill_tooth)'
+        return None
+
+    def _on_drill(self, request: SetBool.Request, response: SetBool.Response):
+        problem = self._no_tooth()
+        if problem:
+            response.success, response.message = False, problem
+            return response
+        result = self.set_parameters([Parameter('drill', value=bool(request.data))])[0]
+        response.success = result.successful
+        response.message = f'drill {"on" if request.data else "off"}' if result.successful \
+            else result.reason
+        return response
+
+    def _on_reset_tooth(self, request: Trigger.Request, response: Trigger.Response):
+        problem = self._no_tooth()
+        if problem:
+            response.success, response.message = False, problem
+            return response
+        self.renderer.tooth.reset()
+        self.renderer.reset()
+        self._after_tooth_replaced()
+        response.success, response.message = True, 'tooth restored to its original volume'
+        return response
+
+    def _on_save_tooth(self, request: Trigger.Request, response: Trigger.Response):
+        problem = self._no_tooth()
+        path = str(self.parameters['tooth_state_file'])
+        if not problem:
+            try:
+                self.renderer.tooth.save(path)
+            except VolumeError as exc:
+                problem = str(exc)
+        response.success = problem is None
+        response.message = problem or f'tooth state saved to {path}'
+        return response
+
+    def _on_load_tooth(self, request: Trigger.Request, response: Trigger.Response):
+        problem = self._no_tooth()
+        path = str(self.parameters['tooth_state_file'])
+        if not problem:
+            try:
+                self.renderer.tooth.load(path)  # keeps the current state on any error
+            except VolumeError as exc:
+                problem = str(exc)
+        if problem:
+            self.get_logger().error(f'load_tooth refused, tooth kept: {problem}')
+        else:
+            self.renderer.reset()
+            self._after_tooth_replaced()
+        response.success = problem is None
+        response.message = problem or f'tooth state loaded from {path}'
+        return response
+
+    def _on_resend_mesh(self, request: Trigger.Request, response: Trigger.Response):
+        """A late joiner of tooth_mesh (volatile) asks for the whole tooth again."""
+        problem = self._no_tooth() or (None if self._mesher else 'tooth meshes are off')
+        if not problem:
+            self.renderer.tooth.dirty[...] = 1
+        response.success = problem is None
+        response.message = problem or 'every chunk of the tooth follows on tooth_mesh'
+        return response
+
+    def _after_tooth_replaced(self) -> None:
+        # events of the replaced state are not removals of this one; the state's chunks are
+        # all dirty again (ToothState marks them), so the whole tooth follows on tooth_mesh
+        self.renderer.tooth.drain_events()
+
+    def _publish_removal_events(self) -> None:
+        tooth = self.renderer.tooth
+        if tooth is None or tooth.events_pending == 0:
+            return
+        points, labels = tooth.drain_events(self.events_max)
+        msg = PointCloud2()
+        msg.header.frame_id = self.frame_id
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.height, msg.width = 1, len(points)
+        msg.fields = [
+            PointField(name='x', offset=0, datatype=PointField.FLOAT32, count=1),
+            PointField(name='y', offset=4, datatype=PointField.FLOAT32, count=1),
+            PointField(name='z', offset=8, datatype=PointField.FLOAT32, count=1),
+            PointField(name='tissue', offset=12, datatype=PointField.UINT8, count=1),
+        ]
+        msg.is_bigendian = False
+        msg.point_step = 16
+        msg.row_step = 16 * len(points)
+        msg.is_dense = True
+        msg.data = removal_cloud_data(points, labels)
+        self.pub_events.publish(msg)
+        self.events_published += len(points)
+
+    def _publish_mesh_updates(self, mesher: SurfaceMesher, meshes) -> None:
+        """The mesher thread's batch as one tooth_mesh message (serialised here from the
+        arrays: rclpy's Point objects would cost ~1 ms per 100 triangles)."""
+        self.pub_mesh.publish(marker_array_cdr(self._chunk_markers(mesher, meshes, ns='tooth')))
+
+    def _on_mesh_error(self, exc: Exception) -> None:
+        self.get_logger().error(f'tooth mesh update failed: {type(exc).__name__}: {exc}',
+                                throttle_duration_sec=5.0)
+
+    def _chunk_markers(self, mesher: SurfaceMesher, meshes, ns: str) -> list[MarkerData]:
+        """One TRIANGLE_LIST marker per chunk (id = the chunk's linear index), coloured per
+        vertex by tissue; an empty chunk becomes a DELETE of its marker."""
+        shape = mesher.tooth.chunks_shape
+        t = self.get_clock().now().to_msg()
+        stamp = (t.sec, t.nanosec)
+        out = []
+        for m in meshes:
+            mid = int(np.ravel_multi_index(m.chunk_id, shape))
+            if m.empty:
+                out.append(MarkerData(ns=ns, id=mid, action=DELETE, frame_id=self.frame_id,
+                                      stamp=stamp))  # fmt: skip
+                continue
+            tri = m.triangles.ravel()
+            out.append(MarkerData(ns=ns, id=mid, frame_id=self.frame_id, stamp=stamp,
+                                  points=m.vertices[tri], colors=_TISSUE_RGBA[m.tissue[tri]]))
+        return out
+
+    def _drilling_status(self) -> list[DiagnosticStatus]:
+        tooth = self.renderer.tooth
+        if tooth is None:
+            return []
+        score = drilling_score(tooth)
+        st = DiagnosticStatus(name='virtual_env: drilling', hardware_id='virtual_env')
+        st.level = DiagnosticStatus.WARN if score['pulp_exposed'] else DiagnosticStatus.OK
+        st.message = ('PULP EXPOSED' if score['pulp_exposed'] else
+                      ('cutting' if tooth.cutting else ('drill on' if tooth.drill_on
+                                                        else 'drill off')))  # fmt: skip
+        values = {
+            'drill_on': str(tooth.drill_on),
+            'burr_speed_rpm': f'{tooth.burr_speed / RPM:.0f}',
+            'touched_tissue': tooth.touched_tissue or 'none',
+            'removal_events_published': str(self.events_published),
+            'removal_events_dropped': str(tooth.events_dropped),
+        }
+        for k, v in score.items():
+            if isinstance(v, dict):
+                values.update({f'{k}.{t}': f'{x:.4g}' for t, x in v.items()})
+            elif isinstance(v, float):
+                values[k] = f'{v:.6g}'
+            else:
+                values[k] = str(v)
+        st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        return [st]
+
+
+# per-vertex colour of each tissue label of the tooth meshes (grey for an unknown one)
+_TISSUE_RGBA = np.tile(np.array([0.7, 0.7, 0.7, 1.0], np.float32), (256, 1))
+for _label, _rgb in TISSUE_COLORS.items():
+    _TISSUE_RGBA[_label, :3] = _rgb
+
 
 def scene_markers(scene: Scene, frame_id: str, stamp) -> MarkerArray:
     """Markers of the scene objects (meshes as triangle lists)."""
@@ -294,6 +544,8 @@ def scene_markers(scene: Scene, frame_id: str, stamp) -> MarkerArray:
             p = o.center
             m.pose.position = Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
             m.scale.x = m.scale.y = m.scale.z = 2.0 * o.radius
+        elif isinstance(o, VolumeObject):
+            continue  # the node adds the voxel tooth's chunk meshes (ns 'tooth')
         elif isinstance(o, Mesh):
             m.type = Marker.TRIANGLE_LIST
             m.scale.x = m.scale.y = m.scale.z = 1.0
@@ -328,6 +580,7 @@ def _set_orientation_z_to(m: Marker, n: np.ndarray) -> None:
 
 
 def main(args=None) -> int:
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL)  # the mesher thread yields the GIL sooner
     # EventsExecutor: two 1 kHz subscriptions cost the SingleThreadedExecutor of rclpy.spin()
     # most of a core here.
     return run_node(VirtualEnvNode, args=args, name='virtual_env', executor='events',

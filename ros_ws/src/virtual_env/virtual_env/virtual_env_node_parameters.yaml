@@ -79,3 +79,58 @@ virtual_env_node:
     read_only: true
     validation:
       bounds<>: [0.1, 200.0]
+  # ---- drilling (a scene with a voxel tooth, e.g. drill_tooth; virtual_env.drilling)
+  drill:
+    type: bool
+    default_value: false
+    description: >-
+      Drill on (the burr cuts the voxel tooth) or off; also the drill service
+      (std_srvs/SetBool). Switching it on is refused on a scene without a voxel tooth; kept
+      across scene changes.
+  burr_speed:
+    type: double
+    default_value: 20943.951023931954
+    description: >-
+      Burr speed [rad/s] (20944 rad/s = 200 000 rpm, an electric high-speed handpiece); the
+      removal rate grows with it (virtual_env.drilling's removal model).
+    validation:
+      bounds<>: [0.0, 100000.0]
+  vibration_amplitude:
+    type: double
+    default_value: 0.0
+    description: >-
+      Spindle vibration felt while cutting [N], along the contact normal at 250 Hz (0 = off).
+    validation:
+      bounds<>: [0.0, 10.0]
+  tooth_state_file:
+    type: string
+    default_value: 'tooth_state.npz'
+    description: >-
+      File of the save_tooth/load_tooth services (.npz; relative to the working directory).
+    validation:
+      not_empty<>: []
+  removal_events_rate:
+    type: double
+    default_value: 30.0
+    description: 'Rate of removal_events messages [Hz] (read at start).'
+    read_only: true
+    validation:
+      bounds<>: [1.0, 200.0]
+  removal_events_max_points:
+    type: int
+    default_value: 20000
+    description: >-
+      Most removed voxels per removal_events message; the rest follow in the next (read at
+      start).
+    read_only: true
+    validation:
+      bounds<>: [1, 1000000]
+  mesh_rate:
+    type: double
+    default_value: 10.0
+    description: >-
+      Rate of tooth_mesh updates of the re-meshed chunks [Hz] (read at start; 0 = no meshes).
+      Meshing runs in a thread of its own, never in the executor of the 1 kHz pose callback.
+    read_only: true
+    validation:
+      bounds<>: [0.0, 60.0]
