@@ -7,9 +7,13 @@ control_node:
     strategy: computed_torque_pi    # open_loop | gravity_compensation | computed_torque |
                                     #   computed_torque_pi; switchable at run time
     transition_time: 0.05           # s, bumpless ramp of feed-forward and PI weights on a switch
-    # --- leg state estimation (0.01 mm encoders at 1 kHz, paper sec. 5) ---
-    estimator_bandwidth_hz: 40.0    # Hz, alpha-beta-gamma poles (all three at exp(-2 pi f T))
-    accel_cutoff_hz: 30.0           # Hz, extra 1st-order low-pass of the acceleration estimate
+    # --- leg state estimation (0.01 mm encoders at 1 kHz, paper sec. 5; README "Estimation") ---
+    estimator: force_observer       # force_observer: the measured actuator force is an input,
+                                    #   only what the motors do not cause is estimated (no lag
+                                    #   for it); alpha_beta_gamma: from the positions alone
+    estimator_bandwidth_hz: 150.0   # Hz, the estimator's triple pole (exp(-2 pi f T))
+    accel_cutoff_hz: 40.0           # Hz, 1st-order low-pass of the acceleration estimate: bounds
+                                    #   how fast the inertia compensation feeds it back
     # --- force loop (Fig. 7), per actuator in current space ---
     current_filter_hz: 200.0        # Hz, low-pass of the measured currents (the paper's Fm filter)
     kp: 0.3                         # A/A, proportional gain on i_des - LPF(i_measured)
@@ -17,12 +21,28 @@ control_node:
     integrator_limit: 2.0           # A, per-leg integrator clamp (anti-windup, with conditional
                                     #   integration while the current limit is active)
     # --- feed-forward, eq. (15): F = M X_dd + ff(X_d) + G ---
-    inertia_compensation: 0.25      # scale of M X_dd: with the PI loop, >= 0.4 drifts slowly in
-                                    #   rotation (soft rotational grip) and > ~0.7 oscillates, by
-                                    #   coupling with the lagged acceleration estimate (README)
-    friction_compensation: 1.0      # scale of the friction terms of ff (device friction section)
+    inertia_compensation: 0.8       # scale of M X_dd along the TCP's translations. Full (1.0) is
+                                    #   not stable with the light grip of config/hands.yaml at
+                                    #   1 kHz, nor with a released hand once the model's mass is
+                                    #   a few % high; 0.8 keeps >= 10 % margin on every hand
+                                    #   (python -m haptic_model.stability, README)
+    rotational_inertia_compensation: 0.8  # ... along its rotations (same argument)
+    friction_compensation: 0.8      # scale of the friction terms of ff (calibration): 0.2 of the
+                                    #   Coulomb friction stays, more than the weight the model
+                                    #   misses (the plant is ~4 % heavier, 0.4 N), so a released
+                                    #   device comes to rest instead of sliding down (README)
     back_emf_compensation: 1.0      # scale of the back-EMF current loss term of ff (device amp.)
     gravity_compensation: true      # include G(X)
+    virtual_damping: 15.0           # N s/m at the TCP: the damping a light grip needs at the
+                                    #   loop's delay once the device's own (friction, back-EMF,
+                                    #   ~45 N s/m along z) is compensated (haptic_model.stability)
+    rotational_virtual_damping: 0.06  # N m s/rad at the TCP, the same for rotations
+    # --- contact: a stiff virtual object and a device without its inertia are unstable ---
+    contact_force_threshold: 0.1    # N: a reference force above this means contact, the inertia
+                                    #   compensation is off at once (haptic_model.stability:
+                                    #   Z-width with it ~4 N/mm, without > 50 N/mm)
+    contact_torque_threshold: 0.005 # N m: the same for the reference torque (the shaft)
+    contact_return_time: 0.1        # s: after contact the compensation ramps back over this
     # --- limits (whole vectors scaled, direction kept, counted in /diagnostics) ---
     max_current: 6.0                # A per motor; capped by device amplifier.max_current (8 A)
     max_force: 25.0                 # N, reference force at the TCP

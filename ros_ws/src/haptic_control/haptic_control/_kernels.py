@@ -12,7 +12,7 @@ import math
 import numba
 import numpy as np
 
-from haptic_control.estimation import abg_update as _abg
+from haptic_control._estimator_kernels import leg_estimate, leg_estimate_reset
 from haptic_model import _kernels as hm
 
 _JIT = {'cache': True, 'nogil': True, 'fastmath': False, 'error_model': 'numpy'}
@@ -48,13 +48,22 @@ P_LINK_MASS = 25  # kg
 P_LINK_FRACTION = 26
 P_FK_TOLERANCE = 27  # m
 P_FK_MAX_ITERATIONS = 28
-P_INERTIA_SCALE = 29
-P_EST_G = 30  # alpha-beta-gamma gains g, h/T, 2k/T^2
-P_EST_H = 31
-P_EST_K = 32
-P_EST_ACCEL_ALPHA = 33
-P_EST_RESET = 34  # 1: start the estimator at rest at this sample
-P_COUNT = 35
+P_EST_G = 29  # estimator gains g, h/T, 2k/T^2 (haptic_model.estimators)
+P_EST_H = 30
+P_EST_K = 31
+P_EST_ACCEL_ALPHA = 32
+P_EST_RESET = 33  # 1: start the estimator at rest at this sample
+P_EST_FORCE = 34  # 1: force observer (the measured force is the estimator's input), 0: abg
+# Used by control_cycle.
+P_INERTIA_TRANSLATION = 35  # scale of M X_dd along the TCP's translations
+P_INERTIA_ROTATION = 36  # ... and rotations
+P_DAMPING_TRANSLATION = 37  # N s/m, virtual damping of the TCP's velocity
+P_DAMPING_ROTATION = 38  # N m s/rad, ... of its angular velocity
+P_CONTACT_FORCE = 39  # N, reference force above which the tool is in contact
+P_CONTACT_TORQUE = 40  # N m, reference torque above which the tool is in contact
+P_CONTACT_RETURN = 41  # s, inertia compensation returns over this time after a contact
+P_COULOMB_DEAD = 42  # m/s, leg speed below which no Coulomb feed-forward acts
+P_COUNT = 43
 
 # Rows of the per-leg calibration block ``cal`` (C_COUNT, 6) of control_cycle: the device's
 # identified actuator constants (haptic_model.calibration), friction and back-EMF already
@@ -67,7 +76,8 @@ C_COULOMB_MID = 4  # N, (up - down) / 2: constant part of the Coulomb friction
 C_COULOMB_HALF = 5  # N, (up + down) / 2: the part that changes sign with the speed
 C_VISCOUS_UP = 6  # N s/m, rising legs
 C_VISCOUS_DOWN = 7  # N s/m, lowering legs
-C_COUNT = 8
+C_BACK_EMF_DEVICE = 8  # N s/m, the device's whole back-EMF loss (the PI leaves what ff does not)
+C_COUNT = 9
 
 # Rows of the vector block ``vec`` (V_COUNT, 6) of fused_step.
 V_LEGS = 0
@@ -82,14 +92,16 @@ V_ACCELERATION = 8
 V_TCP = 9  # tcp_offset (0:3), home TCP position (3:6)
 V_DIAG = 10  # measure, derate, wrench scale, current scale, FK iterations, FK residual
 V_CAL = 11  # C_COUNT rows: the calibration block
-V_COUNT = V_CAL + C_COUNT
+V_INPUT = V_CAL + C_COUNT  # estimator input: acceleration the measured force causes [m/s^2]
+V_COUNT = V_INPUT + 1
 
 # Indices into the weight vector ``w`` (each ramps between 0 and 1 on a strategy change).
 W_REFERENCE = 0  # fade of Fe (stale servo_cf)
 W_GRAVITY = 1  # G(X) of eq. (15)
 W_DYNAMICS = 2  # M X_dd of eq. (15), ff(X_d): friction and back-EMF
 W_PI = 3  # PI loop
-W_COUNT = 4
+W_FREE = 4  # inertia compensation: 0 in contact with a virtual object, back to 1 after it
+W_COUNT = 5
 
 # Status bits returned by control_cycle.
 S_WRENCH_LIMITED = 1
@@ -223,7 +235,11 @@ def control_cycle(
     offset, A) are state. ``cal`` (C_COUNT, 6) is the device's calibration (C_* rows), ``w``
     the strategy weights (W_*): the reference Fe always (faded), gravity G(X) with
     ``w[W_GRAVITY]``, inertia M X_dd and ff (friction, back-EMF) with ``w[W_DYNAMICS]``, the PI
-    loop with ``w[W_PI]``. Every strategy converts force to set-point through the calibration
+    loop with ``w[W_PI]``. ``qdd`` is the estimated leg acceleration; the inertia term scales
+    it per TCP direction and by ``w[W_FREE]``, which this cycle updates (0 while the
+    reference says the tool is in contact, back to 1 over P_CONTACT_RETURN after it); the
+    virtual damping of the TCP twist is a dynamics term too. Every strategy converts force to
+    set-point through the calibration
     (force constant, amplifier gain): that is the device's unit conversion, not a
     compensation. ``diag`` (4,) receives singularity measure, derating factor, wrench scale,
     current scale. Returns a bit set of the S_* flags.
@@ -322,6 +338,12 @@ def control_cycle(
         status |= S_WRENCH_LIMITED
     diag[2] = wscale
     k_ref = wscale * w[W_REFERENCE] * derate
+    # Contact: inertia compensation off at once (a stiff virtual object on a device without
+    # its inertia is unstable, haptic_model.stability), back in over P_CONTACT_RETURN after.
+    if fnorm * k_ref > p[P_CONTACT_FORCE] or tnorm * k_ref > p[P_CONTACT_TORQUE]:
+        w[W_FREE] = 0.0
+    elif w[W_FREE] < 1.0:
+        w[W_FREE] = min(1.0, w[W_FREE] + p[P_DT] / max(p[P_CONTACT_RETURN], 1e-9))
     fx = k_ref * fe_tcp[0]
     fy = k_ref * fe_tcp[1]
     fz = k_ref * fe_tcp[2]
@@ -356,14 +378,26 @@ def control_cycle(
 
     # Feed-forward of eq. (15): F = M X_dd + G (simplified model), derated. The kernel is
     # linear in the acceleration and in g separately, so scaling them weights M X_dd by
-    # W_DYNAMICS and G by W_GRAVITY in one call.
+    # W_DYNAMICS and G by W_GRAVITY in one call. The acceleration is scaled per TCP
+    # direction: a_tcp = a + alpha x d, a_tcp' = s_t a_tcp, alpha' = s_r alpha, a' = a_tcp' -
+    # alpha' x d (J_dot terms left out, as in eq. 15).
     wg = w[W_GRAVITY]
     wd = w[W_DYNAMICS]
     if wg > 0.0 or wd > 0.0:
         dyn = np.empty(6)
-        if wd != 1.0:
-            for k in range(6):
-                twist_dot[k] *= wd
+        st = wd * w[W_FREE] * p[P_INERTIA_TRANSLATION]
+        sr = wd * w[W_FREE] * p[P_INERTIA_ROTATION]
+        ax, ay, az = twist_dot[3], twist_dot[4], twist_dot[5]
+        cx = twist_dot[0] + ay * dz - az * dy
+        cy = twist_dot[1] + az * dx - ax * dz
+        cz = twist_dot[2] + ax * dy - ay * dx
+        ax, ay, az = sr * ax, sr * ay, sr * az
+        twist_dot[0] = st * cx - (ay * dz - az * dy)
+        twist_dot[1] = st * cy - (az * dx - ax * dz)
+        twist_dot[2] = st * cz - (ax * dy - ay * dx)
+        twist_dot[3] = ax
+        twist_dot[4] = ay
+        twist_dot[5] = az
         hm.cartesian_force_simplified(
             pose,
             twist_dot,
@@ -382,6 +416,19 @@ def control_cycle(
         )
         for k in range(6):
             wr[k] += derate * dyn[k]
+        # Virtual damping at the TCP (the damping the hand needs with the device's own
+        # compensated, haptic_model.stability): on the wrench about the platform origin.
+        bt = wd * derate * p[P_DAMPING_TRANSLATION]
+        br = wd * derate * p[P_DAMPING_ROTATION]
+        gx = -bt * tcp_twist[0]
+        gy = -bt * tcp_twist[1]
+        gz = -bt * tcp_twist[2]
+        wr[0] += gx
+        wr[1] += gy
+        wr[2] += gz
+        wr[3] += -br * tcp_twist[3] + dy * gz - dz * gy
+        wr[4] += -br * tcp_twist[4] + dz * gx - dx * gz
+        wr[5] += -br * tcp_twist[5] + dx * gy - dy * gx
 
     # Actuator forces: J^T f = Fe_platform + F. Transposed solve with preallocated scratch.
     jt = np.empty((6, 6))
@@ -401,14 +448,21 @@ def control_cycle(
     wpi = w[W_PI]
     cmax = 0.0
     i_des = np.empty(6)
+    errs = np.empty(6)
     for i in range(6):
         v = qd[i]
         kf = cal[C_FORCE_CONSTANT, i]
         # ff(X_d): friction (mechanical, the motors must produce it), per direction: the
-        # constant part (up - down) / 2 plus the sign-changing part, tanh-smoothed; viscous.
+        # constant part (up - down) / 2 plus the sign-changing part, tanh-smoothed, and only
+        # beyond a dead band of leg speed: near rest its slope would be a negative damping of
+        # ~100 N s/m per leg, which with the estimate's noise pumps a stick-slip limit cycle;
+        # the plant's stiction holds the rest. Viscous part on the whole speed.
         viscous = cal[C_VISCOUS_UP, i] if v >= 0.0 else cal[C_VISCOUS_DOWN, i]
-        fric = (cal[C_COULOMB_MID, i] + cal[C_COULOMB_HALF, i] * math.tanh(v / p[P_COULOMB_SCALE])
-                + viscous * v)
+        slide = abs(v) - p[P_COULOMB_DEAD]
+        sliding = math.tanh(slide / p[P_COULOMB_SCALE]) if slide > 0.0 else 0.0
+        if v < 0.0:
+            sliding = -sliding
+        fric = cal[C_COULOMB_MID, i] + cal[C_COULOMB_HALF, i] * sliding + viscous * v
         # Stroke walls: push away from the end, never pull (passive spring + damper).
         wall = 0.0
         if q[i] < low:
@@ -423,9 +477,13 @@ def control_cycle(
             status |= S_STROKE_WALL
         # The current that should flow for the wanted actuator force.
         i_des[i] = (f_des[i] + wd * fric + wall) / kf
-        # Fm filter (Fig. 7) in current space, sensor zero removed, then PI on the error.
+        # Fm filter (Fig. 7) in current space, sensor zero removed, then PI on the error: the
+        # current that should flow less the back-EMF loss the feed-forward leaves on purpose
+        # (back_emf_compensation < 1), which the loop then keeps as damping.
         i_filt[i] += alpha * (i_meas[i] - cal[C_CURRENT_OFFSET, i] - i_filt[i])
-        err = i_des[i] - i_filt[i]
+        err = i_des[i] - (cal[C_BACK_EMF_DEVICE, i] - wd * cal[C_BACK_EMF, i]) * v / kf \
+            - i_filt[i]
+        errs[i] = err
         u = p[P_KP] * err + integ[i]
         # Set-point: that current plus the back-EMF loss (amplifier, not mechanics) and the
         # PI correction, through the amplifier's static gain.
@@ -449,7 +507,7 @@ def control_cycle(
         if wpi <= 0.0:
             integ[i] = 0.0
             continue
-        err = i_des[i] - i_filt[i]
+        err = errs[i]
         if cscale < 1.0 and err * i_cmd[i] > 0.0:
             continue
         integ[i] += dt * p[P_KI] * err
@@ -490,13 +548,15 @@ def _zero_command(vec):
 
 
 @numba.njit(**_JIT)
-def fused_step(vec, geo, inert, poses, est, p, w, jac, work6, work7, tcp_pose7):
+def fused_step(vec, geo, inert, poses, est, leg_mass_inv, p, w, jac, work6, work7, tcp_pose7):
     """The whole cycle in one call: input checks, FK, estimation, :func:`control_cycle`.
 
     ``geo`` (12, 3): base points then platform points; ``inert`` (4, 3): platform inertia
     rows then the platform CoM; ``poses`` (2, 4, 4): the warm-start/result pose and the home
-    pose; ``est`` (4, 6) the alpha-beta-gamma state (see haptic_control.estimation). Returns
-    the S_* bit set; any bit of S_ZERO means the command is zero current.
+    pose; ``est`` (4, 6) the estimator state (see haptic_control.estimation);
+    ``leg_mass_inv`` (6, 6) the inverse leg-space mass matrix the force observer divides the
+    measured actuator forces by. Returns the S_* bit set; any bit of S_ZERO means the command
+    is zero current.
     """
     legs = vec[V_LEGS]
     if not all_finite(legs):
@@ -528,21 +588,31 @@ def fused_step(vec, geo, inert, poses, est, p, w, jac, work6, work7, tcp_pose7):
     vec[V_DIAG, 4] = iterations
     vec[V_DIAG, 5] = residual
 
-    if p[P_EST_RESET] != 0.0:
+    # Estimator input: the acceleration the measured actuator forces cause (force observer).
+    a_u = vec[V_INPUT]
+    if p[P_EST_FORCE] != 0.0:
+        force = np.empty(6)
         for i in range(6):
-            est[0, i] = legs[i]
-            est[1, i] = 0.0
-            est[2, i] = 0.0
-            est[3, i] = 0.0
+            force[i] = vec[V_CAL + C_FORCE_CONSTANT, i] * (
+                vec[V_CURRENTS, i] - vec[V_CAL + C_CURRENT_OFFSET, i])
+        for i in range(6):
+            acc = 0.0
+            for j in range(6):
+                acc += leg_mass_inv[i, j] * force[j]
+            a_u[i] = acc
+    else:
+        for i in range(6):
+            a_u[i] = 0.0
+    if p[P_EST_RESET] != 0.0:
+        leg_estimate_reset(legs, a_u, est)
     else:
         gains = np.empty(3)
         gains[0] = p[P_EST_G]
         gains[1] = p[P_EST_H]
         gains[2] = p[P_EST_K]
-        _abg(legs, p[P_DT], gains, est, p[P_EST_ACCEL_ALPHA])
-    scale = p[P_INERTIA_SCALE]
+        leg_estimate(legs, a_u, p[P_DT], gains, est, p[P_EST_ACCEL_ALPHA])
     for i in range(6):
-        vec[V_ACCELERATION, i] = scale * est[3, i]
+        vec[V_ACCELERATION, i] = est[3, i]
     diag = np.empty(4)
     status = control_cycle(
         pose, est[1], vec[V_ACCELERATION], vec[V_CURRENTS], vec[V_REFERENCE],

@@ -30,6 +30,7 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 
 from haptic_control.controller import STRATEGIES, Controller, ControllerConfig
+from haptic_control.estimation import ESTIMATOR_KINDS
 from haptic_driver.cdr import (
     JS_MALFORMED,
     JS_OK,
@@ -53,21 +54,35 @@ PARAMETERS: dict[str, tuple[object, str, tuple[float, float] | None]] = {
                  'switchable at run time (bumpless)', None),
     'transition_time': (0.05, 's, ramp of feed-forward/PI weights on a strategy change',
                         (0.0, 2.0)),
-    'estimator_bandwidth_hz': (40.0, 'Hz, pole frequency of the alpha-beta-gamma leg estimator',
-                               (1.0, 300.0)),
-    'accel_cutoff_hz': (30.0, 'Hz, extra first-order low-pass on the acceleration estimate',
+    'estimator': ('force_observer', 'leg estimator: force_observer (the measured actuator '
+                  'force is an input) or alpha_beta_gamma (positions only)', None),
+    'estimator_bandwidth_hz': (150.0, 'Hz, triple pole of the leg estimator', (1.0, 300.0)),
+    'accel_cutoff_hz': (40.0, 'Hz, first-order low-pass on the acceleration estimate',
                         (1.0, 500.0)),
     'current_filter_hz': (200.0, 'Hz, low-pass of the measured currents (Fm of Fig. 7)',
                           (1.0, 500.0)),
     'kp': (0.3, 'A/A, proportional gain of the per-actuator current PI', (0.0, 5.0)),
     'ki': (150.0, '1/s, integral gain of the current PI', (0.0, 2000.0)),
     'integrator_limit': (2.0, 'A, clamp of each PI integrator (anti-windup)', (0.0, 8.0)),
-    'inertia_compensation': (0.25, 'scale of the inertia term M X_dd of eq. (15); with the '
-                             'hand attached, > ~0.7 destabilises (README)', (0.0, 1.5)),
-    'friction_compensation': (1.0, 'scale of the friction terms of ff() (1 = model values)',
-                              (0.0, 1.5)),
+    'inertia_compensation': (0.8, 'scale of the inertia term M X_dd of eq. (15) along the '
+                             "TCP's translations (1.0 is not stable with a light grip, README)",
+                             (0.0, 1.5)),
+    'rotational_inertia_compensation': (0.8, 'scale of M X_dd along the rotations at the TCP',
+                                        (0.0, 1.5)),
+    'friction_compensation': (0.8, 'scale of the friction terms of ff() (1 = calibrated values; '
+                              'below 1 a released device comes to rest)', (0.0, 1.5)),
     'back_emf_compensation': (1.0, 'scale of the back-EMF term of ff()', (0.0, 1.5)),
     'gravity_compensation': (True, 'include G(X) of eq. (15) in the feed-forward', None),
+    'virtual_damping': (15.0, 'N s/m, damping of the TCP velocity (what a light grip needs '
+                        "once the device's own is compensated)", (0.0, 500.0)),
+    'rotational_virtual_damping': (0.06, 'N m s/rad, damping of the TCP angular velocity',
+                                   (0.0, 10.0)),
+    'contact_force_threshold': (0.1, 'N, reference force that means contact: inertia '
+                                'compensation off', (0.0, 100.0)),
+    'contact_torque_threshold': (0.005, 'N m, reference torque that means contact',
+                                 (0.0, 10.0)),
+    'contact_return_time': (0.1, 's, inertia compensation ramps back in after a contact',
+                            (0.0, 5.0)),
     'max_current': (6.0, 'A, current vector scaled so that no |i| exceeds this '
                     '(capped by device amplifier.max_current)', (0.0, 8.0)),
     'max_force': (25.0, 'N, reference force limit at the TCP (whole wrench scaled)',
@@ -131,6 +146,8 @@ def _descriptor(name: str, default: object, text: str, bounds) -> ParameterDescr
         desc.type = ParameterType.PARAMETER_STRING
         if name == 'strategy':
             desc.additional_constraints = f'one of: {", ".join(STRATEGIES)}'
+        elif name == 'estimator':
+            desc.additional_constraints = f'one of: {", ".join(ESTIMATOR_KINDS)}'
     return desc
 
 

@@ -33,10 +33,11 @@ import math
 import numpy as np
 
 from haptic_control import _kernels as k
-from haptic_control.estimation import LegEstimator, abg_gains, lowpass_alpha
+from haptic_control.estimation import ESTIMATOR_KINDS, LegEstimator, abg_gains, lowpass_alpha
 from haptic_model.calibration import DeviceCalibration
 from haptic_model.device import DeviceModel
-from haptic_model.kinematics import characteristic_length
+from haptic_model.dynamics import cartesian_terms
+from haptic_model.kinematics import characteristic_length, jacobian
 
 STRATEGIES = ('open_loop', 'gravity_compensation', 'computed_torque', 'computed_torque_pi')
 # Target weights (gravity G, dynamics M X_dd + ff, PI) of each strategy.
@@ -66,19 +67,31 @@ class ControllerConfig:
 
     strategy: str = 'computed_torque_pi'
     transition_time: float = 0.05  # s, bumpless ramp of feed-forward/PI weights
-    # Estimation.
-    estimator_bandwidth_hz: float = 40.0  # Hz, alpha-beta-gamma poles
-    accel_cutoff_hz: float = 30.0  # Hz, extra low-pass on the acceleration estimate
+    # Estimation (haptic_control.estimation, haptic_model.estimators).
+    estimator: str = 'force_observer'  # or 'alpha_beta_gamma' (positions only)
+    estimator_bandwidth_hz: float = 150.0  # Hz, the estimator's triple pole
+    accel_cutoff_hz: float = 40.0  # Hz, low-pass on the acceleration estimate
     # Force loop (Fig. 7).
     current_filter_hz: float = 200.0  # Hz, low-pass of the measured current (Fm)
     kp: float = 0.3  # A/A, proportional gain on the current error
     ki: float = 150.0  # 1/s, integral gain
     integrator_limit: float = 2.0  # A per leg
     # Feed-forward model switches.
-    inertia_compensation: float = 0.25  # scale of M X_dd; >= 0.4 with PI drifts (README)
-    friction_compensation: float = 1.0  # scale of ff(q_d) friction terms (0..1.5)
+    inertia_compensation: float = 0.8  # scale of M X_dd along the TCP's translations: the
+    #   largest stable with every hand, with margin (haptic_model.stability, README)
+    rotational_inertia_compensation: float = 0.8  # ... and rotations
+    friction_compensation: float = 0.8  # scale of ff(q_d) friction terms: < 1 so that a
+    #   released device comes to rest (README)
+    friction_dead_band: float = 0.003  # m/s, leg speed below which no Coulomb feed-forward
     back_emf_compensation: float = 1.0  # scale of the back-EMF term
     gravity_compensation: bool = True
+    virtual_damping: float = 15.0  # N s/m at the TCP: the damping a light grip needs once the
+    #   device's own is compensated (haptic_model.stability)
+    rotational_virtual_damping: float = 0.06  # N m s/rad
+    # Contact: inertia compensation off while the reference says the tool touches.
+    contact_force_threshold: float = 0.1  # N, reference force that means contact
+    contact_torque_threshold: float = 0.005  # N m, reference torque that means contact
+    contact_return_time: float = 0.1  # s, inertia compensation ramps back in after contact
     # Limits.
     max_current: float = 6.0  # A, whole current vector scaled to keep |i_k| <= this
     max_force: float = 25.0  # N at the TCP (reference wrench, scaled as a whole)
@@ -103,6 +116,9 @@ class ControllerConfig:
     def validate(self) -> None:
         if self.strategy not in STRATEGIES:
             raise ValueError(f'strategy must be one of {STRATEGIES}, got {self.strategy!r}')
+        if self.estimator not in ESTIMATOR_KINDS:
+            raise ValueError(f'estimator must be one of {ESTIMATOR_KINDS}, '
+                             f'got {self.estimator!r}')
         for f in fields(self):
             value = getattr(self, f.name)
             if isinstance(value, float) and not math.isfinite(value):
@@ -154,6 +170,15 @@ class CycleStats:
         self.rejected[reason] = self.rejected.get(reason, 0) + 1
 
 
+def leg_mass_inverse(device: DeviceModel) -> np.ndarray:
+    """(6, 6) inverse of the simplified model's leg-space mass matrix at home, J M_s^-1 J^T:
+    the leg accelerations that unit actuator forces cause (the force observer's input)."""
+    pose = device.home_pose
+    mass = cartesian_terms(device, pose, np.zeros(6), 'simplified').inertia
+    jac = jacobian(device, pose)
+    return np.ascontiguousarray(jac @ np.linalg.solve(mass, jac.T))
+
+
 class Controller:
     """Preallocated 1 kHz control cycle; no ROS. Outputs are attributes (views reused)."""
 
@@ -166,8 +191,10 @@ class Controller:
         self.config = config or ControllerConfig()
         self.config.validate()
         self.estimator = LegEstimator(
-            self.config.estimator_bandwidth_hz, self.config.accel_cutoff_hz
+            self.config.estimator_bandwidth_hz, self.config.accel_cutoff_hz,
+            self.config.estimator
         )
+        self._leg_mass_inv = leg_mass_inverse(device)
         self.stats = CycleStats()
         # Preallocated blocks handed to the fused kernel; the public attributes are views.
         self._vec = np.zeros((k.V_COUNT, 6))
@@ -198,6 +225,7 @@ class Controller:
         self._targets = _STRATEGY_WEIGHTS[self.config.strategy]
         for index, target in zip(_WEIGHT_INDEX, self._targets, strict=True):
             self.weights[index] = target
+        self.weights[k.W_FREE] = 1.0
         self._params = np.zeros(k.P_COUNT)
         self.jacobian = np.zeros((6, 6))
         self._work6 = np.zeros((6, 6))
@@ -219,6 +247,7 @@ class Controller:
         p[k.P_MAX_TORQUE] = c.max_torque
         p[k.P_MAX_CURRENT] = min(c.max_current, d.amplifier.max_current)
         p[k.P_COULOMB_SCALE] = d.friction.coulomb_velocity_scale
+        p[k.P_COULOMB_DEAD] = c.friction_dead_band
         cal, rows = self.calibration, self._vec[k.V_CAL:k.V_CAL + k.C_COUNT]
         mid, half = cal.coulomb_levels()
         rows[k.C_FORCE_CONSTANT] = cal.force_constant
@@ -229,6 +258,7 @@ class Controller:
         rows[k.C_COULOMB_HALF] = c.friction_compensation * half
         rows[k.C_VISCOUS_UP] = c.friction_compensation * cal.viscous_up
         rows[k.C_VISCOUS_DOWN] = c.friction_compensation * cal.viscous_down
+        rows[k.C_BACK_EMF_DEVICE] = cal.back_emf_damping
         p[k.P_STROKE_LOW], p[k.P_STROKE_HIGH] = d.stroke
         p[k.P_STROKE_MARGIN] = c.stroke_margin
         p[k.P_STROKE_K] = c.stroke_stiffness
@@ -248,8 +278,19 @@ class Controller:
         p[k.P_LINK_FRACTION] = d.link_mass_fraction_to_actuator
         p[k.P_FK_TOLERANCE] = c.fk_tolerance
         p[k.P_FK_MAX_ITERATIONS] = c.fk_max_iterations
-        p[k.P_INERTIA_SCALE] = c.inertia_compensation
-        self.estimator.configure(c.estimator_bandwidth_hz, c.accel_cutoff_hz)
+        p[k.P_INERTIA_TRANSLATION] = c.inertia_compensation
+        p[k.P_INERTIA_ROTATION] = c.rotational_inertia_compensation
+        p[k.P_DAMPING_TRANSLATION] = c.virtual_damping
+        p[k.P_DAMPING_ROTATION] = c.rotational_virtual_damping
+        p[k.P_CONTACT_FORCE] = c.contact_force_threshold
+        p[k.P_CONTACT_TORQUE] = c.contact_torque_threshold
+        p[k.P_CONTACT_RETURN] = c.contact_return_time
+        p[k.P_EST_FORCE] = 1.0 if c.estimator == 'force_observer' else 0.0
+        if (c.estimator != self.estimator.kind
+                or c.estimator_bandwidth_hz != self.estimator.bandwidth_hz
+                or c.accel_cutoff_hz != self.estimator.accel_cutoff_hz):
+            self.estimator.configure(c.estimator_bandwidth_hz, c.accel_cutoff_hz, c.estimator)
+            self.estimator.initialised = False  # another filter: start it at rest
         self._set_period(1e-3)
 
     def _set_period(self, dt: float) -> None:
@@ -352,8 +393,8 @@ class Controller:
             self._set_period(dt)
         p[k.P_EST_RESET] = 0.0 if estimator.initialised else 1.0
         status = k.fused_step(self._vec, self._geo, self._inert, self._poses, estimator.state,
-                              p, weights, self.jacobian, self._work6, self._work7,
-                              self.tcp_pose)
+                              self._leg_mass_inv, p, weights, self.jacobian, self._work6,
+                              self._work7, self.tcp_pose)
         self.status = status
         if status == 0:
             estimator.initialised = True

@@ -92,9 +92,12 @@ def test_computed_torque_at_rest_adds_gravity(device, posed):
 
 
 def test_computed_torque_adds_velocity_compensation(device):
-    """Pure vertical translation at constant speed: the difference to open_loop is ff + G."""
+    """Pure vertical translation at constant speed: the difference to open_loop is ff + G
+    (friction at its calibrated value, no virtual damping)."""
     speed = 0.02
-    ol, ct = make(device, strategy='open_loop'), make(device, strategy='computed_torque')
+    ol = make(device, strategy='open_loop')
+    ct = make(device, strategy='computed_torque', friction_compensation=1.0, virtual_damping=0.0,
+              rotational_virtual_damping=0.0)
     for n in range(600):
         t = n * PERIOD
         legs = device.home_legs + speed * t - 0.005
@@ -414,7 +417,8 @@ def test_friction_feed_forward_per_leg_and_direction(device):
     for speed, coulomb, viscous in ((0.02, up, b_up), (-0.02, -down, b_down)):
         ol = make(device, cal, strategy='open_loop')
         gc = make(device, cal, strategy='gravity_compensation')
-        ct = make(device, cal, strategy='computed_torque', inertia_compensation=0.0)
+        ct = make(device, cal, strategy='computed_torque', inertia_compensation=0.0,
+                  friction_compensation=1.0, virtual_damping=0.0)
         for n in range(600):
             t = n * PERIOD
             legs = device.home_legs + speed * t - np.sign(speed) * 0.005
@@ -422,11 +426,119 @@ def test_friction_feed_forward_per_leg_and_direction(device):
                 c.set_reference(np.zeros(6), t)
                 c.step(t, legs, np.zeros(6))
         fric = applied(ct) - applied(gc)
-        # tanh(10) = 1 to 4e-9 at 20 mm/s; the estimator's velocity is within 1e-4 m/s.
+        # tanh((20 - 3) / 2) = 1 to 1e-7 at 20 mm/s (3 mm/s dead band); the estimator's
+        # velocity is within 1e-4 m/s.
         np.testing.assert_allclose(fric, coulomb + viscous * speed, atol=2e-3)
     # At rest: the middle of the stiction band, (up - down) / 2.
-    rest = make(device, cal, strategy='computed_torque')
+    rest = make(device, cal, strategy='computed_torque', friction_compensation=1.0)
     gc = make(device, cal, strategy='gravity_compensation')
     for c in (rest, gc):
         run_static(c, device.home_legs, 50, fe=np.zeros(6))
     np.testing.assert_allclose(applied(rest) - applied(gc), 0.5 * (up - down), atol=1e-9)
+
+
+def _tcp_motion(device, acceleration_tcp, cycles, velocity_tcp=None):
+    """Leg samples of a TCP motion from home with constant TCP acceleration (6,) [m/s^2,
+    rad/s^2] (linear part at the TCP) or constant TCP twist, and the final pose."""
+    from scipy.spatial.transform import Rotation
+
+    acc = np.zeros(6) if acceleration_tcp is None else np.asarray(acceleration_tcp, float)
+    vel = np.zeros(6) if velocity_tcp is None else np.asarray(velocity_tcp, float)
+    home_tcp = device.home_tcp_position
+    out = []
+    for n in range(cycles):
+        t = n * PERIOD
+        disp = vel * t + 0.5 * acc * t * t
+        pose = device.home_pose.copy()
+        pose[:3, :3] = Rotation.from_rotvec(disp[3:]).as_matrix() @ device.home_pose[:3, :3]
+        pose[:3, 3] = home_tcp + disp[:3] - pose[:3, :3] @ device.tcp_offset
+        out.append(inverse_kinematics(device, pose))
+    return out, pose
+
+
+def _ct_minus_gravity(device, legs_seq, **config):
+    """Actuator forces of computed_torque (friction, back-EMF, damping off unless asked) less
+    those of gravity compensation, after following ``legs_seq``."""
+    base = {'friction_compensation': 0.0, 'back_emf_compensation': 0.0, 'virtual_damping': 0.0,
+            'rotational_virtual_damping': 0.0}
+    ct = make(device, strategy='computed_torque', **{**base, **config})
+    gc = make(device, strategy='gravity_compensation')
+    for n, legs in enumerate(legs_seq):
+        for c in (ct, gc):
+            c.set_reference(np.zeros(6), n * PERIOD)
+            c.step(n * PERIOD, legs, np.zeros(6))
+    return applied(ct) - applied(gc)
+
+
+@pytest.mark.parametrize('estimator', ['alpha_beta_gamma', 'force_observer'])
+def test_inertia_compensation_scales_per_tcp_direction(device, estimator):
+    """Constant TCP acceleration: the inertia term is M_s of the platform acceleration whose
+    TCP part is scaled, translations by inertia_compensation, rotations by
+    rotational_inertia_compensation (eq. 15 without J_dot: the twist rate is J^-1 q_dd)."""
+    from haptic_model.dynamics import cartesian_terms
+    from haptic_model.kinematics import jacobian
+
+    acc_tcp = np.array([0.3, -0.2, 0.4, 0.5, -0.3, 0.6])  # m/s^2, rad/s^2 at the TCP
+    legs_seq, pose = _tcp_motion(device, acc_tcp, 300)
+    forces = _ct_minus_gravity(device, legs_seq, inertia_compensation=0.5,
+                               rotational_inertia_compensation=0.25, estimator=estimator)
+    legs = np.array(legs_seq[-3:])
+    leg_acc = (legs[2] - 2 * legs[1] + legs[0]) / PERIOD**2
+    twist_dot = np.linalg.solve(jacobian(device, pose), leg_acc)
+    d = pose[:3, :3] @ device.tcp_offset
+    lin_tcp = twist_dot[:3] + np.cross(twist_dot[3:], d)
+    ang = 0.25 * twist_dot[3:]
+    scaled = np.r_[0.5 * lin_tcp - np.cross(ang, d), ang]
+    mass = cartesian_terms(device, pose, np.zeros(6), 'simplified').inertia
+    expected = leg_forces_for_wrench(device, pose, mass @ scaled)
+    # The estimators follow the slowly changing leg accelerations with a few ms of lag.
+    np.testing.assert_allclose(forces, expected, atol=0.03 * np.abs(expected).max())
+
+
+def test_virtual_damping_opposes_the_tcp_twist(device):
+    twist_tcp = np.array([0.03, -0.02, 0.04, 0.1, -0.05, 0.1])  # m/s, rad/s
+    legs_seq, pose = _tcp_motion(device, None, 300, velocity_tcp=twist_tcp)
+    forces = _ct_minus_gravity(device, legs_seq, inertia_compensation=0.0,
+                               rotational_inertia_compensation=0.0, virtual_damping=20.0,
+                               rotational_virtual_damping=0.1)
+    wrench_tcp = -np.r_[20.0 * twist_tcp[:3], 0.1 * twist_tcp[3:]]
+    expected = leg_forces_for_wrench(device, pose, platform_wrench(device, pose, wrench_tcp))
+    np.testing.assert_allclose(forces, expected, atol=2e-3)
+
+
+def test_contact_switches_inertia_compensation_off_and_back(device):
+    """A reference force above the threshold zeroes the inertia term at once; it returns
+    linearly over contact_return_time once the reference falls below it."""
+    acc_tcp = np.array([0.0, 0.0, 0.1, 0.0, 0.0, 0.0])
+    legs_seq, _pose = _tcp_motion(device, acc_tcp, 600)
+    ctrl = make(device, strategy='computed_torque', contact_return_time=0.1)
+    weights = []
+    for n, legs in enumerate(legs_seq):
+        t = n * PERIOD
+        touching = 200 <= n < 300
+        ctrl.set_reference(np.array([0.0, 0.0, 0.5 if touching else 0.05, 0, 0, 0]), t)
+        ctrl.step(t, legs, np.zeros(6))
+        weights.append(ctrl.weights[k.W_FREE])
+    weights = np.array(weights)
+    assert np.all(weights[:200] == 1.0)  # 0.05 N is below the 0.1 N threshold
+    assert np.all(weights[200:300] == 0.0)
+    np.testing.assert_allclose(weights[349], 0.5, atol=0.011)  # half way after 50 ms
+    assert np.all(weights[400:] == 1.0)
+
+
+def test_coulomb_feed_forward_waits_for_the_dead_band(device):
+    """No Coulomb force below friction_dead_band of leg speed (the plant's stiction holds the
+    rest), tanh((|v| - dead band) / scale) above it."""
+    for speed, expected_share in ((0.002, 0.0), (0.006, math.tanh(0.003 / 0.002))):
+        legs_seq = [device.home_legs + speed * n * PERIOD for n in range(400)]
+        forces = _ct_minus_gravity(device, legs_seq, inertia_compensation=0.0,
+                                   friction_compensation=1.0, friction_dead_band=0.003)
+        cal = make(device).calibration
+        viscous = cal.viscous_up * speed
+        np.testing.assert_allclose(forces, cal.coulomb_up * expected_share + viscous,
+                                   atol=2e-3)
+
+
+def test_unknown_estimator_is_rejected(device):
+    with pytest.raises(ValueError, match='estimator'):
+        make(device, estimator='kalman')

@@ -28,12 +28,12 @@ FREE_MOTION = {'intended_motion': {'reference': 'home', 'waypoints': [
 ]}}
 
 
-def closed_loop(device, strategy, fe, script=None, duration=1.5, schedule=None):
+def closed_loop(device, strategy, fe, script=None, duration=1.5, schedule=None, **config):
     motion = user.IntendedMotion.from_dict(script, device.home_tcp_position,
                                            device.home_pose[:3, :3])
     sim = sim_device.SimulatedDevice(device, SHIPPED, hand=user.HandParameters(),
                                      motion=motion, seed=1)
-    ctrl = Controller(device, ControllerConfig(strategy=strategy))
+    ctrl = Controller(device, ControllerConfig(strategy=strategy, **config))
     sample = sim.step(np.zeros(6))
     felt, commands, measured = [], [], []
     for n in range(int(round(duration * 1000))):
@@ -101,9 +101,13 @@ def test_pi_makes_the_wanted_current_flow(device):
 
 
 def test_switching_strategies_in_closed_loop_is_smooth(device):
+    # The quiet 40 Hz estimator: the shipped 150 Hz observer alone moves the command by up to
+    # 0.16 A a period while the encoders count (its noise, README), which would hide a step.
     schedule = {400: 'computed_torque_pi', 800: 'open_loop', 1100: 'computed_torque'}
     felt, commands, _m = closed_loop(device, 'computed_torque', np.zeros(6), FREE_MOTION,
-                                     duration=1.4, schedule=schedule)
+                                     duration=1.4, schedule=schedule,
+                                     estimator='alpha_beta_gamma', estimator_bandwidth_hz=40.0,
+                                     accel_cutoff_hz=30.0)
     steps = np.abs(np.diff(commands[50:], axis=0)).max(axis=1)
     assert steps.max() < 0.1  # A per period; a hard switch steps by the gravity share (0.4 A)
     assert np.all(np.isfinite(felt))
