@@ -37,6 +37,7 @@ demo: $(BUILD_STAMP)
 
 analysis: $(BUILD_STAMP)
 	$(RUN) python -m haptic_model.analysis --out results/analysis
+	$(RUN) python -m haptic_model.stability --out results/analysis
 
 identify: $(BUILD_STAMP)
 	$(RUN) python -m haptic_driver.identification --out results/identification

@@ -11,6 +11,7 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', [
             '../../../config/device.yaml',
+            '../../../config/hands.yaml',
             '../../../config/user.yaml',
             '../../../config/user_session.yaml',
         ]),

@@ -47,7 +47,7 @@ from scipy.linalg import expm
 import yaml
 
 from haptic_model.device import DeviceModel
-from haptic_model.dynamics import back_emf_damping, cartesian_terms
+from haptic_model.dynamics import cartesian_terms
 from haptic_model.estimators import STATE_SIZE, EstimatorDesign, lowpass_alpha
 from haptic_model.kinematics import jacobian
 from haptic_model.paths import default_config_path
@@ -157,6 +157,16 @@ class LinearPlant:
         return cls(device, **{k: np.broadcast_to(np.asarray(v, dtype=float), (N_LEGS,)).copy()
                               for k, v in values.items()})
 
+    @classmethod
+    def from_parameters(cls, params: Any) -> LinearPlant:
+        """From a simulator's plant description (``haptic_driver.plant.PlantParameters``:
+        ``device``, per-leg motor and amplifier arrays, ``viscous_up``/``viscous_down``)."""
+        return cls.from_device(
+            params.device, force_constant=params.force_constant,
+            back_emf_constant=params.back_emf_constant, resistance=params.winding_resistance,
+            inductance=params.winding_inductance, amplifier_gain=params.amplifier_gain,
+            viscous=0.5 * (np.asarray(params.viscous_up) + np.asarray(params.viscous_down)))
+
     @property
     def electrical_damping(self) -> np.ndarray:
         """(6,) N s/m: the force the amplifier loses to back-EMF per unit leg speed."""
@@ -197,7 +207,11 @@ class LinearPlant:
 
 @dataclass(frozen=True)
 class ControlLaw:
-    """The controller's settings that shape the loop (control.yaml names, SI units)."""
+    """The controller's settings that shape the loop (control.yaml names, SI units).
+
+    The defaults describe a bare loop (the paper's alpha-beta-gamma era, no virtual damping);
+    :meth:`from_control_yaml` reads the shipped settings.
+    """
 
     strategy: str = 'computed_torque_pi'
     estimator: EstimatorDesign = field(
@@ -208,9 +222,7 @@ class ControlLaw:
     inertia_scale: tuple[float, ...] = (1.0,) * 6  # at the TCP: x, y, z, rx, ry, rz
     friction_compensation: float = 1.0
     back_emf_compensation: float = 1.0
-    damping_compensation_cutoff_hz: float = 0.0  # low-pass of the velocity for ff (0: none)
-    transient_damping: float = 0.0  # N s/m per leg, on the high-passed velocity
-    transient_damping_cutoff_hz: float = 0.0  # Hz, corner of that high-pass (0: plain damping)
+    damping: tuple[float, ...] = (0.0,) * 6  # virtual damping at the TCP [N s/m, N m s/rad]
 
     def __post_init__(self) -> None:
         if self.strategy not in STRATEGIES:
@@ -230,6 +242,8 @@ class ControlLaw:
             raise ValueError(f'{path}: no control_node.ros__parameters mapping') from err
         translation = float(params.get('inertia_compensation', 1.0))
         rotation = float(params.get('rotational_inertia_compensation', translation))
+        damping = float(params.get('virtual_damping', 0.0))
+        rotational_damping = float(params.get('rotational_virtual_damping', 0.0))
         law = cls(
             strategy=str(params.get('strategy', 'computed_torque_pi')),
             estimator=EstimatorDesign(str(params.get('estimator', 'alpha_beta_gamma')),
@@ -241,8 +255,19 @@ class ControlLaw:
             inertia_scale=(translation,) * 3 + (rotation,) * 3,
             friction_compensation=float(params['friction_compensation']),
             back_emf_compensation=float(params['back_emf_compensation']),
+            damping=(damping,) * 3 + (rotational_damping,) * 3,
         )
         return replace(law, **overrides)
+
+    @property
+    def compensates(self) -> bool:
+        """True for the strategies with the dynamics feed-forward (inertia, ff, damping)."""
+        return _WEIGHTS[self.strategy][0] > 0.0
+
+    def in_contact(self) -> ControlLaw:
+        """The law while the reference says the tool touches: the controller switches the
+        inertia compensation off (``contact_force_threshold``)."""
+        return self.with_scale(0.0) if self.compensates else self
 
     def with_scale(self, translation: float, rotation: float | None = None) -> ControlLaw:
         rotation = translation if rotation is None else rotation
@@ -280,8 +305,7 @@ class _Layout:
 
     def __init__(self, n_buffer: int) -> None:
         sizes = [('plant', 18), ('buffer', 6 * n_buffer), ('estimator', 6 * STATE_SIZE),
-                 ('current_filter', 6), ('integrator', 6), ('reference', 6),
-                 ('velocity_ff', 6), ('velocity_slow', 6)]
+                 ('current_filter', 6), ('integrator', 6), ('reference', 6)]
         self.slices: dict[str, slice] = {}
         start = 0
         for name, size in sizes:
@@ -344,12 +368,20 @@ class LoopModel:
     walls vary per call). ``model`` is what the controller knows, ``plant`` what is there."""
 
     def __init__(self, model: DeviceModel, plant: LinearPlant | None = None,
-                 timing: LoopTiming | None = None, force_constant: float | None = None) -> None:
+                 timing: LoopTiming | None = None, calibration: Any | None = None) -> None:
+        from haptic_model.calibration import DeviceCalibration
+
         self.model = model
         self.plant = plant if plant is not None else LinearPlant.from_device(model)
         self.timing = timing if timing is not None else LoopTiming()
-        self.force_constant = (force_constant if force_constant is not None
-                               else model.motor.force_constant)
+        # What the controller knows of the actuators (haptic_model.calibration, per leg).
+        cal = calibration if calibration is not None else DeviceCalibration.nominal(model)
+        self.calibration = cal
+        self.force_constant = np.asarray(cal.force_constant, dtype=float)
+        self._current_gain = np.asarray(cal.current_gain, dtype=float)
+        self._bemf = np.asarray(cal.back_emf_damping, dtype=float)
+        # Viscous friction feed-forward: rising and lowering legs alike in the linearisation.
+        self._viscous = 0.5 * (np.asarray(cal.viscous_up) + np.asarray(cal.viscous_down))
         pose = model.home_pose
         jac = jacobian(model, pose)
         self._jac_inv = np.linalg.inv(jac)
@@ -361,8 +393,6 @@ class LoopModel:
         self._mass_s = cartesian_terms(model, pose, np.zeros(6), 'simplified').inertia
         # Leg-space simplified mass matrix: the observer's model of what the force causes.
         self._leg_mass_inv = np.linalg.inv(self._jac_inv_t @ self._mass_s @ self._jac_inv)
-        self._bemf = back_emf_damping(model)
-        self._viscous = model.friction.viscous
         self._plant_cache: dict[LinearHand, _Discrete] = {}
 
     def _plant(self, hand: LinearHand) -> _Discrete:
@@ -405,7 +435,7 @@ class LoopModel:
         legs = lay.select('plant', slice(0, 6))
         current = lay.select('plant', slice(12, 18))
         est = law.estimator.leg_state_space(T).legs(N_LEGS)
-        a_u = (self._leg_mass_inv @ (kf * current)) if law.estimator.uses_force \
+        a_u = (self._leg_mass_inv @ (kf[:, None] * current)) if law.estimator.uses_force \
             else np.zeros((6, nz))
         est_new = est['A'] @ lay.select('estimator') + est['B_position'] @ legs \
             + est['B_input'] @ a_u
@@ -413,15 +443,6 @@ class LoopModel:
         a_hat = est['C_acceleration'] @ est_new
         alpha = lowpass_alpha(law.current_filter_hz, T)
         filt_new = (1.0 - alpha) * lay.select('current_filter') + alpha * current
-        # Velocity for the friction and back-EMF feed-forward, low-passed (their
-        # compensation then stops above the cut-off, where the physical damping stays).
-        beta = lowpass_alpha(law.damping_compensation_cutoff_hz, T)
-        v_ff = (1.0 - beta) * lay.select('velocity_ff') + beta * v_hat
-        if law.transient_damping_cutoff_hz > 0.0:
-            gamma = lowpass_alpha(law.transient_damping_cutoff_hz, T)
-            v_slow = (1.0 - gamma) * lay.select('velocity_slow') + gamma * v_hat
-        else:  # plain damping: nothing is subtracted
-            v_slow = np.zeros((6, nz))
 
         if self.timing.reference_delay_periods == 1:
             fe_tcp = lay.select('reference')
@@ -432,17 +453,18 @@ class LoopModel:
         # Feed-forward: simplified mass times the acceleration, scaled per TCP direction.
         scale = np.diag(law.inertia_scale)
         comp = self._jac_inv_t @ self._mass_s @ self._ad_inv @ scale @ self._ad @ self._jac_inv
-        f_des = self._jac_inv_t @ (self._ad.T @ fe_tcp) + wff * (comp @ a_hat)
-        friction = wff * (law.friction_compensation * self._viscous * v_ff
-                          - law.transient_damping * (v_hat - v_slow))
-        i_des = (f_des + friction) / kf
-        bemf = self._bemf / kf
+        # Virtual damping at the TCP on the estimated twist (a dynamics term: weighted by wff).
+        damp = self._jac_inv_t @ self._ad.T @ np.diag(law.damping) @ self._ad @ self._jac_inv
+        f_des = self._jac_inv_t @ (self._ad.T @ fe_tcp) + wff * (comp @ a_hat - damp @ v_hat)
+        friction = wff * law.friction_compensation * (self._viscous[:, None] * v_hat)
+        i_des = (f_des + friction) / kf[:, None]
+        bemf = (self._bemf / kf)[:, None] * v_hat
         # The PI regulates towards the current that should flow: i_des, less the back-EMF
-        # loss the feed-forward leaves on purpose (so the loop keeps that damping).
-        err = i_des - bemf * (v_hat - law.back_emf_compensation * v_ff) - filt_new
+        # loss the feed-forward leaves on purpose (so that the loop keeps that damping).
+        err = i_des - (1.0 - wff * law.back_emf_compensation) * bemf - filt_new
         integ = lay.select('integrator')
-        u = i_des + wff * law.back_emf_compensation * bemf * v_ff \
-            + wpi * (law.kp * err + integ)
+        u = (i_des + wff * law.back_emf_compensation * bemf + wpi * (law.kp * err + integ)) \
+            / self._current_gain[:, None]
         integ_new = integ + T * law.ki * err if wpi > 0.0 else np.zeros((6, nz))
 
         def command(age: int) -> np.ndarray:  # u_{k - age} as a map of the state
@@ -464,8 +486,6 @@ class LoopModel:
         out[lay.slices['current_filter']] = filt_new
         out[lay.slices['integrator']] = integ_new
         out[lay.slices['reference']] = fe_next
-        out[lay.slices['velocity_ff']] = v_ff
-        out[lay.slices['velocity_slow']] = v_slow
         wrench_in = np.zeros((nz, 6))
         wrench_in[lay.slices['plant']] = disc.gamma_wrench
         tcp_out = self._ad @ self._plant_jac_inv @ legs
@@ -496,8 +516,9 @@ class LoopModel:
         """Eigenvalues of the loop: growth rate, slowest decay, the unstable direction."""
         phi = self.transition(hand, law, wall)
         values, vectors = np.linalg.eig(phi)
-        rigid = np.abs(values - 1.0) < RIGID_MODE_TOLERANCE if hand.released and wall is None \
-            else np.zeros(len(values), dtype=bool)
+        # Where nothing holds the device (a released hand, a direction no spring acts on) it
+        # may rest anywhere: those rigid-body modes sit at z = 1 to rounding. Not growth.
+        rigid = np.abs(values - 1.0) < RIGID_MODE_TOLERANCE
         live = ~rigid
         mags = np.abs(values[live])
         worst = int(np.argmax(mags))
@@ -590,20 +611,22 @@ class LoopResult:
 
 # -- the command ------------------------------------------------------------------------------
 
-def _hand_grid(points: int) -> tuple[np.ndarray, np.ndarray]:
-    """Hand stiffness [N/m] and damping [N s/m] from released to beyond the firm grip."""
-    stiffness = np.concatenate([[0.0], np.geomspace(10.0, 3e4, points - 1)])
-    damping = np.concatenate([[0.0], np.geomspace(0.3, 3e3, points - 1)])
+def hand_grid(points: int) -> tuple[np.ndarray, np.ndarray]:
+    """Hand stiffness [N/m] and damping [N s/m] from released (0) to beyond the firm grip."""
+    stiffness = np.concatenate([[0.0], np.geomspace(30.0, 3e4, points - 1)])
+    damping = np.concatenate([[0.0], np.geomspace(1.0, 3e3, points - 1)])
     return stiffness, damping
 
 
 def grid_hand(template: LinearHand, stiffness: float, damping: float) -> LinearHand:
-    """A hand of the given translational stiffness and damping; rotations (and the mass)
-    follow the template's proportions (the same contacts at the same lever arm)."""
+    """A hand of the given translational stiffness and damping, with ``template``'s mass and
+    inertia and its rotational values in proportion (the same contacts at the same lever arm,
+    config/hands.yaml). Zero stiffness and damping is the released hand."""
+    if stiffness == 0.0 and damping == 0.0:
+        return LinearHand('released')
     if template.stiffness <= 0.0 or template.damping <= 0.0:
         raise ValueError('the template hand needs translational stiffness and damping')
-    ks = stiffness / template.stiffness
-    ds = damping / template.damping
+    ks, ds = stiffness / template.stiffness, damping / template.damping
     return LinearHand(f'k{stiffness:.0f}_d{damping:.1f}', template.mass, damping, stiffness,
                       template.inertia, template.rotational_damping * ds,
                       template.rotational_stiffness * ks)
@@ -611,44 +634,56 @@ def grid_hand(template: LinearHand, stiffness: float, damping: float) -> LinearH
 
 def scale_map(loop: LoopModel, law: ControlLaw, template: LinearHand, points: int
               ) -> dict[str, Any]:
-    stiffness, damping = _hand_grid(points)
-    limits = np.empty((len(damping), len(stiffness)))
-    for i, d in enumerate(damping):
-        for j, k in enumerate(stiffness):
-            hand = LinearHand('released') if k == 0.0 and d == 0.0 else grid_hand(
-                template, max(k, 1e-9), max(d, 1e-9))
-            limits[i, j] = loop.max_stable_scale(hand, law, steps=8)
+    """Largest stable scale (all TCP directions together) over the hand grid."""
+    stiffness, damping = hand_grid(points)
+    limits = [[loop.max_stable_scale(grid_hand(template, k, d), law, steps=7)
+               for k in stiffness] for d in damping]
     return {'stiffness_n_m': stiffness.tolist(), 'damping_n_s_m': damping.tolist(),
-            'max_scale': limits.tolist()}
+            'max_scale': limits, 'hand_mass_kg': template.mass}
 
 
-def _plot_scale_maps(maps: dict[str, dict], hands: dict[str, LinearHand], out: Path) -> Path:
+def zwidth(loop: LoopModel, law: ControlLaw, hand: LinearHand, damping: np.ndarray,
+           normal: tuple[float, float, float] = (0.0, 0.0, 1.0)) -> list[float]:
+    """Largest stable wall stiffness [N/m] for each wall damping, the law as in contact."""
+    contact = law.in_contact()
+    return [loop.max_wall_stiffness(hand, contact, float(b), normal, steps=10) for b in damping]
+
+
+def _plot_scale_maps(maps: dict[str, dict], hands: dict[str, LinearHand], out: Path,
+                     title: str) -> Path:
     import matplotlib
 
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
     names = list(maps)
-    fig, axes = plt.subplots(1, len(names), figsize=(5.2 * len(names), 4.4), squeeze=False)
-    for ax, name in zip(axes[0], names, strict=True):
+    cols = min(2, len(names))
+    rows = (len(names) + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(5.6 * cols, 4.6 * rows), squeeze=False)
+    mesh = None
+    for ax, name in zip(axes.flat, names, strict=False):
         data = maps[name]
         k = np.array(data['stiffness_n_m'])
         d = np.array(data['damping_n_s_m'])
         z = np.array(data['max_scale'])
-        kx = np.where(k > 0, k, k[1] / 3)
+        kx = np.where(k > 0, k, k[1] / 3)  # the released column/row drawn left/below
         dy = np.where(d > 0, d, d[1] / 3)
-        mesh = ax.pcolormesh(kx, dy, z, shading='nearest', vmin=0.0, vmax=2.0, cmap='viridis')
-        cs = ax.contour(kx, dy, z, levels=[1.0], colors='w', linewidths=1.5)
-        ax.clabel(cs, fmt={1.0: 'scale 1'}, fontsize=8)
-        ax.set(xscale='log', yscale='log', xlabel='hand stiffness [N/m] (left column: 0)',
-               ylabel='hand damping [N s/m] (bottom row: 0)', title=name)
+        mesh = ax.pcolormesh(kx, dy, z, shading='nearest', vmin=0.0, vmax=1.5, cmap='viridis')
+        cs = ax.contour(kx, dy, z, levels=[0.8, 1.0], colors=['w', 'r'], linewidths=1.2)
+        ax.clabel(cs, fmt={0.8: '0.8', 1.0: '1.0'}, fontsize=8)
+        ax.set(xscale='log', yscale='log', xlabel='hand stiffness [N/m] (first column: 0)',
+               ylabel='hand damping [N s/m] (first row: 0)', title=name)
         for hand in hands.values():
             hk = hand.stiffness if hand.stiffness > 0 else k[1] / 3
             hd = hand.damping if hand.damping > 0 else d[1] / 3
             ax.plot(hk, hd, 'r^')
             ax.annotate(hand.name, (hk, hd), color='r', fontsize=8, xytext=(4, 4),
                         textcoords='offset points')
-    fig.colorbar(mesh, ax=axes[0].tolist(), label='largest stable inertia-compensation scale')
+    for ax in list(axes.flat)[len(names):]:
+        ax.set_visible(False)
+    fig.colorbar(mesh, ax=axes.ravel().tolist(),
+                 label='largest stable inertia-compensation scale (all directions)')
+    fig.suptitle(title, fontsize=10)
     path = out / 'stability_inertia_scale.png'
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -661,20 +696,28 @@ def _plot_zwidth(curves: dict[str, dict], wall: Wall, out: Path, title: str) -> 
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 4.6))
+    fig, ax = plt.subplots(figsize=(7.5, 4.8))
+    colours = dict(zip(curves, plt.rcParams['axes.prop_cycle'].by_key()['color'], strict=False))
     for name, data in curves.items():
-        ax.plot(data['damping_n_s_m'], np.array(data['max_stiffness_n_m']) * 1e-3, label=name)
+        for delay, style in (('0', '-'), ('1', '--')):
+            ax.plot(data['damping_n_s_m'], np.array(data[f'max_stiffness_n_m_delay{delay}'])
+                    * 1e-3, style, color=colours[name],
+                    label=f'{name}, command delay {delay} period' + ('' if delay == '1' else ''))
     ax.plot([wall.damping], [wall.stiffness * 1e-3], 'k*', ms=12,
             label=f'shipped wall ({wall.stiffness * 1e-3:.0f} N/mm, {wall.damping:g} N s/m)')
-    ax.set(xlabel='virtual wall damping B [N s/m]', ylabel='largest stable stiffness K [N/mm]',
-           yscale='log', title=title)
+    ax.set(xlabel='virtual wall damping B [N s/m]',
+           ylabel='largest stable wall stiffness K [N/mm]', yscale='log', title=title)
     ax.grid(True, which='both', alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
     path = out / 'stability_zwidth.png'
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _limits_text(values: list[float], upper: float = 2.0) -> str:
+    return ' / '.join('>= 2' if v >= upper else f'{v:.2f}' for v in values)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -685,72 +728,107 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--hands', type=Path, default=None, help='hands.yaml (default: shipped)')
     parser.add_argument('--out', type=Path, default=Path('results/analysis'))
     parser.add_argument('--command-delay', type=float, default=1e-3,
-                        help='s from the sample to the command acting (default one period)')
+                        help='s from the sample to the command acting, for the figures '
+                             '(default one period; the table gives 0 too)')
     parser.add_argument('--wall-stiffness', type=float, default=5e4, help='N/m (the paper: 50)')
     parser.add_argument('--wall-damping', type=float, default=30.0,
-                        help='N s/m (scenes/wall.yaml)')
+                        help='N s/m (virtual_env scenes/wall.yaml)')
     parser.add_argument('--grid', type=int, default=9, help='points per axis of the hand grid')
     parser.add_argument('--no-plots', action='store_true')
     args = parser.parse_args(argv)
 
-    device = DeviceModel.from_yaml(args.config or default_config_path('device.yaml'))
-    shipped = ControlLaw.from_control_yaml(args.control)
-    hands = load_hands(args.hands)
-    loop = LoopModel(device, timing=LoopTiming(command_delay_s=args.command_delay))
-    wall = Wall(args.wall_stiffness, args.wall_damping)
-    template = next(h for h in hands.values() if not h.released)
+    from haptic_model.calibration import DeviceCalibration
 
-    report: dict[str, Any] = {'command_delay_s': args.command_delay,
-                              'shipped': {'estimator': shipped.estimator.kind,
-                                          'inertia_scale': list(shipped.inertia_scale)},
-                              'hands': {}, 'zwidth': {}, 'scale_maps': {}}
-    lines = ['| strategy | hand | stable as shipped | slowest decay [s] | largest scale: all / '
-             'translation / rotation | wall: K_max at B = '
-             f'{wall.damping:g} N s/m [N/mm] |', '|---|---|---|---:|---|---:|']
+    device = DeviceModel.from_yaml(args.config or default_config_path('device.yaml'))
+    control_path = args.control or default_config_path('control.yaml', package='haptic_bringup')
+    shipped = ControlLaw.from_control_yaml(control_path)
+    params = yaml.safe_load(Path(control_path).read_text())['control_node']['ros__parameters']
+    calibration = DeviceCalibration.load(str(params.get('calibration_file', 'nominal')), device)
+    hands = load_hands(args.hands)
+    delays = (0.0, args.command_delay)
+    loops = {delay: LoopModel(device, None, LoopTiming(command_delay_s=delay), calibration)
+             for delay in delays}
+    wall = Wall(args.wall_stiffness, args.wall_damping)
+    template = next((h for h in hands.values() if h.name == 'light'),
+                    next(h for h in hands.values() if not h.released))
+
+    report: dict[str, Any] = {
+        'command_delays_s': list(delays),
+        'shipped': {'estimator': shipped.estimator.kind,
+                    'estimator_bandwidth_hz': shipped.estimator.bandwidth_hz,
+                    'accel_cutoff_hz': shipped.estimator.accel_cutoff_hz,
+                    'inertia_scale': list(shipped.inertia_scale),
+                    'virtual_damping': list(shipped.damping)},
+        'calibration': calibration.source, 'hands': {}, 'zwidth': {}, 'scale_maps': {}}
+    header = ('| strategy | hand | stable as shipped (delay 0 / 1 period) | slowest decay [s] | '
+              'largest scale all / translation / rotation, delay 0 | ... delay 1 period | '
+              f'wall K_max at B = {wall.damping:g} N s/m, delay 0 / 1 [N/mm] |')
+    lines = [header, '|---|---|---|---:|---|---|---|']
     for strategy in STRATEGIES:
         law = replace(shipped, strategy=strategy)
         for hand in hands.values():
-            res = loop.analyse(hand, law)
-            compensated = _WEIGHTS[strategy][0] > 0.0
-            limits = ([loop.max_stable_scale(hand, law, axes)
-                       for axes in ('all', 'translation', 'rotation')] if compensated else None)
-            kmax = loop.max_wall_stiffness(hand, law, wall.damping)
-            report['hands'].setdefault(strategy, {})[hand.name] = {
-                'stable': res.stable, 'growth_rate_1_s': res.growth_rate,
-                'unstable_direction': None if res.stable else res.direction,
-                'settling_time_s': res.settling_time_s if res.stable else None,
-                'max_scale': dict(zip(('all', 'translation', 'rotation'), limits,
-                                      strict=True)) if limits else None,
-                'wall_max_stiffness_n_m': kmax}
-            limit_text = ' / '.join(f'{v:.2f}' for v in limits) if limits else 'n/a'
-            state = 'yes' if res.stable else f'no ({res.direction}, {res.frequency_hz:.0f} Hz)'
-            decay = f'{res.settling_time_s:.2f}' if res.stable else '-'
-            lines.append(f'| {strategy} | {hand.name} | {state} | {decay} | {limit_text} | '
-                         f'{kmax * 1e-3:.0f} |')
+            entry: dict[str, Any] = {}
+            states, limit_texts, walls = [], [], []
+            for delay, loop in loops.items():
+                res = loop.analyse(hand, law)
+                limits = ([loop.max_stable_scale(hand, law, axes)
+                           for axes in ('all', 'translation', 'rotation')]
+                          if law.compensates else None)
+                kmax = loop.max_wall_stiffness(hand, law.in_contact(), wall.damping)
+                entry[f'delay_{delay:g}'] = {
+                    'stable': res.stable, 'growth_rate_1_s': res.growth_rate,
+                    'frequency_hz': res.frequency_hz, 'direction': res.direction,
+                    'settling_time_s': res.settling_time_s if res.stable else None,
+                    'max_scale': dict(zip(('all', 'translation', 'rotation'), limits,
+                                          strict=True)) if limits else None,
+                    'wall_max_stiffness_n_m': kmax}
+                states.append('yes' if res.stable else
+                              f'no ({res.direction}, {res.frequency_hz:.0f} Hz)')
+                limit_texts.append(_limits_text(limits) if limits else 'n/a')
+                walls.append(f'{kmax * 1e-3:.0f}')
+                if delay == 0.0:
+                    decay = f'{res.settling_time_s:.2f}' if res.stable else '-'
+            report['hands'].setdefault(strategy, {})[hand.name] = entry
+            lines.append(f'| {strategy} | {hand.name} | {" / ".join(states)} | {decay} | '
+                         f'{limit_texts[0]} | {limit_texts[1]} | {" / ".join(walls)} |')
     table = '\n'.join(lines)
-    print(f'Closed loop at home, command delay {args.command_delay * 1e3:g} ms, '
-          f'estimator {shipped.estimator.kind}, shipped scale {shipped.inertia_scale[0]:g} / '
-          f'{shipped.inertia_scale[3]:g} (translation / rotation)')
+    print(f'Closed loop at home: estimator {shipped.estimator.kind} '
+          f'{shipped.estimator.bandwidth_hz:g}/{shipped.estimator.accel_cutoff_hz:g} Hz, '
+          f'inertia scale {shipped.inertia_scale[0]:g} / {shipped.inertia_scale[3]:g} '
+          f'(translation / rotation), virtual damping {shipped.damping[0]:g} N s/m; '
+          f'calibration: {calibration.source}')
     print(table)
 
-    damping_grid = np.linspace(0.0, 200.0, 11)
+    damping_grid = np.linspace(0.0, 150.0, 11)
     released = next((h for h in hands.values() if h.released), LinearHand('released'))
     for strategy in STRATEGIES:
         law = replace(shipped, strategy=strategy)
-        report['zwidth'][strategy] = {
-            'hand': released.name, 'damping_n_s_m': damping_grid.tolist(),
-            'max_stiffness_n_m': [loop.max_wall_stiffness(released, law, b, steps=10)
-                                  for b in damping_grid]}
+        curve: dict[str, Any] = {'hand': released.name, 'damping_n_s_m': damping_grid.tolist()}
+        for delay, loop in loops.items():
+            curve[f'max_stiffness_n_m_delay{delay / loop.timing.period_s:.0f}'] = zwidth(
+                loop, law, released, damping_grid)
+        report['zwidth'][strategy] = curve
+    figure_loop = loops[args.command_delay]
+    maps = {}
     for strategy in ('computed_torque', 'computed_torque_pi'):
         law = replace(shipped, strategy=strategy)
-        report['scale_maps'][strategy] = scale_map(loop, law, template, args.grid)
+        maps[f'{strategy}, {shipped.estimator.kind}'] = scale_map(figure_loop, law, template,
+                                                                  args.grid)
+    before = replace(shipped, strategy='computed_torque_pi',
+                     estimator=EstimatorDesign('alpha_beta_gamma', 40.0, 30.0),
+                     damping=(0.0,) * 6)
+    maps['computed_torque_pi, alpha-beta-gamma 40/30 Hz, no virtual damping (before)'] = \
+        scale_map(figure_loop, before, template, args.grid)
+    report['scale_maps'] = maps
 
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / 'stability.json').write_text(json.dumps(report, indent=2))
     (args.out / 'stability.md').write_text(table + '\n')
     if not args.no_plots:
-        print(f'wrote {_plot_scale_maps(report["scale_maps"], hands, args.out)}')
-        print(f'wrote {_plot_zwidth(report["zwidth"], wall, args.out, "Z-width, hand released")}')
+        title = (f'hand mass {template.mass:g} kg, rotations in proportion (hands.yaml); '
+                 f'command delay {args.command_delay * 1e3:g} ms')
+        print(f'wrote {_plot_scale_maps(maps, hands, args.out, title)}')
+        print(f'wrote {_plot_zwidth(report["zwidth"], wall, args.out, "Z-width, hand released (inertia compensation off in contact, as the controller does)")}')  # noqa: E501
     print(f'wrote {args.out / "stability.json"}')
     return 0
 
