@@ -27,22 +27,28 @@ control_node:
                                     #   a few % high; 0.8 keeps >= 10 % margin on every hand
                                     #   (python -m haptic_model.stability, README)
     rotational_inertia_compensation: 0.8  # ... along its rotations (same argument)
-    friction_compensation: 0.8      # scale of the friction terms of ff (calibration): 0.2 of the
-                                    #   Coulomb friction stays, more than the weight the model
-                                    #   misses (the plant is ~4 % heavier, 0.4 N), so a released
+    friction_compensation: 0.6      # scale of the friction terms of ff (calibration): 0.4 of the
+                                    #   Coulomb friction stays (~1 N along z), more than the
+                                    #   weight an uncalibrated model misses on the shipped plant
+                                    #   (4 % mass, 2 % amplifier gain: ~0.66 N), so a released
                                     #   device comes to rest instead of sliding down (README)
+    friction_dead_band: 0.003       # m/s: no Coulomb feed-forward below this leg speed; its
+                                    #   slope there (~100 N s/m a leg) would pump a stick-slip
+                                    #   limit cycle at rest with the estimate's noise
     back_emf_compensation: 1.0      # scale of the back-EMF current loss term of ff (device amp.)
     gravity_compensation: true      # include G(X)
-    virtual_damping: 15.0           # N s/m at the TCP: the damping a light grip needs at the
+    virtual_damping: 10.0           # N s/m at the TCP: the damping a light grip needs at the
                                     #   loop's delay once the device's own (friction, back-EMF,
                                     #   ~45 N s/m along z) is compensated (haptic_model.stability)
-    rotational_virtual_damping: 0.06  # N m s/rad at the TCP, the same for rotations
-    # --- contact: a stiff virtual object and a device without its inertia are unstable ---
-    contact_force_threshold: 0.1    # N: a reference force above this means contact, the inertia
-                                    #   compensation is off at once (haptic_model.stability:
-                                    #   Z-width with it ~4 N/mm, without > 50 N/mm)
+    rotational_virtual_damping: 0.04  # N m s/rad at the TCP, the same for rotations
+    # --- contact: a stiff virtual object and a device without its inertia and damping are
+    #     unstable (haptic_model.stability: released on the 50 N/mm wall, K_max ~3 N/mm with
+    #     them compensated, 89 N/mm without) ---
+    contact_force_threshold: 0.1    # N: a reference force above this means contact: inertia
+                                    #   compensation and the compensation of the device's
+                                    #   viscous friction and back-EMF off at once
     contact_torque_threshold: 0.005 # N m: the same for the reference torque (the shaft)
-    contact_return_time: 0.1        # s: after contact the compensation ramps back over this
+    contact_return_time: 0.1        # s: after contact they ramp back in over this
     # --- limits (whole vectors scaled, direction kept, counted in /diagnostics) ---
     max_current: 6.0                # A per motor; capped by device amplifier.max_current (8 A)
     max_force: 25.0                 # N, reference force at the TCP

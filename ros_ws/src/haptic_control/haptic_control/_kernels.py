@@ -100,7 +100,8 @@ W_REFERENCE = 0  # fade of Fe (stale servo_cf)
 W_GRAVITY = 1  # G(X) of eq. (15)
 W_DYNAMICS = 2  # M X_dd of eq. (15), ff(X_d): friction and back-EMF
 W_PI = 3  # PI loop
-W_FREE = 4  # inertia compensation: 0 in contact with a virtual object, back to 1 after it
+W_FREE = 4  # inertia compensation and the compensation of the device's damping (viscous,
+#   back-EMF): 0 in contact with a virtual object, back to 1 after it
 W_COUNT = 5
 
 # Status bits returned by control_cycle.
@@ -237,7 +238,9 @@ def control_cycle(
     ``w[W_GRAVITY]``, inertia M X_dd and ff (friction, back-EMF) with ``w[W_DYNAMICS]``, the PI
     loop with ``w[W_PI]``. ``qdd`` is the estimated leg acceleration; the inertia term scales
     it per TCP direction and by ``w[W_FREE]``, which this cycle updates (0 while the
-    reference says the tool is in contact, back to 1 over P_CONTACT_RETURN after it); the
+    reference says the tool is in contact, back to 1 over P_CONTACT_RETURN after it), and so
+    does the compensation of the viscous friction and back-EMF (the device keeps its own
+    damping in contact); the
     virtual damping of the TCP twist is a dynamics term too. Every strategy converts force to
     set-point through the calibration
     (force constant, amplifier gain): that is the device's unit conversion, not a
@@ -338,8 +341,9 @@ def control_cycle(
         status |= S_WRENCH_LIMITED
     diag[2] = wscale
     k_ref = wscale * w[W_REFERENCE] * derate
-    # Contact: inertia compensation off at once (a stiff virtual object on a device without
-    # its inertia is unstable, haptic_model.stability), back in over P_CONTACT_RETURN after.
+    # Contact: inertia compensation and the compensation of the device's own damping off at
+    # once (a stiff virtual object on a device without its inertia and damping is unstable,
+    # haptic_model.stability), back in over P_CONTACT_RETURN after.
     if fnorm * k_ref > p[P_CONTACT_FORCE] or tnorm * k_ref > p[P_CONTACT_TORQUE]:
         w[W_FREE] = 0.0
     elif w[W_FREE] < 1.0:
@@ -462,7 +466,8 @@ def control_cycle(
         sliding = math.tanh(slide / p[P_COULOMB_SCALE]) if slide > 0.0 else 0.0
         if v < 0.0:
             sliding = -sliding
-        fric = cal[C_COULOMB_MID, i] + cal[C_COULOMB_HALF, i] * sliding + viscous * v
+        fric = cal[C_COULOMB_MID, i] + cal[C_COULOMB_HALF, i] * sliding \
+            + w[W_FREE] * viscous * v
         # Stroke walls: push away from the end, never pull (passive spring + damper).
         wall = 0.0
         if q[i] < low:
@@ -481,13 +486,14 @@ def control_cycle(
         # current that should flow less the back-EMF loss the feed-forward leaves on purpose
         # (back_emf_compensation < 1), which the loop then keeps as damping.
         i_filt[i] += alpha * (i_meas[i] - cal[C_CURRENT_OFFSET, i] - i_filt[i])
-        err = i_des[i] - (cal[C_BACK_EMF_DEVICE, i] - wd * cal[C_BACK_EMF, i]) * v / kf \
+        bemf = wd * w[W_FREE] * cal[C_BACK_EMF, i]  # the back-EMF loss compensated
+        err = i_des[i] - (cal[C_BACK_EMF_DEVICE, i] - bemf) * v / kf \
             - i_filt[i]
         errs[i] = err
         u = p[P_KP] * err + integ[i]
         # Set-point: that current plus the back-EMF loss (amplifier, not mechanics) and the
         # PI correction, through the amplifier's static gain.
-        i_cmd[i] = (i_des[i] + wd * cal[C_BACK_EMF, i] * v / kf + wpi * u) / cal[
+        i_cmd[i] = (i_des[i] + bemf * v / kf + wpi * u) / cal[
             C_CURRENT_GAIN, i]
         if abs(i_cmd[i]) > cmax:
             cmax = abs(i_cmd[i])

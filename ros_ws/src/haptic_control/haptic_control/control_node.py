@@ -69,19 +69,21 @@ PARAMETERS: dict[str, tuple[object, str, tuple[float, float] | None]] = {
                              (0.0, 1.5)),
     'rotational_inertia_compensation': (0.8, 'scale of M X_dd along the rotations at the TCP',
                                         (0.0, 1.5)),
-    'friction_compensation': (0.8, 'scale of the friction terms of ff() (1 = calibrated values; '
+    'friction_compensation': (0.6, 'scale of the friction terms of ff() (1 = calibrated values; '
                               'below 1 a released device comes to rest)', (0.0, 1.5)),
+    'friction_dead_band': (0.003, 'm/s, leg speed below which no Coulomb feed-forward acts '
+                           '(no stick-slip limit cycle at rest)', (0.0, 0.1)),
     'back_emf_compensation': (1.0, 'scale of the back-EMF term of ff()', (0.0, 1.5)),
     'gravity_compensation': (True, 'include G(X) of eq. (15) in the feed-forward', None),
-    'virtual_damping': (15.0, 'N s/m, damping of the TCP velocity (what a light grip needs '
+    'virtual_damping': (10.0, 'N s/m, damping of the TCP velocity (what a light grip needs '
                         "once the device's own is compensated)", (0.0, 500.0)),
-    'rotational_virtual_damping': (0.06, 'N m s/rad, damping of the TCP angular velocity',
+    'rotational_virtual_damping': (0.04, 'N m s/rad, damping of the TCP angular velocity',
                                    (0.0, 10.0)),
-    'contact_force_threshold': (0.1, 'N, reference force that means contact: inertia '
-                                'compensation off', (0.0, 100.0)),
+    'contact_force_threshold': (0.1, 'N, reference force that means contact: inertia, '
+                                'viscous and back-EMF compensation off', (0.0, 100.0)),
     'contact_torque_threshold': (0.005, 'N m, reference torque that means contact',
                                  (0.0, 10.0)),
-    'contact_return_time': (0.1, 's, inertia compensation ramps back in after a contact',
+    'contact_return_time': (0.1, 's, those compensations ramp back in after a contact',
                             (0.0, 5.0)),
     'max_current': (6.0, 'A, current vector scaled so that no |i| exceeds this '
                     '(capped by device amplifier.max_current)', (0.0, 8.0)),

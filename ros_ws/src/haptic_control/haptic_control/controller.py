@@ -80,18 +80,19 @@ class ControllerConfig:
     inertia_compensation: float = 0.8  # scale of M X_dd along the TCP's translations: the
     #   largest stable with every hand, with margin (haptic_model.stability, README)
     rotational_inertia_compensation: float = 0.8  # ... and rotations
-    friction_compensation: float = 0.8  # scale of ff(q_d) friction terms: < 1 so that a
+    friction_compensation: float = 0.6  # scale of ff(q_d) friction terms: < 1 so that a
     #   released device comes to rest (README)
     friction_dead_band: float = 0.003  # m/s, leg speed below which no Coulomb feed-forward
     back_emf_compensation: float = 1.0  # scale of the back-EMF term
     gravity_compensation: bool = True
-    virtual_damping: float = 15.0  # N s/m at the TCP: the damping a light grip needs once the
+    virtual_damping: float = 10.0  # N s/m at the TCP: the damping a light grip needs once the
     #   device's own is compensated (haptic_model.stability)
-    rotational_virtual_damping: float = 0.06  # N m s/rad
-    # Contact: inertia compensation off while the reference says the tool touches.
+    rotational_virtual_damping: float = 0.04  # N m s/rad
+    # Contact: inertia compensation and the compensation of the device's viscous friction and
+    # back-EMF off while the reference says the tool touches.
     contact_force_threshold: float = 0.1  # N, reference force that means contact
     contact_torque_threshold: float = 0.005  # N m, reference torque that means contact
-    contact_return_time: float = 0.1  # s, inertia compensation ramps back in after contact
+    contact_return_time: float = 0.1  # s, they ramp back in after contact
     # Limits.
     max_current: float = 6.0  # A, whole current vector scaled to keep |i_k| <= this
     max_force: float = 25.0  # N at the TCP (reference wrench, scaled as a whole)

@@ -265,9 +265,13 @@ class ControlLaw:
         return _WEIGHTS[self.strategy][0] > 0.0
 
     def in_contact(self) -> ControlLaw:
-        """The law while the reference says the tool touches: the controller switches the
-        inertia compensation off (``contact_force_threshold``)."""
-        return self.with_scale(0.0) if self.compensates else self
+        """The law while the reference says the tool touches (``contact_force_threshold``):
+        the controller switches the inertia compensation and the compensation of the device's
+        viscous friction and back-EMF off (its virtual damping and the PI stay)."""
+        if not self.compensates:
+            return self
+        return replace(self.with_scale(0.0), friction_compensation=0.0,
+                       back_emf_compensation=0.0)
 
     def with_scale(self, translation: float, rotation: float | None = None) -> ControlLaw:
         rotation = translation if rotation is None else rotation
