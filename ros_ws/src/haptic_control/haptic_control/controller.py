@@ -255,7 +255,10 @@ class Controller:
         rows[k.C_CURRENT_GAIN] = cal.current_gain
         rows[k.C_CURRENT_OFFSET] = cal.current_offset
         rows[k.C_BACK_EMF] = c.back_emf_compensation * cal.back_emf_damping
-        rows[k.C_COULOMB_MID] = c.friction_compensation * mid
+        # The constant part of asymmetric Coulomb friction acts like a load (it does not change
+        # sign with the motion): compensated in full; friction_compensation scales the friction
+        # that opposes the motion, which leaves (1 - scale) of it in either direction.
+        rows[k.C_COULOMB_MID] = mid
         rows[k.C_COULOMB_HALF] = c.friction_compensation * half
         rows[k.C_VISCOUS_UP] = c.friction_compensation * cal.viscous_up
         rows[k.C_VISCOUS_DOWN] = c.friction_compensation * cal.viscous_down
