@@ -153,19 +153,21 @@ def fast_move_script(seed: int, move_s: float = 0.3) -> dict:
 
 
 def simulated_device() -> dict[str, dict[str, float]]:
+    from haptic_common.paths import package_file
     from haptic_control.controller import Controller, ControllerConfig, leg_mass_inverse
     from haptic_driver.sim_device import SimConfig, SimulatedDevice
-    from haptic_model import DeviceModel
+    from haptic_model import DeviceModel, default_config_path
     from haptic_model.calibration import DeviceCalibration
     from haptic_model.user import HandParameters, IntendedMotion
 
-    device = DeviceModel.from_yaml(REPO / 'config' / 'device.yaml')
-    config = SimConfig.from_yaml(REPO / 'config' / 'driver.yaml')
+    device = DeviceModel.from_yaml(default_config_path('device.yaml'))
+    config = SimConfig.from_yaml(package_file('haptic_driver', 'config', 'driver.yaml'))
+    cal = DeviceCalibration.from_yaml(package_file('haptic_control', 'config',
+                                                   'calibration.yaml'))
     motion = IntendedMotion.from_dict(fast_move_script(3), device.home_tcp_position,
                                       device.home_pose[:3, :3])
     sim = SimulatedDevice(device, config, hand=HandParameters(), motion=motion, seed=2)
-    ctrl = Controller(device, ControllerConfig())
-    cal = DeviceCalibration.nominal(device)
+    ctrl = Controller(device, ControllerConfig(), cal)
     sample = sim.step(np.zeros(6))
     n = int(motion.duration / PERIOD)
     legs, currents, true_v = np.empty((n, 6)), np.empty((n, 6)), np.empty((n, 6))

@@ -37,19 +37,25 @@ def run(strategy: str, seed: int, move_s: float, config_overrides: dict | None =
     from scipy.spatial.transform import Rotation
     import yaml
 
+    from haptic_common.paths import package_file
     from haptic_control.controller import Controller, ControllerConfig
     from haptic_driver.sim_device import SimConfig, SimulatedDevice
-    from haptic_model import DeviceModel
+    from haptic_model import DeviceModel, default_config_path
+    from haptic_model.calibration import DeviceCalibration
     from haptic_model.user import HandParameters, IntendedMotion
 
-    device = DeviceModel.from_yaml(REPO / 'config' / 'device.yaml')
-    sim_config = SimConfig.from_yaml(REPO / 'config' / 'driver.yaml')
-    hands = yaml.safe_load((REPO / 'config' / 'hands.yaml').read_text())['hands']
+    device = DeviceModel.from_yaml(default_config_path('device.yaml'))
+    sim_config = SimConfig.from_yaml(package_file('haptic_driver', 'config', 'driver.yaml'))
+    hands = yaml.safe_load(default_config_path('hands.yaml').read_text())['hands']
+    # control_node's default: the calibration identified on the shipped plant.
+    calibration = DeviceCalibration.from_yaml(package_file('haptic_control', 'config',
+                                                           'calibration.yaml'))
     motion = IntendedMotion.from_dict(fast_move_script(seed, move_s), device.home_tcp_position,
                                       device.home_pose[:3, :3])
     sim = SimulatedDevice(device, sim_config, hand=HandParameters.from_dict(hands['firm']),
                           motion=motion, seed=seed + 10)
-    ctrl = Controller(device, ControllerConfig(strategy=strategy, **(config_overrides or {})))
+    ctrl = Controller(device, ControllerConfig(strategy=strategy, **(config_overrides or {})),
+                      calibration)
     sample = sim.step(np.zeros(6))
     n = int(motion.duration / PERIOD)
     felt, pos, vel = np.empty((n, 6)), np.empty((n, 6)), np.empty((n, 6))

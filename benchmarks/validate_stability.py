@@ -32,18 +32,18 @@ import sys
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-CONFIG = REPO / 'config'
 SETTLE_S = 2.5
 
 
 def _setup(plant_name: str):
+    from haptic_common.paths import package_file
     from haptic_driver.plant import PlantConfig, PlantParameters
     from haptic_driver.sim_device import SimConfig
-    from haptic_model import DeviceModel
+    from haptic_model import DeviceModel, default_config_path
     from haptic_model.stability import LinearPlant
 
-    device = DeviceModel.from_yaml(CONFIG / 'device.yaml')
-    config = SimConfig.from_yaml(CONFIG / 'driver.yaml')
+    device = DeviceModel.from_yaml(default_config_path('device.yaml'))
+    config = SimConfig.from_yaml(package_file('haptic_driver', 'config', 'driver.yaml'))
     if plant_name == 'nominal':
         config = replace(config, plant=PlantConfig())
     elif plant_name == 'frictionless':  # the shipped plant without its friction
@@ -73,7 +73,8 @@ def grows(speeds: np.ndarray, period: float = 1e-3) -> bool:
 
 
 def simulate(device, config, controller_config, hand, delay_periods: int,
-             wall: tuple[float, float] | None = None, seed: int = 1) -> np.ndarray:
+             wall: tuple[float, float] | None = None, seed: int = 1,
+             calibration=None) -> np.ndarray:
     """TCP speeds (n,) of one run (with a wall: along its normal); ``wall`` = (K [N/m],
     B [N s/m]) along z at the home TCP."""
     from haptic_control.controller import Controller
@@ -90,7 +91,7 @@ def simulate(device, config, controller_config, hand, delay_periods: int,
     sim = SimulatedDevice(device, config, hand=hand_params, motion=motion, seed=seed)
     if wall is not None:
         sim.reset(twist=np.array([0.0, 0.0, -0.05, 0.0, 0.0, 0.0]))
-    ctrl = Controller(device, controller_config)
+    ctrl = Controller(device, controller_config, calibration)
     z0 = device.home_tcp_position[2]
     sample = sim.step(np.zeros(6))
     pending = [np.zeros(6)] * delay_periods
@@ -135,11 +136,21 @@ def validate(delay_s: float = 1e-3, plant_name: str = 'nominal') -> dict:
     delay_periods = int(round(delay_s / 1e-3))
     # Without plant friction the controller compensates none either (on both sides).
     friction = 0.0 if plant_name == 'frictionless' else None
-    law = ControlLaw.from_control_yaml(CONFIG / 'control.yaml', strategy='computed_torque_pi')
+    law = ControlLaw.from_control_yaml(REPO / 'config' / 'control.yaml',
+                                       strategy='computed_torque_pi')
     if friction is not None:
         law = replace(law, friction_compensation=friction)
-    loop = LoopModel(device, plant, LoopTiming(1e-3, delay_s), DeviceCalibration.nominal(device))
-    hands = load_hands(CONFIG / 'hands.yaml')
+    # The controller's calibration: exact for the nominal plant, as identified on the shipped
+    # one (control_node's default), nominal without friction (none is compensated there).
+    if plant_name == 'shipped':
+        from haptic_common.paths import package_file
+
+        calibration = DeviceCalibration.from_yaml(package_file('haptic_control', 'config',
+                                                               'calibration.yaml'))
+    else:
+        calibration = DeviceCalibration.nominal(device)
+    loop = LoopModel(device, plant, LoopTiming(1e-3, delay_s), calibration)
+    hands = load_hands()
     light = hands['light']
     base = ControllerConfig(strategy='computed_torque_pi')
     if friction is not None:
@@ -152,7 +163,8 @@ def validate(delay_s: float = 1e-3, plant_name: str = 'nominal') -> dict:
         def stable(scale, hand=hand):
             cfg = replace(base, inertia_compensation=scale,
                           rotational_inertia_compensation=scale)
-            return not grows(simulate(device, config, cfg, hand, delay_periods))
+            return not grows(simulate(device, config, cfg, hand, delay_periods,
+                                      calibration=calibration))
 
         measured = bisect(stable, 0.2, 1.6)
         rows['scale'].append({'hand_stiffness_n_m': k, 'hand_damping_n_s_m': d,
@@ -168,7 +180,7 @@ def validate(delay_s: float = 1e-3, plant_name: str = 'nominal') -> dict:
             # Always in contact (any reference force): the contact law throughout.
             cfg = replace(base, contact_force_threshold=0.0, contact_torque_threshold=0.0)
             return not grows(simulate(device, config, cfg, released, delay_periods,
-                                      wall=(10.0**log_k, damping)))
+                                      wall=(10.0**log_k, damping), calibration=calibration))
 
         measured = 10.0 ** bisect(stable, np.log10(2e3), np.log10(5e5))
         rows['zwidth'].append({'wall_damping_n_s_m': damping, 'predicted_n_m': predicted,

@@ -7,6 +7,7 @@
   <maintainer email="haptics@example.com">Haptic stack maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>haptic_common</exec_depend>
   <exec_depend>haptic_model</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
@@ -15,11 +16,9 @@
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-rosbags</exec_depend>
-  <exec_depend>python3-matplotlib</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
-  <exec_depend>haptic_driver</exec_depend>
+  <test_depend>haptic_driver</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

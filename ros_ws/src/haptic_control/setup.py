@@ -11,7 +11,7 @@ setup(
         ('share/' + package_name, ['package.xml']),
         # config/calibration.yaml: the device's identified actuator constants, the default of
         # control_node's calibration_file (python -m haptic_driver.identification writes it)
-        ('share/' + package_name + '/config', ['../../../config/calibration.yaml']),
+        ('share/' + package_name + '/config', ['config/calibration.yaml']),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -25,7 +25,6 @@ setup(
     entry_points={
         'console_scripts': [
             'control_node = haptic_control.control_node:main',
-            'recorder_node = haptic_control.recorder_node:main',
         ],
     },
 )

@@ -1,5 +1,3 @@
-from glob import glob
-
 from setuptools import find_packages, setup
 
 package_name = 'haptic_driver'
@@ -11,10 +9,9 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        # config/driver.yaml (simulator), config/driver_params.yaml (node parameters) and
-        # config/robustness.yaml (ranges of random plants, haptic_driver.plant)
-        ('share/' + package_name + '/config', sorted(glob('../../../config/driver*.yaml'))
-         + ['../../../config/robustness.yaml']),
+        # config/driver.yaml: the simulated plant; config/robustness.yaml: ranges of random
+        # plants (haptic_driver.plant)
+        ('share/' + package_name + '/config', ['config/driver.yaml', 'config/robustness.yaml']),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

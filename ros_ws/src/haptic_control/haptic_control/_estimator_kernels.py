@@ -8,7 +8,9 @@ mass matrix for the force observer; zeros for the alpha-beta-gamma filter).
 
 import numba
 
-_JIT = {'cache': True, 'nogil': True, 'fastmath': False, 'error_model': 'numpy'}
+from haptic_common.jit import JIT_OPTIONS
+
+_JIT = JIT_OPTIONS
 
 
 @numba.njit(**_JIT)

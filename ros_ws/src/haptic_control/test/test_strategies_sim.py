@@ -6,19 +6,18 @@ the shipped config/driver.yaml's, a different device from the nominal device.yam
 controller uses; the controller's calibration is device.yaml's (an uncalibrated device).
 """
 
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from haptic_common.paths import package_file
 from haptic_control.controller import Controller, ControllerConfig
 from haptic_model.dynamics import inverse_dynamics
 from haptic_model.kinematics import shift_wrench, wrench_from_leg_forces
 
 sim_device = pytest.importorskip('haptic_driver.sim_device')
 user = pytest.importorskip('haptic_model.user')
-CONFIG = Path(__file__).resolve().parents[4] / 'config'
-SHIPPED = sim_device.SimConfig.from_yaml(CONFIG / 'driver.yaml')
+SHIPPED = sim_device.SimConfig.from_yaml(package_file('haptic_driver', 'config', 'driver.yaml'))
 
 FREE_MOTION = {'intended_motion': {'reference': 'home', 'waypoints': [
     {'time': 0.3, 'position': [0.0, 0.0, 0.0]},
@@ -106,7 +105,8 @@ def test_pi_makes_the_wanted_current_flow(device):
     # feedback: computed torque alone then makes the wanted currents flow.
     from haptic_model.calibration import DeviceCalibration
 
-    calibrated = DeviceCalibration.from_yaml(CONFIG / 'calibration.yaml')
+    calibrated = DeviceCalibration.from_yaml(
+        package_file('haptic_control', 'config', 'calibration.yaml'))
     _felt, _c, measured = closed_loop(device, 'computed_torque', fe, duration=1.0,
                                       calibration=calibrated)
     # At rest its friction feed-forward is the middle of each leg's stiction band.

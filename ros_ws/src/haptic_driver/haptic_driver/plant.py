@@ -438,9 +438,9 @@ def draw_sim_config(rng: np.random.Generator, ranges: PlantRanges, base: SimConf
 
 def default_ranges_path() -> Path:
     """The shipped config/robustness.yaml (installed share of haptic_driver, or the source)."""
-    from haptic_model.paths import default_config_path
+    from haptic_common.paths import package_file
 
-    return default_config_path('robustness.yaml', package='haptic_driver')
+    return package_file('haptic_driver', 'config', 'robustness.yaml')
 
 
 __all__ = [

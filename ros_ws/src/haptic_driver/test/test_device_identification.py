@@ -1,9 +1,10 @@
 """The device's own identification: on the simulated (different) plant, and on synthetic data."""
 
-from pathlib import Path
 
 import numpy as np
 import pytest
+
+from haptic_common.paths import package_file
 
 pytest.importorskip('mujoco')
 
@@ -24,7 +25,6 @@ from haptic_driver.sim_device import SimConfig  # noqa: E402
 from haptic_model import DeviceModel  # noqa: E402
 from haptic_model.calibration import DeviceCalibration  # noqa: E402
 
-CONFIG_DIR = Path(__file__).resolve().parents[4] / 'config'
 # A shorter procedure than the default (~20 s of device time instead of ~40 s).
 FAST = IdentificationSettings(offset_time_s=0.2, lift_time_s=0.7, sweep_half_range_m=0.008,
                               sweep_speeds_m_s=(0.015, 0.04), payload_speeds_m_s=(0.015,),
@@ -33,12 +33,12 @@ FAST = IdentificationSettings(offset_time_s=0.2, lift_time_s=0.7, sweep_half_ran
 
 @pytest.fixture(scope='module')
 def device():
-    return DeviceModel.from_yaml(CONFIG_DIR / 'device.yaml')
+    return DeviceModel.from_yaml(package_file('haptic_model', 'config', 'device.yaml'))
 
 
 @pytest.fixture(scope='module')
 def shipped():
-    return SimConfig.from_yaml(CONFIG_DIR / 'driver.yaml')
+    return SimConfig.from_yaml(package_file('haptic_driver', 'config', 'driver.yaml'))
 
 
 @pytest.fixture(scope='module')

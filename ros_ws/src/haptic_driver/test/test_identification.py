@@ -1,10 +1,10 @@
 """The hand identification on the simulated device, from measured currents and encoders."""
 
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from haptic_common.paths import package_file
 from haptic_driver.device_identification import plant_truth
 from haptic_driver.identification import (
     device_mass_along_x,
@@ -14,32 +14,26 @@ from haptic_driver.identification import (
     write_csv,
 )
 from haptic_driver.sim_device import SimConfig
-from haptic_model import DeviceModel
+from haptic_model import default_config_path
 from haptic_model.calibration import DeviceCalibration
 from haptic_model.identify_user import fit_user_model, read_csv
 from haptic_model.user import HandParameters
 
-CONFIG = Path(__file__).resolve().parents[4] / 'config'
-
-
-@pytest.fixture(scope='module')
-def device():
-    return DeviceModel.from_yaml(CONFIG / 'device.yaml')
-
 
 @pytest.fixture(scope='module')
 def shipped():
-    return SimConfig.from_yaml(CONFIG / 'driver.yaml')
+    return SimConfig.from_yaml(package_file('haptic_driver', 'config', 'driver.yaml'))
 
 
 @pytest.fixture(scope='module')
 def calibration():
-    return DeviceCalibration.from_yaml(CONFIG / 'calibration.yaml')
+    return DeviceCalibration.from_yaml(
+        package_file('haptic_control', 'config', 'calibration.yaml'))
 
 
 @pytest.fixture(scope='module')
 def record(device, shipped, calibration):
-    hand = HandParameters.from_yaml(CONFIG / 'user.yaml')
+    hand = HandParameters.from_yaml(default_config_path('user.yaml'))
     return run_experiment(device, hand, duration_s=4.0, amplitude_n=20.0, seed=3,
                           sim_config=shipped, calibration=calibration)
 

@@ -1,6 +1,6 @@
 """Stability of the sampled closed loop at home: inertia-compensation limits and Z-width.
 
-    python -m haptic_model.stability [--out results/analysis] [--control control.yaml]
+    python -m haptic_model.stability --control config/control.yaml [--out results/analysis]
 
 The whole loop, linearised at the home pose (6 DoF, coupled, no per-axis simplification):
 
@@ -231,10 +231,9 @@ class ControlLaw:
             raise ValueError('inertia_scale needs 6 values (x, y, z, rx, ry, rz)')
 
     @classmethod
-    def from_control_yaml(cls, path: str | Path | None = None, **overrides: Any) -> ControlLaw:
-        """From the control node's ROS parameter file (``control_node: ros__parameters:``)."""
-        path = Path(path) if path is not None else default_config_path(
-            'control.yaml', package='haptic_bringup')
+    def from_control_yaml(cls, path: str | Path, **overrides: Any) -> ControlLaw:
+        """From a control_node ROS parameter file (``control_node: ros__parameters:``), e.g.
+        the repository's config/control.yaml (the node's defaults, commented)."""
         data = yaml.safe_load(Path(path).read_text())
         try:
             params = data['control_node']['ros__parameters']
@@ -727,8 +726,9 @@ def _limits_text(values: list[float], upper: float = 2.0) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--config', type=Path, default=None, help='device.yaml (default: shipped)')
-    parser.add_argument('--control', type=Path, default=None,
-                        help='control_node parameter file (default: shipped control.yaml)')
+    parser.add_argument('--control', type=Path, default=Path('config/control.yaml'),
+                        help='control_node parameter file with the settings to analyse '
+                             '(default: config/control.yaml of the working directory)')
     parser.add_argument('--hands', type=Path, default=None, help='hands.yaml (default: shipped)')
     parser.add_argument('--out', type=Path, default=Path('results/analysis'))
     parser.add_argument('--command-delay', type=float, default=1e-3,
@@ -744,9 +744,10 @@ def main(argv: list[str] | None = None) -> int:
     from haptic_model.calibration import DeviceCalibration
 
     device = DeviceModel.from_yaml(args.config or default_config_path('device.yaml'))
-    control_path = args.control or default_config_path('control.yaml', package='haptic_bringup')
-    shipped = ControlLaw.from_control_yaml(control_path)
-    params = yaml.safe_load(Path(control_path).read_text())['control_node']['ros__parameters']
+    if not args.control.is_file():
+        parser.error(f'{args.control}: no such control_node parameter file (--control)')
+    shipped = ControlLaw.from_control_yaml(args.control)
+    params = yaml.safe_load(args.control.read_text())['control_node']['ros__parameters']
     calibration = DeviceCalibration.load(str(params.get('calibration_file', 'nominal')), device)
     hands = load_hands(args.hands)
     delays = (0.0, args.command_delay)

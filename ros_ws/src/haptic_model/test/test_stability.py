@@ -30,16 +30,17 @@ from haptic_model.stability import (
     load_hands,
 )
 
-CONFIG = Path(__file__).resolve().parents[4] / 'config'
+CONTROL = Path(__file__).resolve().parents[4] / 'config' / 'control.yaml'  # the node's defaults
+HANDS = Path(__file__).resolve().parents[1] / 'config' / 'hands.yaml'
 BARE = ControlLaw(strategy='open_loop', friction_compensation=0.0, back_emf_compensation=0.0)
 
 
 def shipped(**overrides) -> ControlLaw:
-    return ControlLaw.from_control_yaml(CONFIG / 'control.yaml', **overrides)
+    return ControlLaw.from_control_yaml(CONTROL, **overrides)
 
 
 def hands():
-    return load_hands(CONFIG / 'hands.yaml')
+    return load_hands(HANDS)
 
 
 def test_sampled_wall_on_a_heavy_device_matches_colgate(device):
