@@ -87,3 +87,75 @@ def test_first_sample_initialises_at_rest():
     np.testing.assert_array_equal(est.position, 0.07)
     np.testing.assert_array_equal(est.velocity, 0.0)
     np.testing.assert_array_equal(est.acceleration, 0.0)
+
+
+def quintic_move(stroke=0.02, duration=0.3, total=1.2, start=0.4):
+    """One leg: rest, a quintic move of ``stroke`` in ``duration``, rest; quantised samples."""
+    t = np.arange(0.0, total, PERIOD)
+    tau = np.clip((t - start) / duration, 0.0, 1.0)
+    inside = (t >= start) & (t <= start + duration)
+    q = 0.065 + stroke * (10 * tau**3 - 15 * tau**4 + 6 * tau**5)
+    v = np.where(inside, stroke * (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / duration, 0.0)
+    a = np.where(inside, stroke * (60 * tau - 180 * tau**2 + 120 * tau**3) / duration**2, 0.0)
+    return np.round(q / QUANTUM) * QUANTUM, v, a
+
+
+def replay_with_input(estimator, z, known):
+    acc = np.empty(len(z))
+    legs, a_u = np.empty(6), np.empty(6)
+    for n in range(len(z)):
+        legs[:] = z[n]
+        a_u[:] = known[n]
+        estimator.update(legs, PERIOD, a_u)
+        acc[n] = estimator.acceleration[0]
+    return acc
+
+
+def best_lag(estimate, truth, max_lag=40):
+    """Whole periods of delay that best align the estimate with the truth."""
+    errors = [np.mean((estimate[lag:] - truth[:len(truth) - lag]) ** 2)
+              for lag in range(max_lag + 1)]
+    return int(np.argmin(errors))
+
+
+@pytest.mark.parametrize(('kind', 'bandwidth', 'cutoff', 'max_lag_ms'), [
+    ('alpha_beta_gamma', 40.0, 30.0, 18),  # the estimator before issue 11: ~16 ms
+    ('force_observer', 150.0, 40.0, 7),
+])
+def test_acceleration_bias_and_lag_when_the_hand_drives(kind, bandwidth, cutoff, max_lag_ms):
+    """No force is known (the hand moves the leg): both lag like their filter, without bias."""
+    z, _v, a = quintic_move()
+    acc = replay_with_input(LegEstimator(bandwidth, cutoff, kind), z, np.zeros(len(z)))
+    assert abs(np.mean(acc[300:] - a[300:])) < 0.005  # m/s^2, over a 2.7 m/s^2 peak
+    assert best_lag(acc, a) <= max_lag_ms
+    assert best_lag(acc, a) >= (10 if kind == 'alpha_beta_gamma' else 3)
+
+
+def test_force_observer_predicts_what_the_motors_cause():
+    """The measured force causes the whole acceleration (known through a mass 5 % off): only
+    the observer's output low-pass delays its estimate (40 Hz: 4 ms), without bias; the
+    alpha-beta-gamma filter with the same bandwidth and low-pass, which does not use the
+    force, adds the lag of its triple pole (6 ms in all), and the 40 Hz + 30 Hz filter of
+    before 16 ms."""
+    z, _v, a = quintic_move()
+    known = a / 1.05
+    observer = replay_with_input(LegEstimator(150.0, 40.0, 'force_observer'), z, known)
+    plain = replay_with_input(LegEstimator(150.0, 40.0, 'alpha_beta_gamma'), z, known)
+    assert best_lag(observer, a) <= 4
+    assert best_lag(plain, a) >= best_lag(observer, a) + 2
+    assert abs(np.mean(observer[300:] - a[300:])) < 0.005
+    rms = float(np.sqrt(np.mean((observer[300:] - a[300:]) ** 2)))
+    assert rms < 0.15  # m/s^2: quantisation through the 150 Hz disturbance estimate
+
+
+def test_force_observer_starts_balanced():
+    """Reset at rest with a force holding the weight: zero acceleration, the input balanced by
+    the disturbance, so the inertia compensation does not kick at start-up."""
+    est = LegEstimator(150.0, 40.0, 'force_observer')
+    legs = np.full(6, 0.065)
+    weight = np.full(6, 3.2)  # m/s^2, what the gravity current alone would accelerate
+    est.update(legs, PERIOD, weight)
+    for _ in range(50):
+        est.update(legs, PERIOD, weight)
+    np.testing.assert_allclose(est.acceleration, 0.0, atol=1e-9)
+    np.testing.assert_allclose(est.state[2], -weight, atol=1e-9)

@@ -136,36 +136,11 @@ class LegStateSpace:
         }
 
 
-def frequency_response(design: EstimatorDesign, dt: float, frequencies_hz: np.ndarray,
-                       known_fraction: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """(velocity, acceleration) estimate over the true value for a sinusoidal leg motion.
-
-    ``known_fraction`` of the acceleration is caused by the measured actuator force (the
-    force observer's input ``a_u``; ignored by the alpha-beta-gamma filter), the rest by
-    forces the controller does not know (the hand). Complex ratios at each frequency (1 =
-    exact; a negative angle is a lag).
-    """
-    ss = design.leg_state_space(dt)
-    share = known_fraction if design.uses_force else 0.0
-    out_v = np.empty(len(frequencies_hz), dtype=complex)
-    out_a = np.empty(len(frequencies_hz), dtype=complex)
-    for n, f in enumerate(np.asarray(frequencies_hz, dtype=float)):
-        w = 2.0 * math.pi * f
-        z = np.exp(1j * w * dt)
-        # Position samples e^{jwkT}: velocity jw, acceleration -w^2 times the position.
-        known = share * -(w**2)
-        state = np.linalg.solve(z * np.eye(4) - ss.A, z * (ss.B_position + ss.B_input * known))
-        out_v[n] = (ss.C_velocity @ state) / (1j * w)
-        out_a[n] = (ss.C_acceleration @ state) / -(w**2)
-    return out_v, out_a
-
-
 __all__ = [
     'ESTIMATOR_KINDS',
     'STATE_SIZE',
     'EstimatorDesign',
     'LegStateSpace',
     'abg_gains',
-    'frequency_response',
     'lowpass_alpha',
 ]

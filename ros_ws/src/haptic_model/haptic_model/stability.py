@@ -167,6 +167,24 @@ class LinearPlant:
             inductance=params.winding_inductance, amplifier_gain=params.amplifier_gain,
             viscous=0.5 * (np.asarray(params.viscous_up) + np.asarray(params.viscous_down)))
 
+    @classmethod
+    def from_calibration(cls, device: DeviceModel, calibration: Any) -> LinearPlant:
+        """The device a calibration describes (``haptic_model.calibration``): the nominal masses
+        and geometry with the identified actuators -- Kt/r, the amplifier's static gain (its
+        gain for device.yaml's winding resistance), the back-EMF damping (its constant) and the
+        viscous friction, rising and lowering alike. With ``DeviceCalibration.nominal`` this is
+        :meth:`from_device`."""
+        motor = device.motor
+        r, resistance = motor.pulley_radius, motor.winding_resistance
+        kf = np.asarray(calibration.force_constant, dtype=float)
+        static = np.asarray(calibration.current_gain, dtype=float)
+        gain = resistance * static / (1.0 - static)
+        damping = np.asarray(calibration.back_emf_damping, dtype=float)
+        back_emf = damping * r * (gain + resistance) / kf
+        viscous = 0.5 * (np.asarray(calibration.viscous_up) + np.asarray(calibration.viscous_down))
+        return cls.from_device(device, force_constant=kf, back_emf_constant=back_emf,
+                               amplifier_gain=gain, viscous=viscous)
+
     @property
     def electrical_damping(self) -> np.ndarray:
         """(6,) N s/m: the force the amplifier loses to back-EMF per unit leg speed."""
@@ -751,7 +769,11 @@ def main(argv: list[str] | None = None) -> int:
     calibration = DeviceCalibration.load(str(params.get('calibration_file', 'nominal')), device)
     hands = load_hands(args.hands)
     delays = (0.0, args.command_delay)
-    loops = {delay: LoopModel(device, None, LoopTiming(command_delay_s=delay), calibration)
+    # The plant is the device the calibration describes (identified actuators, nominal masses):
+    # a calibration compensates what it measured, so analysing it on another device would show
+    # the errors of that pairing, not of the controller.
+    plant = LinearPlant.from_calibration(device, calibration)
+    loops = {delay: LoopModel(device, plant, LoopTiming(command_delay_s=delay), calibration)
              for delay in delays}
     wall = Wall(args.wall_stiffness, args.wall_damping)
     template = next((h for h in hands.values() if h.name == 'light'),

@@ -206,3 +206,13 @@ def test_wall_needs_the_contact_fade(device):
     released = hands()['released']
     assert not loop.is_stable(released, law, wall)
     assert loop.is_stable(released, law.in_contact(), wall)
+
+
+def test_plant_from_the_nominal_calibration_is_the_nominal_plant(device):
+    from haptic_model.calibration import DeviceCalibration
+
+    a = LinearPlant.from_device(device)
+    b = LinearPlant.from_calibration(device, DeviceCalibration.nominal(device))
+    for name in ('force_constant', 'back_emf_constant', 'resistance', 'inductance',
+                 'amplifier_gain', 'viscous'):
+        np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=1e-12)
