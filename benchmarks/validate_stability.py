@@ -136,8 +136,7 @@ def validate(delay_s: float = 1e-3, plant_name: str = 'nominal') -> dict:
     delay_periods = int(round(delay_s / 1e-3))
     # Without plant friction the controller compensates none either (on both sides).
     friction = 0.0 if plant_name == 'frictionless' else None
-    law = ControlLaw.from_control_yaml(REPO / 'config' / 'control.yaml',
-                                       strategy='computed_torque_pi')
+    law = ControlLaw.shipped(strategy='computed_torque_pi')
     if friction is not None:
         law = replace(law, friction_compensation=friction)
     # The controller's calibration: exact for the nominal plant, as identified on the shipped

@@ -1,7 +1,7 @@
 """Leg velocity and acceleration from quantised encoders (0.01 mm at 1 kHz), and the force.
 
 Two estimators, one predictor-corrector per leg (design and gains:
-:mod:`haptic_model.estimators`; compiled step: :mod:`haptic_control._estimator_kernels`):
+:mod:`haptic_model.estimators`; compiled step: :mod:`haptic_control._estimation_kernels`):
 
 * ``alpha_beta_gamma``: a critically damped alpha-beta-gamma filter (the steady-state Kalman
   filter of a constant-acceleration model) with all three poles at the bandwidth, and a
@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from haptic_control._estimator_kernels import leg_estimate, leg_estimate_reset
+from haptic_control._estimation_kernels import leg_estimate, leg_estimate_reset
 from haptic_model.estimators import ESTIMATOR_KINDS, abg_gains, lowpass_alpha
 
 __all__ = ['ESTIMATOR_KINDS', 'LegEstimator', 'abg_gains', 'lowpass_alpha']

@@ -159,3 +159,10 @@ def test_force_observer_starts_balanced():
         est.update(legs, PERIOD, weight)
     np.testing.assert_allclose(est.acceleration, 0.0, atol=1e-9)
     np.testing.assert_allclose(est.state[2], -weight, atol=1e-9)
+
+
+def test_the_node_offers_exactly_the_designed_estimators():
+    from haptic_control.controller import CONTROL_NODE_PARAMETERS
+    from haptic_control.estimation import ESTIMATOR_KINDS
+
+    assert set(CONTROL_NODE_PARAMETERS['estimator'].choices) == set(ESTIMATOR_KINDS)

@@ -1,9 +1,9 @@
 # The simulated device plant (haptic_driver.sim_device.SimConfig). SI units (REP 103).
-# The simulated device is a DIFFERENT device from the nominal config/device.yaml that the
-# controller uses: `plant:` below says how it differs (haptic_driver.plant.PlantConfig; scales
-# multiply device.yaml's values, offsets add to its attachment points). The controller knows
-# this device only through device.yaml and the calibration identified on it
-# (config/calibration.yaml, `make identify`).
+# The simulated device is a DIFFERENT device from the nominal one (haptic_model's
+# config/device.yaml) that the controller uses: `plant:` below says how it differs
+# (haptic_driver.plant.PlantConfig; scales multiply device.yaml's values, offsets add to its
+# attachment points). The controller knows this device only through device.yaml and the
+# calibration identified on it (haptic_control's config/calibration.yaml, `make identify`).
 sim:
   timestep_s: 1.0e-4              # s, MuJoCo step: 10 substeps per 1 ms period (10 kHz); with
                                   #   the hand coupling (kh 14 N/mm, dh 1.5 N s/mm) the TCP path

@@ -1,6 +1,6 @@
 """Stability of the sampled closed loop at home: inertia-compensation limits and Z-width.
 
-    python -m haptic_model.stability --control config/control.yaml [--out results/analysis]
+    python -m haptic_model.stability [--out results/analysis] [--control override.yaml]
 
 The whole loop, linearised at the home pose (6 DoF, coupled, no per-axis simplification):
 
@@ -35,6 +35,7 @@ Figures and ``stability.json`` go to ``--out``; the README quotes the table this
 from __future__ import annotations
 
 import argparse
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 import json
 import math
@@ -223,12 +224,30 @@ class LinearPlant:
 
 # -- the controller -------------------------------------------------------------------------
 
+def shipped_parameters(override_file: str | Path | None = None) -> dict[str, Any]:
+    """control_node's parameter values: the defaults of its spec (read as package data, the
+    one declaration, haptic_common.parameter_spec), with those of a ROS parameter file
+    (``control_node: ros__parameters:``, e.g. config/control.yaml) on top."""
+    from haptic_common.parameter_spec import NodeParameters
+
+    values = NodeParameters.from_package('haptic_control',
+                                         'control_node_parameters.yaml').defaults()
+    if override_file is not None:
+        data = yaml.safe_load(Path(override_file).read_text())
+        try:
+            values.update(data['control_node']['ros__parameters'])
+        except (KeyError, TypeError) as err:
+            raise ValueError(f'{override_file}: no control_node.ros__parameters mapping') \
+                from err
+    return values
+
+
 @dataclass(frozen=True)
 class ControlLaw:
     """The controller's settings that shape the loop (control.yaml names, SI units).
 
     The defaults describe a bare loop (the paper's alpha-beta-gamma era, no virtual damping);
-    :meth:`from_control_yaml` reads the shipped settings.
+    :meth:`shipped` reads control_node's defaults.
     """
 
     strategy: str = 'computed_torque_pi'
@@ -249,20 +268,14 @@ class ControlLaw:
             raise ValueError('inertia_scale needs 6 values (x, y, z, rx, ry, rz)')
 
     @classmethod
-    def from_control_yaml(cls, path: str | Path, **overrides: Any) -> ControlLaw:
-        """From a control_node ROS parameter file (``control_node: ros__parameters:``), e.g.
-        the repository's config/control.yaml (the node's defaults, commented)."""
-        data = yaml.safe_load(Path(path).read_text())
-        try:
-            params = data['control_node']['ros__parameters']
-        except (KeyError, TypeError) as err:
-            raise ValueError(f'{path}: no control_node.ros__parameters mapping') from err
-        translation = float(params.get('inertia_compensation', 1.0))
+    def from_parameters(cls, params: Mapping[str, Any], **overrides: Any) -> ControlLaw:
+        """From control_node parameter values by name (all the ones the loop depends on)."""
+        translation = float(params['inertia_compensation'])
         rotation = float(params.get('rotational_inertia_compensation', translation))
         damping = float(params.get('virtual_damping', 0.0))
         rotational_damping = float(params.get('rotational_virtual_damping', 0.0))
         law = cls(
-            strategy=str(params.get('strategy', 'computed_torque_pi')),
+            strategy=str(params['strategy']),
             estimator=EstimatorDesign(str(params.get('estimator', 'alpha_beta_gamma')),
                                       float(params['estimator_bandwidth_hz']),
                                       float(params['accel_cutoff_hz'])),
@@ -275,6 +288,12 @@ class ControlLaw:
             damping=(damping,) * 3 + (rotational_damping,) * 3,
         )
         return replace(law, **overrides)
+
+    @classmethod
+    def shipped(cls, override_file: str | Path | None = None, **overrides: Any) -> ControlLaw:
+        """control_node's defaults (its parameter spec, haptic_control's
+        control_node_parameters.yaml), changed by a ROS parameter file if given."""
+        return cls.from_parameters(shipped_parameters(override_file), **overrides)
 
     @property
     def compensates(self) -> bool:
@@ -744,9 +763,9 @@ def _limits_text(values: list[float], upper: float = 2.0) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--config', type=Path, default=None, help='device.yaml (default: shipped)')
-    parser.add_argument('--control', type=Path, default=Path('config/control.yaml'),
-                        help='control_node parameter file with the settings to analyse '
-                             '(default: config/control.yaml of the working directory)')
+    parser.add_argument('--control', type=Path, default=None,
+                        help="a control_node parameter file whose values replace the node's "
+                             'defaults (its spec) before the analysis')
     parser.add_argument('--hands', type=Path, default=None, help='hands.yaml (default: shipped)')
     parser.add_argument('--out', type=Path, default=Path('results/analysis'))
     parser.add_argument('--command-delay', type=float, default=1e-3,
@@ -762,10 +781,10 @@ def main(argv: list[str] | None = None) -> int:
     from haptic_model.calibration import DeviceCalibration
 
     device = DeviceModel.from_yaml(args.config or default_config_path('device.yaml'))
-    if not args.control.is_file():
+    if args.control is not None and not args.control.is_file():
         parser.error(f'{args.control}: no such control_node parameter file (--control)')
-    shipped = ControlLaw.from_control_yaml(args.control)
-    params = yaml.safe_load(args.control.read_text())['control_node']['ros__parameters']
+    params = shipped_parameters(args.control)
+    shipped = ControlLaw.from_parameters(params)
     calibration = DeviceCalibration.load(str(params.get('calibration_file', 'nominal')), device)
     hands = load_hands(args.hands)
     delays = (0.0, args.command_delay)

@@ -30,13 +30,12 @@ from haptic_model.stability import (
     load_hands,
 )
 
-CONTROL = Path(__file__).resolve().parents[4] / 'config' / 'control.yaml'  # the node's defaults
 HANDS = Path(__file__).resolve().parents[1] / 'config' / 'hands.yaml'
 BARE = ControlLaw(strategy='open_loop', friction_compensation=0.0, back_emf_compensation=0.0)
 
 
 def shipped(**overrides) -> ControlLaw:
-    return ControlLaw.from_control_yaml(CONTROL, **overrides)
+    return ControlLaw.shipped(**overrides)
 
 
 def hands():

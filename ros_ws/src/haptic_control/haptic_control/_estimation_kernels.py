@@ -1,4 +1,5 @@
-"""Compiled leg-state estimator step (numba, cached); the design is haptic_model.estimators.
+"""numba kernel of :mod:`haptic_control.estimation`: one leg-state estimator step for six legs
+(the design is :mod:`haptic_model.estimators`).
 
 One predictor-corrector per leg, state rows ``[x, v, d, a_f]``: position [m], velocity [m/s],
 the acceleration the known input does not explain [m/s^2], and the low-passed acceleration
@@ -10,10 +11,8 @@ import numba
 
 from haptic_common.jit import JIT_OPTIONS
 
-_JIT = JIT_OPTIONS
 
-
-@numba.njit(**_JIT)
+@numba.njit(**JIT_OPTIONS)
 def leg_estimate(z, a_u, dt, gains, state, accel_alpha):
     """One step for six legs: predict with ``a_u + d``, correct with the encoder ``z``.
 
@@ -32,7 +31,7 @@ def leg_estimate(z, a_u, dt, gains, state, accel_alpha):
         state[3, i] += accel_alpha * (a_u[i] + state[2, i] - state[3, i])
 
 
-@numba.njit(**_JIT)
+@numba.njit(**JIT_OPTIONS)
 def leg_estimate_reset(z, a_u, state):
     """Start at rest at ``z``: the input ``a_u`` (e.g. the force holding the weight) is
     balanced by the disturbance, so the acceleration estimate starts at zero."""
