@@ -124,8 +124,11 @@ control_node:
       bounds<>: [0.0, 500.0]
   rotational_virtual_damping:
     type: double
-    default_value: 0.04
-    description: 'N m s/rad, damping of the TCP angular velocity (the same argument)'
+    default_value: 0.01
+    description: >-
+      N m s/rad, damping of the TCP angular velocity: the rotations need little (their largest
+      stable scale changes by < 0.01 between 0 and 0.04, haptic_model.stability); it helps a
+      released device stop turning
     validation:
       bounds<>: [0.0, 10.0]
   contact_force_threshold:

@@ -672,6 +672,17 @@ def grid_hand(template: LinearHand, stiffness: float, damping: float) -> LinearH
                       template.rotational_stiffness * ks)
 
 
+def between(a: LinearHand, b: LinearHand, t: float) -> LinearHand:
+    """A grip ``t`` of the way from ``a`` to ``b`` (0..1), every value interpolated
+    geometrically (stiffness, damping and mass grow together from a light to a firm grip)."""
+    def mix(x: float, y: float) -> float:
+        return x * (y / x) ** t if x > 0.0 and y > 0.0 else x + (y - x) * t
+
+    return LinearHand(f'{a.name}-{b.name} {t:.1f}', *(mix(getattr(a, f), getattr(b, f)) for f in (
+        'mass', 'damping', 'stiffness', 'inertia', 'rotational_damping',
+        'rotational_stiffness')))
+
+
 def scale_map(loop: LoopModel, law: ControlLaw, template: LinearHand, points: int
               ) -> dict[str, Any]:
     """Largest stable scale (all TCP directions together) over the hand grid."""
@@ -860,6 +871,19 @@ def main(argv: list[str] | None = None) -> int:
         law = replace(shipped, strategy=strategy)
         maps[f'{strategy}, {shipped.estimator.kind}'] = scale_map(figure_loop, law, template,
                                                                   args.grid)
+    # The grips between the light and the firm one (config/hands.yaml).
+    if 'light' in hands and 'firm' in hands:
+        path = np.linspace(0.0, 1.0, 11)
+        report['light_to_firm'] = {'t': path.tolist()}
+        for strategy in ('computed_torque', 'computed_torque_pi'):
+            law = replace(shipped, strategy=strategy)
+            for delay, loop in loops.items():
+                limits = [loop.max_stable_scale(between(hands['light'], hands['firm'], t), law,
+                                                steps=7) for t in path]
+                report['light_to_firm'][f'{strategy}_delay_{delay:g}'] = limits
+                print(f'grips from light to firm, {strategy}, command delay {delay * 1e3:g} '
+                      f'ms: largest scale >= {min(limits):.2f} (at t = '
+                      f'{path[int(np.argmin(limits))]:.1f})')
     before = replace(shipped, strategy='computed_torque_pi',
                      estimator=EstimatorDesign('alpha_beta_gamma', 40.0, 30.0),
                      damping=(0.0,) * 6)

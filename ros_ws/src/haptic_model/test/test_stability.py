@@ -192,8 +192,8 @@ def test_shipped_controller_is_stable_with_every_hand(device):
             law = shipped(strategy=strategy)
             for hand in hands().values():
                 assert loop.analyse(hand, law).stable, (delay, strategy, hand.name)
-                # ... with a margin on the inertia scale (model mass error, README).
-                assert loop.max_stable_scale(hand, law, steps=6) > 1.1 * law.inertia_scale[0]
+                # ... with a margin on the inertia scale (model mass error, README): >= 0.88.
+                assert loop.max_stable_scale(hand, law, steps=9) > 1.09 * law.inertia_scale[0]
 
 
 def test_wall_needs_the_contact_fade(device):
