@@ -195,6 +195,8 @@ def test_strategy_parameter_switches_at_run_time(graph):
 def test_parameters_have_descriptions_and_ranges(graph):
     from haptic_control.controller import CONTROL_NODE_PARAMETERS
 
+    # 34 on main (calibration_file among them) + 8 of issue 11 (estimator, rotational
+    # inertia, dead band, virtual damping x2, contact thresholds x2 and return time)
     assert len(CONTROL_NODE_PARAMETERS.parameters) == 42
     for name, spec in CONTROL_NODE_PARAMETERS.parameters.items():
         desc = graph.node.describe_parameter(name)
