@@ -1,154 +1,199 @@
-"""Apparent mass and felt force on fast free-space moves, per axis and strategy (issue 11).
+"""Apparent mass and felt force on fast free-space moves the repository does not ship (issue 11).
 
-    python benchmarks/bench_transparency.py [--seeds 3] [--move 0.3]   # workspace sourced
+    python benchmarks/bench_transparency.py [--seeds 3] [--hand firm]   # workspace sourced
 
-The shipped controller core drives the shipped (mismatched) simulated plant while the firm
-hand of config/hands.yaml makes fast moves: 12-24 mm (0.07-0.14 rad) out and back in 0.3 s per
-move, one DoF at a time, in random order of sign and size (``--seeds`` scripts, none of them in
-the repository). From ground truth only (the true TCP pose and the wrench the tool exerts on
-the hand), per axis over the samples where that axis moves: a least-squares fit of the felt
-force against the axis' acceleration, velocity, Coulomb term tanh(v / 2 mm/s), position and
-an offset, with period-mean kinematics (as the simulator's felt wrench is a period mean). The
-table gives the apparent mass (inertia) per axis and the felt force RMS over the whole run,
-and their ratio to open loop.
+A held-out motion generator (:func:`held_out_script`: random order of the six DoF, random
+sign, reach and start pose, 12-24 mm or 0.12-0.2 rad out and back at 0.3 s per move, the
+duration drawn in 0.25-0.35 s so that acceleration and position are not collinear in the fit)
+drives the session's in-process graph (haptic_bringup.robustness.closed_loop: the controller
+core as control_node configures it, the shipped mismatched simulated plant, the wall scene
+rendered by virtual_env's renderer) for each strategy. The apparent dynamics are the report's
+(haptic_tools.report.analyse_series -> haptic_tools.free_space: per DoF a least-squares fit
+of the ground-truth felt wrench against the true TCP acceleration, velocity, Coulomb term and
+pose over the moves found in the true motion), the felt force RMS the report's
+``free_space_felt_force_rms`` (over the moves). The table gives both and their ratio to open
+loop; issue 11 asks <= 30 % (apparent mass along every axis) and <= 20 % (felt force) for
+computed_torque_pi. ``test_transparency_held_out_moves`` (``make bench``) checks one script.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 import sys
+import tempfile
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from bench_estimators import fast_move_script  # noqa: E402
-
-PERIOD = 1e-3
 AXES = ('x', 'y', 'z', 'rx', 'ry', 'rz')
 STRATEGIES = ('open_loop', 'gravity_compensation', 'computed_torque', 'computed_torque_pi')
-ROTATION_LENGTH = 0.1  # m: 0.1 rad counts as 10 mm when deciding which axis moves
+SCENE = 'wall'  # 10 mm below home: z moves go up
 
 
-def run(strategy: str, seed: int, move_s: float, config_overrides: dict | None = None):
-    """True TCP position (rotation vector), period-mean velocity and acceleration, felt."""
-    from scipy.spatial.transform import Rotation
+def held_out_script(seed: int, move_s: float = 0.3, spread_s: float = 0.05, rounds: int = 2,
+                    grip: float = 1.0) -> dict:
+    """An intended-motion script of fast out-and-back moves, ``rounds`` times each DoF in a
+    random order; each move starts from a random pose near home (+-5 mm, z 0..5 mm, +-0.03 rad)
+    reached slowly, goes 12-24 mm (0.12-0.2 rad) along one DoF with a random sign (z: up, the
+    wall is below) in ``move_s`` +- ``spread_s`` and back, with random holds."""
+    rng = np.random.default_rng(seed)
+    t = 0.8
+    waypoints = [{'time': t, 'position': [0.0, 0.0, 0.0], 'orientation': [0.0, 0.0, 0.0],
+                  'grip': grip, 'active_force': [0.0, 0.0, 0.0]}]
+    for _ in range(rounds):
+        for axis in rng.permutation(6):
+            base_p = rng.uniform([-0.005, -0.005, 0.0], [0.005, 0.005, 0.005])
+            base_r = rng.uniform(-0.03, 0.03, 3)
+            t += 0.6  # slowly to the start pose, then hold
+            waypoints.append({'time': t, 'position': base_p.tolist(),
+                              'orientation': base_r.tolist()})
+            t += rng.uniform(0.1, 0.2)
+            waypoints.append({'time': t})
+            sign = 1.0 if axis == 2 else rng.choice([-1.0, 1.0])
+            out_p, out_r = base_p.copy(), base_r.copy()
+            if axis < 3:
+                out_p[axis] += sign * rng.uniform(0.012, 0.024)
+            else:
+                out_r[axis - 3] += sign * rng.uniform(0.12, 0.2)
+            for position, rotation in ((out_p, out_r), (base_p, base_r)):
+                t += move_s + rng.uniform(-spread_s, spread_s)
+                waypoints.append({'time': t, 'position': position.tolist(),
+                                  'orientation': rotation.tolist()})
+                t += rng.uniform(0.05, 0.15)
+                waypoints.append({'time': t})
+    t += 0.6
+    waypoints.append({'time': t, 'position': [0.0, 0.0, 0.0], 'orientation': [0.0, 0.0, 0.0]})
+    waypoints.append({'time': t + 0.4})
+    return {'intended_motion': {'reference': 'home', 'waypoints': waypoints}}
+
+
+def run_script(script: dict, strategy: str, hand: str = 'firm', overrides: dict | None = None
+               ) -> dict:
+    """The report's metrics of one in-process session with this script and hand."""
+    from dataclasses import replace
+
     import yaml
 
+    from haptic_bringup import robustness
     from haptic_common.paths import package_file
-    from haptic_control.controller import Controller, ControllerConfig
-    from haptic_driver.sim_device import SimConfig, SimulatedDevice
-    from haptic_model import DeviceModel, default_config_path
-    from haptic_model.calibration import DeviceCalibration
-    from haptic_model.user import HandParameters, IntendedMotion
+    from haptic_driver.sim_device import SimConfig
+    from haptic_tools import report
+    from haptic_tools.free_space import AXES as FIT_AXES
 
-    device = DeviceModel.from_yaml(default_config_path('device.yaml'))
+    assert FIT_AXES == AXES
+    hands = yaml.safe_load(package_file('haptic_model', 'config', 'hands.yaml').read_text())
     sim_config = SimConfig.from_yaml(package_file('haptic_driver', 'config', 'driver.yaml'))
-    hands = yaml.safe_load(default_config_path('hands.yaml').read_text())['hands']
-    # control_node's default: the calibration identified on the shipped plant.
-    calibration = DeviceCalibration.from_yaml(package_file('haptic_control', 'config',
-                                                           'calibration.yaml'))
-    motion = IntendedMotion.from_dict(fast_move_script(seed, move_s), device.home_tcp_position,
-                                      device.home_pose[:3, :3])
-    sim = SimulatedDevice(device, sim_config, hand=HandParameters.from_dict(hands['firm']),
-                          motion=motion, seed=seed + 10)
-    ctrl = Controller(device, ControllerConfig(strategy=strategy, **(config_overrides or {})),
-                      calibration)
-    sample = sim.step(np.zeros(6))
-    n = int(motion.duration / PERIOD)
-    felt, pos, vel = np.empty((n, 6)), np.empty((n, 6)), np.empty((n, 6))
-    home_r = device.home_pose[:3, :3]
-    for k in range(n):
-        ctrl.set_reference(np.zeros(6), sample.time_s)
-        ctrl.step(sample.time_s, sample.positions_m, sample.currents_a)
-        sample = sim.step(ctrl.current_command)
-        offset = sample.tcp_pose[:3, 3] - sample.platform_pose[:3, 3]
-        tw = sample.platform_twist
-        felt[k] = sample.felt_wrench
-        pos[k, :3] = sample.tcp_pose[:3, 3] - device.home_tcp_position
-        pos[k, 3:] = Rotation.from_matrix(sample.tcp_pose[:3, :3] @ home_r.T).as_rotvec()
-        vel[k, :3] = tw[:3] + np.cross(tw[3:], offset)
-        vel[k, 3:] = tw[3:]
-    # Period means: the velocity from the pose difference, the acceleration from the twists.
-    mean_vel = np.vstack([np.zeros(6), np.diff(pos, axis=0) / PERIOD])
-    mean_acc = np.vstack([np.zeros(6), np.diff(vel, axis=0) / PERIOD])
-    return pos, mean_vel, mean_acc, felt
+    with tempfile.NamedTemporaryFile('w', suffix='.yaml', delete=False) as f:
+        yaml.safe_dump(script, f)
+        path = f.name
+    try:
+        duration = float(script['intended_motion']['waypoints'][-1]['time'])
+        run = robustness.Run(0, strategy, replace(sim_config, seed=11), path, SCENE, duration,
+                             overrides, hand=robustness.hand_parameters(hands['hands'][hand]))
+        series = robustness.closed_loop(run)
+        return report.analyse_series(series, report.Params(), strategy, SCENE)['metrics']
+    finally:
+        Path(path).unlink()
 
 
-def fit_axes(pos, vel, acc, felt, start: int = 500) -> np.ndarray:
-    """(6, 2): apparent mass (inertia) and damping per axis (see the module docstring)."""
-    weight = np.array([1.0, 1.0, 1.0, ROTATION_LENGTH, ROTATION_LENGTH, ROTATION_LENGTH])
-    speed = np.abs(vel[start:]) * weight
-    out = np.empty((6, 2))
-    for i in range(6):
-        others = np.max(np.delete(speed, i, axis=1), axis=1)
-        sel = (speed[:, i] > 0.2 * speed[:, i].max()) & (others < 0.5 * speed[:, i])
-        width = 0.002 / weight[i]
-        a, v, x = acc[start:][sel, i], vel[start:][sel, i], pos[start:][sel, i]
-        design = np.c_[a, v, np.tanh(v / width), x, np.ones(len(a))]
-        coef, *_ = np.linalg.lstsq(design, -felt[start:][sel, i], rcond=None)
-        out[i] = coef[:2]
+def apparent(metrics: dict) -> list[float | None]:
+    """Apparent mass x, y, z [kg] and inertia rx, ry, rz [kg m^2] (None: not identified)."""
+    mass = metrics.get('apparent_mass') or {}
+    inertia = metrics.get('apparent_inertia') or {}
+    return [mass.get(a) for a in AXES[:3]] + [inertia.get(a) for a in AXES[3:]]
+
+
+def measure(seeds: int, hand: str = 'firm', strategies=STRATEGIES, overrides=None) -> dict:
+    out: dict[str, dict] = {}
+    for strategy in strategies:
+        rows = [run_script(held_out_script(1000 + seed), strategy, hand, overrides)
+                for seed in range(seeds)]
+        out[strategy] = {
+            'apparent': [apparent(m) for m in rows],
+            'felt_rms': [m['free_space_felt_force_rms'] for m in rows],
+            'torque_rms': [m['free_space_felt_torque_rms'] for m in rows],
+            'stable': [m['stable'] for m in rows],
+        }
     return out
 
 
-def measure(seeds: int, move_s: float) -> dict[str, dict[str, np.ndarray | float]]:
-    results: dict[str, dict] = {}
-    for strategy in STRATEGIES:
-        fits, felt_rms, torque_rms = [], [], []
-        for seed in range(seeds):
-            pos, vel, acc, felt = run(strategy, seed, move_s)
-            fits.append(fit_axes(pos, vel, acc, felt))
-            felt_rms.append(float(np.sqrt(np.mean(np.sum(felt[500:, :3] ** 2, axis=1)))))
-            torque_rms.append(float(np.sqrt(np.mean(np.sum(felt[500:, 3:] ** 2, axis=1)))))
-        results[strategy] = {'fit': np.mean(fits, axis=0), 'fit_spread': np.ptp(fits, axis=0),
-                             'felt_rms': float(np.mean(felt_rms)),
-                             'torque_rms': float(np.mean(torque_rms))}
-    return results
+def _mean(values) -> float | None:
+    vals = [v for v in values if v is not None]
+    return float(np.mean(vals)) if len(vals) == len(values) and vals else None
 
 
-def main() -> int:
+def ratios(results: dict, strategy: str) -> dict:
+    """Per seed: apparent mass per DoF and felt force / torque RMS of ``strategy`` over open
+    loop's on the same script."""
+    ol, r = results['open_loop'], results[strategy]
+    per_axis = [[None if a is None or b is None else a / b for a, b in zip(x, y, strict=True)]
+                for x, y in zip(r['apparent'], ol['apparent'], strict=True)]
+    return {'apparent': per_axis,
+            'felt': [a / b for a, b in zip(r['felt_rms'], ol['felt_rms'], strict=True)],
+            'torque': [a / b for a, b in zip(r['torque_rms'], ol['torque_rms'], strict=True)]}
+
+
+def _cell(value: float | None, ratio: float | None, scale: float = 1.0) -> str:
+    if value is None:
+        return 'null'
+    text = f'{value * scale:.3g}'
+    return text if ratio is None or not math.isfinite(ratio) else f'{text} ({ratio:.0%})'
+
+
+def table(results: dict) -> str:
+    lines = ['| strategy | apparent mass x / y / z [kg] | apparent inertia rx / ry / rz '
+             '[1e-3 kg m²] | felt force RMS [N] | felt torque RMS [N m] | stable |',
+             '|---|---|---|---:|---:|---|']
+    for strategy, r in results.items():
+        q = ratios(results, strategy)
+        mean = [_mean([row[i] for row in r['apparent']]) for i in range(6)]
+        mean_ratio = [_mean([row[i] for row in q['apparent']]) for i in range(6)]
+        trans = ' / '.join(_cell(mean[i], mean_ratio[i] if strategy != 'open_loop' else None)
+                           for i in range(3))
+        rot = ' / '.join(_cell(mean[i], mean_ratio[i] if strategy != 'open_loop' else None,
+                               1e3) for i in range(3, 6))
+        felt = _cell(_mean(r['felt_rms']), _mean(q['felt']) if strategy != 'open_loop' else None)
+        torque = _cell(_mean(r['torque_rms']),
+                       _mean(q['torque']) if strategy != 'open_loop' else None)
+        lines.append(f'| {strategy} | {trans} | {rot} | {felt} | {torque} | '
+                     f'{sum(r["stable"])}/{len(r["stable"])} |')
+    return '\n'.join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--seeds', type=int, default=3, help='random move scripts')
-    parser.add_argument('--move', type=float, default=0.3, help='s per move')
-    args = parser.parse_args()
-    results = measure(args.seeds, args.move)
-    ol = results['open_loop']
-    print(f'Fast free-space moves ({args.move:g} s per 12-24 mm / 0.07-0.14 rad move, '
-          f'{args.seeds} scripts), firm hand, shipped plant:')
-    print('| strategy | ' + ' | '.join(f'{a} [{"kg" if i < 3 else "kg m^2"}]'
-                                      for i, a in enumerate(AXES))
-          + ' | felt force RMS [N] | felt torque RMS [N m] |')
-    print('|---|' + '---:|' * 8)
-    for strategy, r in results.items():
-        cells = []
-        for i in range(6):
-            m = r['fit'][i, 0]
-            ratio = m / ol['fit'][i, 0]
-            cells.append(f'{m:.3f} ({ratio:.0%})' if i < 3 else f'{m * 1e3:.2f}e-3 ({ratio:.0%})')
-        print(f'| {strategy} | ' + ' | '.join(cells)
-              + f' | {r["felt_rms"]:.2f} ({r["felt_rms"] / ol["felt_rms"]:.0%}) | '
-              f'{r["torque_rms"]:.3f} ({r["torque_rms"] / ol["torque_rms"]:.0%}) |')
-    print('apparent damping [N s/m, N m s/rad] per axis:')
-    for strategy, r in results.items():
-        print(f'  {strategy}: ' + ', '.join(f'{a} {r["fit"][i, 1]:.3g}'
-                                            for i, a in enumerate(AXES)))
+    parser.add_argument('--seeds', type=int, default=3, help='held-out random scripts')
+    parser.add_argument('--hand', default='firm', help='hand of hands.yaml')
+    parser.add_argument('--scale', type=float, default=None,
+                        help='inertia compensation in every direction (default: as shipped)')
+    args = parser.parse_args(argv)
+    overrides = None if args.scale is None else {
+        'inertia_compensation': args.scale, 'rotational_inertia_compensation': args.scale}
+    results = measure(args.seeds, args.hand, overrides=overrides)
+    print(f'Held-out fast free-space moves ({args.seeds} scripts, 0.3 +- 0.05 s per move), '
+          f'{args.hand} hand, shipped plant, identified calibration; mean over the scripts, '
+          'ratio to open loop per script then averaged:')
+    print(table(results))
+    q = ratios(results, 'computed_torque_pi')
+    worst = [max(row[i] for row in q['apparent'] if row[i] is not None) for i in range(6)]
+    print('computed_torque_pi, worst script per DoF: '
+          + ', '.join(f'{a} {w:.0%}' for a, w in zip(AXES, worst, strict=True))
+          + f'; felt force {max(q["felt"]):.0%}, torque {max(q["torque"]):.0%}')
     return 0
 
 
-def test_transparency_fast_moves():
-    """One fast-move script: computed_torque_pi's apparent mass <= 30 % of open loop's along
-    every translation and its felt force RMS <= 20 % (issue 11's acceptance)."""
-    fits = {}
-    felt = {}
-    for strategy in ('open_loop', 'computed_torque_pi'):
-        pos, vel, acc, f = run(strategy, 7, 0.3)
-        fits[strategy] = fit_axes(pos, vel, acc, f)
-        felt[strategy] = float(np.sqrt(np.mean(np.sum(f[500:, :3] ** 2, axis=1))))
-    ratio = fits['computed_torque_pi'][:, 0] / fits['open_loop'][:, 0]
-    assert np.all(ratio[:3] <= 0.3), ratio
-    assert felt['computed_torque_pi'] <= 0.2 * felt['open_loop']
+def test_transparency_held_out_moves():
+    """One held-out script: computed_torque_pi's apparent mass (inertia) <= 30 % of open loop's
+    along every DoF and its felt force RMS <= 20 % (issue 11's acceptance)."""
+    script = held_out_script(7)
+    ol = run_script(script, 'open_loop')
+    pi = run_script(script, 'computed_torque_pi')
+    assert pi['stable'] and ol['stable']
+    for a, b, axis in zip(apparent(pi), apparent(ol), AXES, strict=True):
+        assert a is not None and b is not None, axis
+        assert a <= 0.3 * b, (axis, a, b)
+    assert pi['free_space_felt_force_rms'] <= 0.2 * ol['free_space_felt_force_rms']
 
 
 if __name__ == '__main__':
