@@ -31,6 +31,14 @@ STRATEGIES = ('open_loop', 'gravity_compensation', 'computed_torque', 'computed_
 SCENE = 'wall'  # 10 mm below home: z moves go up
 
 
+def _fit_params():
+    from haptic_tools.free_space import FreeSpaceParams
+
+    # The report's fit, but a value near zero (a compensated DoF) is kept with its standard
+    # error instead of being nulled for a large relative error; separability still counts.
+    return FreeSpaceParams(max_relative_stderr=math.inf)
+
+
 def held_out_script(seed: int, move_s: float = 0.3, spread_s: float = 0.05, rounds: int = 2,
                     grip: float = 1.0) -> dict:
     """An intended-motion script of fast out-and-back moves, ``rounds`` times each DoF in a
@@ -82,6 +90,7 @@ def run_script(script: dict, strategy: str, hand: str = 'firm', overrides: dict 
     from haptic_tools.free_space import AXES as FIT_AXES
 
     assert FIT_AXES == AXES
+    FIT = _fit_params()
     hands = yaml.safe_load(package_file('haptic_model', 'config', 'hands.yaml').read_text())
     sim_config = SimConfig.from_yaml(package_file('haptic_driver', 'config', 'driver.yaml'))
     with tempfile.NamedTemporaryFile('w', suffix='.yaml', delete=False) as f:
@@ -92,7 +101,8 @@ def run_script(script: dict, strategy: str, hand: str = 'firm', overrides: dict 
         run = robustness.Run(0, strategy, replace(sim_config, seed=11), path, SCENE, duration,
                              overrides, hand=robustness.hand_parameters(hands['hands'][hand]))
         series = robustness.closed_loop(run)
-        return report.analyse_series(series, report.Params(), strategy, SCENE)['metrics']
+        res = report.analyse_series(series, report.Params(), strategy, SCENE, fp=FIT)
+        return {**res['metrics'], 'null_reasons': res['null_reasons']}
     finally:
         Path(path).unlink()
 
@@ -104,6 +114,18 @@ def apparent(metrics: dict) -> list[float | None]:
     return [mass.get(a) for a in AXES[:3]] + [inertia.get(a) for a in AXES[3:]]
 
 
+def apparent_upper(metrics: dict) -> list[float | None]:
+    """The apparent mass (inertia) plus two standard errors of its fit, per DoF: what the
+    acceptance compares (a fully compensated DoF has a value near zero and a large relative
+    error)."""
+    fits = metrics.get('apparent_fit') or {}
+    out = []
+    for axis, value in zip(AXES, apparent(metrics), strict=True):
+        stderr = (fits.get(axis) or {}).get('mass_stderr')
+        out.append(None if value is None or stderr is None else value + 2.0 * stderr)
+    return out
+
+
 def measure(seeds: int, hand: str = 'firm', strategies=STRATEGIES, overrides=None) -> dict:
     out: dict[str, dict] = {}
     for strategy in strategies:
@@ -111,6 +133,7 @@ def measure(seeds: int, hand: str = 'firm', strategies=STRATEGIES, overrides=Non
                 for seed in range(seeds)]
         out[strategy] = {
             'apparent': [apparent(m) for m in rows],
+            'apparent_upper': [apparent_upper(m) for m in rows],
             'felt_rms': [m['free_space_felt_force_rms'] for m in rows],
             'torque_rms': [m['free_space_felt_torque_rms'] for m in rows],
             'stable': [m['stable'] for m in rows],
@@ -176,8 +199,12 @@ def main(argv: list[str] | None = None) -> int:
           'ratio to open loop per script then averaged:')
     print(table(results))
     q = ratios(results, 'computed_torque_pi')
-    worst = [max(row[i] for row in q['apparent'] if row[i] is not None) for i in range(6)]
-    print('computed_torque_pi, worst script per DoF: '
+    upper = [[None if u is None or o is None else u / o for u, o in zip(x, y, strict=True)]
+             for x, y in zip(results['computed_torque_pi']['apparent_upper'],
+                             results['open_loop']['apparent'], strict=True)]
+    worst = [max((row[i] for row in upper if row[i] is not None), default=math.nan)
+             for i in range(6)]
+    print('computed_torque_pi, worst script per DoF (fit + 2 standard errors over open loop): '
           + ', '.join(f'{a} {w:.0%}' for a, w in zip(AXES, worst, strict=True))
           + f'; felt force {max(q["felt"]):.0%}, torque {max(q["torque"]):.0%}')
     return 0
@@ -190,7 +217,7 @@ def test_transparency_held_out_moves():
     ol = run_script(script, 'open_loop')
     pi = run_script(script, 'computed_torque_pi')
     assert pi['stable'] and ol['stable']
-    for a, b, axis in zip(apparent(pi), apparent(ol), AXES, strict=True):
+    for a, b, axis in zip(apparent_upper(pi), apparent(ol), AXES, strict=True):
         assert a is not None and b is not None, axis
         assert a <= 0.3 * b, (axis, a, b)
     assert pi['free_space_felt_force_rms'] <= 0.2 * ol['free_space_felt_force_rms']

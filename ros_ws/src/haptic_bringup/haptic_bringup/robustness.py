@@ -52,6 +52,9 @@ REQUIRED_KEYS = ('free_space_felt_force_rms', 'contact_force_error_rms', 'appare
                  'stable')
 
 
+USER_HAND = 'user.yaml'  # Run.hand's default: the session's hand (haptic_model's config)
+
+
 @dataclass(frozen=True)
 class Run:
     """One closed-loop run: which plant (draw), which strategy, what the user does."""
@@ -64,6 +67,16 @@ class Run:
     duration_s: float
     controller: dict | None = None  # ControllerConfig overrides (None: control.yaml as is)
     calibration: object = None  # DeviceCalibration or calibration_file value; None: control.yaml
+    # HandParameters, or None: nobody holds the tool; default: haptic_model's config/user.yaml.
+    hand: object = USER_HAND
+    initial_twist: tuple | None = None  # m/s, rad/s of the platform at the start (None: at rest)
+
+
+def hand_parameters(entry):
+    """HandParameters from a hands.yaml entry (a mapping, or None for the released hand)."""
+    from haptic_model.user import HandParameters
+
+    return None if entry is None else HandParameters.from_dict(entry)
 
 
 def _config(package: str, name: str) -> Path:
@@ -95,19 +108,23 @@ def closed_loop(run: Run) -> dict:
     (``{contract topic: bag_io.Series}``) for haptic_tools.report.analyse_series."""
     from scipy.spatial.transform import Rotation
 
+    from haptic_common.rotations import matrix_from_quaternion
     from haptic_control.controller import Controller
     from haptic_driver.sim_device import SimulatedDevice
     from haptic_model import DeviceModel, default_config_path
     from haptic_model.user import HandParameters, IntendedMotion
     from haptic_tools.bag_io import Series
     from virtual_env.renderer import Renderer
-    from virtual_env.scene import quaternion_to_matrix, resolve_scene
+    from virtual_env.scene import resolve_scene
 
     device = DeviceModel.from_yaml(default_config_path('device.yaml'))
-    hand = HandParameters.from_yaml(default_config_path('user.yaml'))
-    motion = IntendedMotion.from_yaml(run.script, device.home_tcp_position,
-                                      device.home_pose[:3, :3])
+    hand = (HandParameters.from_yaml(default_config_path(USER_HAND)) if run.hand == USER_HAND
+            else run.hand)
+    motion = None if hand is None else IntendedMotion.from_yaml(
+        run.script, device.home_tcp_position, device.home_pose[:3, :3])
     sim = SimulatedDevice(device, run.sim_config, hand=hand, motion=motion)
+    if run.initial_twist is not None:
+        sim.reset(twist=np.asarray(run.initial_twist, dtype=float))
     ctrl = Controller(device, *controller_setup(run.strategy, device, run.controller,
                                                 run.calibration))
     renderer = Renderer(resolve_scene(run.scene))
@@ -130,7 +147,7 @@ def closed_loop(run: Run) -> dict:
         rec['measured_cv'][k] = ctrl.tcp_twist
         rec['measured_cf'][k] = ctrl.measured_wrench
         pose = ctrl.tcp_pose
-        wrench = renderer.render(pose[:3], quaternion_to_matrix(*pose[3:].tolist()),
+        wrench = renderer.render(pose[:3], matrix_from_quaternion(*pose[3:].tolist()),
                                  ctrl.tcp_twist[:3])
         if wrench is not None:
             reference = wrench.copy()
