@@ -78,6 +78,7 @@ def run_session(strategy: str, hand: str, overrides: dict | None = None) -> dict
         'growing_oscillation': stability.get('growing_oscillation'),
         'rest_after_release_s': rest_time(series),
         'contact_force_error_rms': m.get('contact_force_error_rms'),
+        'contact_force_bias': m.get('contact_force_bias'),
         'apparent_mass': [(m.get('apparent_mass') or {}).get(a) for a in ('x', 'y', 'z')],
         'free_space_felt_force_rms': m.get('free_space_felt_force_rms'),
     }
