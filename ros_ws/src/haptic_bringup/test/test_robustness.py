@@ -37,8 +37,10 @@ def test_draws_are_reproducible_and_differ():
 
 
 def test_a_stable_and_an_unstable_controller(script):
-    """gravity_compensation on the shipped plant is stable; inertia compensation at 1.5 (the
-    README: > ~0.7 oscillates with the lagged acceleration estimate) is not, on every count."""
+    """gravity_compensation on the shipped plant is stable; inertia compensation at 1.5 in
+    every direction (haptic_model.stability: above ~1 with any hand), also kept on in contact
+    (the contact fade would switch it off on the wall and let the released tool rest there)
+    is not, on every count."""
     from haptic_driver.sim_device import SimConfig
 
     base = SimConfig.from_yaml(rb._config('haptic_driver', 'driver.yaml'))
@@ -49,7 +51,10 @@ def test_a_stable_and_an_unstable_controller(script):
     assert good['apparent_mass'][0] == pytest.approx(0.88, rel=0.1)
     assert good['apparent_mass'][1] is None  # y never moved
     bad = rb.evaluate(rb.Run(0, 'computed_torque', base, str(script), 'wall', 4.0,
-                             {'inertia_compensation': 1.5}))
+                             {'inertia_compensation': 1.5,
+                              'rotational_inertia_compensation': 1.5,
+                              'contact_force_threshold': 100.0,
+                              'contact_torque_threshold': 10.0}))
     st = bad['stability']
     assert not bad['stable']
     assert not st['bounded'] and st['growing_oscillation'] and st['at_rest'] is False
