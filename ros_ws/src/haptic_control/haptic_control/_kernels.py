@@ -63,7 +63,8 @@ P_CONTACT_FORCE = 39  # N, reference force above which the tool is in contact
 P_CONTACT_TORQUE = 40  # N m, reference torque above which the tool is in contact
 P_CONTACT_RETURN = 41  # s, inertia compensation returns over this time after a contact
 P_COULOMB_DEAD = 42  # m/s, leg speed below which no Coulomb feed-forward acts
-P_COUNT = 43
+P_FRICTION_PLAY = 43  # m, leg travel over which the Coulomb feed-forward reverses (0: speed law)
+P_COUNT = 44
 
 # Rows of the per-leg calibration block ``cal`` (C_COUNT, 6) of control_cycle: the device's
 # identified actuator constants (haptic_model.calibration), friction and back-EMF already
@@ -93,7 +94,8 @@ V_TCP = 9  # tcp_offset (0:3), home TCP position (3:6)
 V_DIAG = 10  # measure, derate, wrench scale, current scale, FK iterations, FK residual
 V_CAL = 11  # C_COUNT rows: the calibration block
 V_INPUT = V_CAL + C_COUNT  # estimator input: acceleration the measured force causes [m/s^2]
-V_COUNT = V_INPUT + 1
+V_FRICTION_ANCHOR = V_INPUT + 1  # m, per leg: the play operator's anchor (P_FRICTION_PLAY > 0)
+V_COUNT = V_FRICTION_ANCHOR + 1
 
 # Indices into the weight vector ``w`` (each ramps between 0 and 1 on a strategy change).
 W_REFERENCE = 0  # fade of Fe (stale servo_cf)
@@ -229,6 +231,7 @@ def control_cycle(
     tcp_twist,
     meas_wrench_tcp,
     diag,
+    anchor,
 ):
     """One control cycle after FK. Fills ``i_cmd`` (A), TCP pose/twist, measured TCP wrench.
 
@@ -245,7 +248,9 @@ def control_cycle(
     set-point through the calibration
     (force constant, amplifier gain): that is the device's unit conversion, not a
     compensation. ``diag`` (4,) receives singularity measure, derating factor, wrench scale,
-    current scale. Returns a bit set of the S_* flags.
+    current scale. ``anchor`` (6,) is the state of the Coulomb feed-forward's play operator
+    (P_FRICTION_PLAY > 0), reset to the legs when P_EST_RESET is set. Returns a bit set of the
+    S_* flags.
     """
     status = 0
     q = np.empty(6)
@@ -432,10 +437,27 @@ def control_cycle(
         # ~100 N s/m per leg, which with the estimate's noise pumps a stick-slip limit cycle;
         # the plant's stiction holds the rest. Viscous part on the whole speed.
         viscous = cal[C_VISCOUS_UP, i] if v >= 0.0 else cal[C_VISCOUS_DOWN, i]
-        slide = abs(v) - p[P_COULOMB_DEAD]
-        sliding = math.tanh(slide / p[P_COULOMB_SCALE]) if slide > 0.0 else 0.0
-        if v < 0.0:
-            sliding = -sliding
+        play = p[P_FRICTION_PLAY]
+        if play > 0.0:
+            # Play operator on the leg position: the Coulomb term takes the direction the leg
+            # last travelled and reverses linearly over ``play`` of travel the other way. It
+            # keeps that direction at rest (a push held against a wall, where the speed is
+            # noise) and does not depend on the speed estimate's noise at all.
+            if p[P_EST_RESET] != 0.0:
+                anchor[i] = q[i]
+            travel = q[i] - anchor[i]
+            if travel > play:
+                anchor[i] = q[i] - play
+                travel = play
+            elif travel < -play:
+                anchor[i] = q[i] + play
+                travel = -play
+            sliding = travel / play
+        else:
+            slide = abs(v) - p[P_COULOMB_DEAD]
+            sliding = math.tanh(slide / p[P_COULOMB_SCALE]) if slide > 0.0 else 0.0
+            if v < 0.0:
+                sliding = -sliding
         fric = cal[C_COULOMB_MID, i] + cal[C_COULOMB_HALF, i] * sliding \
             + w[W_FREE] * viscous * v
         # Stroke walls: push away from the end, never pull (passive spring + damper).
@@ -596,7 +618,7 @@ def fused_step(vec, geo, inert, poses, est, leg_mass_inv, p, w, jac, work6, work
         inert[:3], inert[3], p[P_SLIDER_MASS], p[P_REFLECTED_INERTIA], p[P_LINK_MASS],
         p[P_LINK_FRACTION], p, vec[V_CAL:V_CAL + C_COUNT], w,
         vec[V_INTEGRATOR], vec[V_CURRENT_FILTERED], jac, work6, work7, vec[V_COMMAND],
-        tcp_pose7, vec[V_TCP_TWIST], vec[V_MEASURED_WRENCH], diag,
+        tcp_pose7, vec[V_TCP_TWIST], vec[V_MEASURED_WRENCH], diag, vec[V_FRICTION_ANCHOR],
     )
     for k in range(4):
         vec[V_DIAG, k] = diag[k]

@@ -103,6 +103,15 @@ control_node:
       holds the rest
     validation:
       bounds<>: [0.0, 0.1]
+  friction_play:
+    type: double
+    default_value: 0.0
+    description: >-
+      m, leg travel over which the Coulomb feed-forward reverses after the leg reverses (a play
+      operator on the leg position: it keeps the direction the leg last moved, also at rest);
+      0 uses the speed law with friction_dead_band instead
+    validation:
+      bounds<>: [0.0, 0.01]
   back_emf_compensation:
     type: double
     default_value: 1.0

@@ -87,6 +87,7 @@ class ControllerConfig:
     rotational_inertia_compensation: float
     friction_compensation: float
     friction_dead_band: float
+    friction_play: float
     back_emf_compensation: float
     gravity_compensation: bool
     virtual_damping: float
@@ -252,6 +253,7 @@ class Controller:
         p[k.P_MAX_CURRENT] = min(c.max_current, d.amplifier.max_current)
         p[k.P_COULOMB_SCALE] = d.friction.coulomb_velocity_scale
         p[k.P_COULOMB_DEAD] = c.friction_dead_band
+        p[k.P_FRICTION_PLAY] = c.friction_play
         cal, rows = self.calibration, self._vec[k.V_CAL:k.V_CAL + k.C_COUNT]
         mid, half = cal.coulomb_levels()
         rows[k.C_FORCE_CONSTANT] = cal.force_constant

@@ -541,3 +541,26 @@ def test_coulomb_feed_forward_waits_for_the_dead_band(device):
 def test_unknown_estimator_is_rejected(device):
     with pytest.raises(ValueError, match='estimator'):
         make(device, estimator='kalman')
+
+
+def test_coulomb_play_keeps_the_last_direction_at_rest(device):
+    """friction_play > 0: the Coulomb term takes the direction the legs last travelled, keeps
+    it when they stop (a push held against a wall: no speed to take a sign from), and reverses
+    linearly over ``friction_play`` of travel the other way."""
+    play = 3e-5
+    down = [device.home_legs - 0.01 * n * PERIOD for n in range(100)]  # 1 mm down at 10 mm/s
+    still = [down[-1]] * 200
+    cal = make(device).calibration
+    mid, half = cal.coulomb_levels()
+    for travel_back, share in ((0.0, -1.0), (0.5 * play, -0.5), (play, 0.0), (3 * play, 1.0)):
+        back = [down[-1] + travel_back * m / 20 for m in range(1, 21)] + [down[-1] + travel_back
+                                                                            ] * 200
+        seq = down + still + back
+        forces = _ct_minus_gravity(device, seq, inertia_compensation=0.0,
+                                   friction_compensation=1.0, friction_play=play)
+        # At rest (the estimate's speed has decayed), no viscous term left.
+        np.testing.assert_allclose(forces, mid + share * half, atol=3e-3)
+    # The speed law (friction_play 0) gives nothing at rest: the stiction band's middle.
+    forces = _ct_minus_gravity(device, down + still, inertia_compensation=0.0,
+                               friction_compensation=1.0, friction_dead_band=0.003)
+    np.testing.assert_allclose(forces, mid, atol=3e-3)
