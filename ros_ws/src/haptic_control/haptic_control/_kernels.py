@@ -63,8 +63,9 @@ P_CONTACT_FORCE = 39  # N, reference force above which the tool is in contact
 P_CONTACT_TORQUE = 40  # N m, reference torque above which the tool is in contact
 P_CONTACT_RETURN = 41  # s, inertia compensation returns over this time after a contact
 P_COULOMB_DEAD = 42  # m/s, leg speed below which no Coulomb feed-forward acts
-P_FRICTION_PLAY = 43  # m, leg travel over which the Coulomb feed-forward reverses (0: speed law)
-P_COUNT = 44
+P_FRICTION_PLAY = 43  # m, leg travel over which the contact Coulomb feed-forward reverses
+P_CONTACT_FRICTION = 44  # scale of the Coulomb feed-forward in contact (play operator's sign)
+P_COUNT = 45
 
 # Rows of the per-leg calibration block ``cal`` (C_COUNT, 6) of control_cycle: the device's
 # identified actuator constants (haptic_model.calibration), friction and back-EMF already
@@ -78,7 +79,8 @@ C_COULOMB_HALF = 5  # N, (up + down) / 2: the part that changes sign with the sp
 C_VISCOUS_UP = 6  # N s/m, rising legs
 C_VISCOUS_DOWN = 7  # N s/m, lowering legs
 C_BACK_EMF_DEVICE = 8  # N s/m, the device's whole back-EMF loss (the PI leaves what ff does not)
-C_COUNT = 9
+C_COULOMB_HALF_FULL = 9  # N, (up + down) / 2 unscaled (the contact law scales it itself)
+C_COUNT = 10
 
 # Rows of the vector block ``vec`` (V_COUNT, 6) of fused_step.
 V_LEGS = 0
@@ -94,7 +96,7 @@ V_TCP = 9  # tcp_offset (0:3), home TCP position (3:6)
 V_DIAG = 10  # measure, derate, wrench scale, current scale, FK iterations, FK residual
 V_CAL = 11  # C_COUNT rows: the calibration block
 V_INPUT = V_CAL + C_COUNT  # estimator input: acceleration the measured force causes [m/s^2]
-V_FRICTION_ANCHOR = V_INPUT + 1  # m, per leg: the play operator's anchor (P_FRICTION_PLAY > 0)
+V_FRICTION_ANCHOR = V_INPUT + 1  # m, per leg: the play operator's anchor (contact friction)
 V_COUNT = V_FRICTION_ANCHOR + 1
 
 # Indices into the weight vector ``w`` (each ramps between 0 and 1 on a strategy change).
@@ -249,7 +251,7 @@ def control_cycle(
     (force constant, amplifier gain): that is the device's unit conversion, not a
     compensation. ``diag`` (4,) receives singularity measure, derating factor, wrench scale,
     current scale. ``anchor`` (6,) is the state of the Coulomb feed-forward's play operator
-    (P_FRICTION_PLAY > 0), reset to the legs when P_EST_RESET is set. Returns a bit set of the
+    (its direction in contact), reset to the legs when P_EST_RESET is set. Returns a bit set of the
     S_* flags.
     """
     status = 0
@@ -437,29 +439,31 @@ def control_cycle(
         # ~100 N s/m per leg, which with the estimate's noise pumps a stick-slip limit cycle;
         # the plant's stiction holds the rest. Viscous part on the whole speed.
         viscous = cal[C_VISCOUS_UP, i] if v >= 0.0 else cal[C_VISCOUS_DOWN, i]
+        slide = abs(v) - p[P_COULOMB_DEAD]
+        sliding = math.tanh(slide / p[P_COULOMB_SCALE]) if slide > 0.0 else 0.0
+        if v < 0.0:
+            sliding = -sliding
+        coulomb = cal[C_COULOMB_HALF, i] * sliding
+        # Play operator on the leg position: +-1 in the direction the leg last travelled,
+        # reversing linearly over P_FRICTION_PLAY of travel the other way. It keeps that
+        # direction at rest and needs no speed estimate: in contact (a push held on a wall, the
+        # speed ~0 and only noise, stiction holding part of the push) the Coulomb term takes it
+        # at P_CONTACT_FRICTION of the calibrated level, blended back to the speed law with
+        # the other contact terms (W_FREE).
         play = p[P_FRICTION_PLAY]
-        if play > 0.0:
-            # Play operator on the leg position: the Coulomb term takes the direction the leg
-            # last travelled and reverses linearly over ``play`` of travel the other way. It
-            # keeps that direction at rest (a push held against a wall, where the speed is
-            # noise) and does not depend on the speed estimate's noise at all.
-            if p[P_EST_RESET] != 0.0:
-                anchor[i] = q[i]
-            travel = q[i] - anchor[i]
-            if travel > play:
-                anchor[i] = q[i] - play
-                travel = play
-            elif travel < -play:
-                anchor[i] = q[i] + play
-                travel = -play
-            sliding = travel / play
-        else:
-            slide = abs(v) - p[P_COULOMB_DEAD]
-            sliding = math.tanh(slide / p[P_COULOMB_SCALE]) if slide > 0.0 else 0.0
-            if v < 0.0:
-                sliding = -sliding
-        fric = cal[C_COULOMB_MID, i] + cal[C_COULOMB_HALF, i] * sliding \
-            + w[W_FREE] * viscous * v
+        if p[P_EST_RESET] != 0.0:
+            anchor[i] = q[i]
+        travel = q[i] - anchor[i]
+        if travel > play:
+            anchor[i] = q[i] - play
+            travel = play
+        elif travel < -play:
+            anchor[i] = q[i] + play
+            travel = -play
+        if w[W_FREE] < 1.0:
+            coulomb = w[W_FREE] * coulomb + (1.0 - w[W_FREE]) * p[P_CONTACT_FRICTION] \
+                * cal[C_COULOMB_HALF_FULL, i] * travel / play
+        fric = cal[C_COULOMB_MID, i] + coulomb + w[W_FREE] * viscous * v
         # Stroke walls: push away from the end, never pull (passive spring + damper).
         wall = 0.0
         if q[i] < low:

@@ -98,20 +98,30 @@ control_node:
     type: double
     default_value: 0.003
     description: >-
-      m/s, leg speed below which no Coulomb feed-forward acts: near rest its slope (~100 N s/m
-      a leg) would pump a stick-slip limit cycle with the estimate's noise; the legs' stiction
-      holds the rest
+      m/s, leg speed below which no Coulomb feed-forward acts out of contact: near rest its
+      slope (~100 N s/m a leg) would pump a stick-slip limit cycle with the estimate's noise;
+      the legs' stiction holds the rest
     validation:
       bounds<>: [0.0, 0.1]
   friction_play:
     type: double
-    default_value: 0.0
+    default_value: 3.0e-5
     description: >-
-      m, leg travel over which the Coulomb feed-forward reverses after the leg reverses (a play
-      operator on the leg position: it keeps the direction the leg last moved, also at rest);
-      0 uses the speed law with friction_dead_band instead
+      m, leg travel over which the contact Coulomb feed-forward reverses after the leg reverses
+      (a play operator on the encoder position: it keeps the direction the leg last moved, also
+      at rest, and needs no speed estimate)
     validation:
-      bounds<>: [0.0, 0.01]
+      bounds<>: [1.0e-6, 0.01]
+  contact_friction_compensation:
+    type: double
+    default_value: 0.6
+    description: >-
+      scale of the Coulomb feed-forward in contact with a virtual object, where it takes the
+      direction each leg last moved (friction_play) instead of the leg speed, which is ~0 while
+      a push is held: the stiction then holds little of the push (README "Contact and
+      friction"); 0: no Coulomb feed-forward in contact
+    validation:
+      bounds<>: [0.0, 1.5]
   back_emf_compensation:
     type: double
     default_value: 1.0

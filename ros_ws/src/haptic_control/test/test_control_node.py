@@ -197,7 +197,7 @@ def test_parameters_have_descriptions_and_ranges(graph):
 
     # 34 on main (calibration_file among them) + 8 of issue 11 (estimator, rotational
     # inertia, dead band, virtual damping x2, contact thresholds x2 and return time)
-    assert len(CONTROL_NODE_PARAMETERS.parameters) == 42
+    assert len(CONTROL_NODE_PARAMETERS.parameters) == 44
     for name, spec in CONTROL_NODE_PARAMETERS.parameters.items():
         desc = graph.node.describe_parameter(name)
         assert desc.description == spec.description, name

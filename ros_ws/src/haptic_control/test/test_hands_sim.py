@@ -50,7 +50,8 @@ def script(push: float) -> dict:
     ]}}
 
 
-def run(device, strategy, hand_name, push=4.0, duration=6.3, kick=None, calibration=IDENTIFIED):
+def run(device, strategy, hand_name, push=4.0, duration=6.3, kick=None, calibration=IDENTIFIED,
+        **config):
     params = HANDS[hand_name]
     hand = None if params is None else user.HandParameters.from_dict(params)
     motion = None if hand is None else user.IntendedMotion.from_dict(
@@ -58,13 +59,13 @@ def run(device, strategy, hand_name, push=4.0, duration=6.3, kick=None, calibrat
     sim = sim_device.SimulatedDevice(device, SHIPPED, hand=hand, motion=motion, seed=3)
     if kick is not None:
         sim.reset(twist=np.asarray(kick, dtype=float))
-    ctrl = Controller(device, ControllerConfig(strategy=strategy), calibration)
+    ctrl = Controller(device, ControllerConfig(strategy=strategy, **config), calibration)
     surface = device.home_tcp_position[2] - WALL_BELOW_HOME
     sample = sim.step(np.zeros(6))
     fe = np.zeros(6)
     n = int(duration * 1000)
-    felt, speed, depth, commands = (np.zeros((n, 6)), np.zeros(n), np.zeros(n),
-                                    np.zeros((n, 6)))
+    felt, speed, depth, commands, reference = (np.zeros((n, 6)), np.zeros(n), np.zeros(n),
+                                               np.zeros((n, 6)), np.zeros((n, 6)))
     for k in range(n):
         ctrl.set_reference(fe, sample.time_s)
         ctrl.step(sample.time_s, sample.positions_m, sample.currents_a)
@@ -75,12 +76,13 @@ def run(device, strategy, hand_name, push=4.0, duration=6.3, kick=None, calibrat
         if pen > 0.0 and push_back > 0.0:
             fe[2] = push_back
         commands[k] = ctrl.current_command
+        reference[k] = ctrl.reference
         sample = sim.step(ctrl.current_command)
         tw = sample.platform_twist
         felt[k] = sample.felt_wrench
         speed[k] = np.linalg.norm(tw[:3]) + 0.04 * np.linalg.norm(tw[3:])  # rad at 40 mm
         depth[k] = surface - sample.tcp_pose[2, 3]
-    return felt, speed, depth, commands
+    return felt, speed, depth, commands, reference
 
 
 def rms(x):
@@ -99,7 +101,7 @@ def runs(device):
 @pytest.mark.parametrize('strategy', ['computed_torque', 'computed_torque_pi'])
 @pytest.mark.parametrize('hand', ['firm', 'light'])
 def test_session_is_stable_with_the_hand(runs, strategy, hand):
-    felt, speed, depth, commands = runs[strategy, hand]
+    felt, speed, depth, commands, _reference = runs[strategy, hand]
     assert np.all(np.isfinite(commands)) and np.abs(commands).max() <= 6.0
     # Bounded felt force: the dynamics the hand feels in free space, the push on the wall.
     assert np.abs(felt[:, :3]).max() < (15.0 if hand == 'firm' else 8.0)
@@ -119,7 +121,7 @@ def test_session_is_stable_with_the_hand(runs, strategy, hand):
 @pytest.mark.parametrize('strategy', ['computed_torque', 'computed_torque_pi'])
 @pytest.mark.parametrize('hand', ['firm', 'light'])
 def test_device_rests_within_a_second_of_the_release(runs, strategy, hand):
-    _felt, speed, _depth, _commands = runs[strategy, hand]
+    _felt, speed, _depth, _commands, _reference = runs[strategy, hand]
     after = int((RELEASE_END + 1.0) * 1000)
     assert speed[after:].max() < 1e-3  # m/s: at rest (stiction holds it)
 
@@ -131,8 +133,30 @@ def test_released_device_comes_to_rest(device, strategy, calibrated):
     on an uncalibrated device (device.yaml's amplifier gain, 2 % high: the weight it misses
     with the plant's 4 % more mass is what the friction left uncompensated must hold)."""
     calibration = IDENTIFIED if calibrated else None
-    _felt, speed, _depth, commands = run(device, strategy, 'released', duration=2.0,
+    _felt, speed, _depth, commands, _reference = run(device, strategy, 'released', duration=2.0,
                                          kick=[0.03, -0.02, -0.03, 0.3, -0.2, 0.3],
                                          calibration=calibration)
     assert np.all(np.isfinite(commands))
     assert speed[1000:].max() < 1e-3
+
+
+def contact_error(felt, reference):
+    """Felt force less the reference along the wall's normal while pushing (RMS, mean) [N]:
+    what the hand feels of the device's friction on the wall."""
+    start, end = (int(1000 * t) for t in (HOLD[0] + 0.2, HOLD[1]))
+    error = felt[start:end, 2] - reference[start:end, 2]
+    return rms(error), float(np.mean(error))
+
+
+@pytest.mark.parametrize('strategy', ['computed_torque', 'computed_torque_pi'])
+def test_push_on_the_wall_feels_the_wall_not_the_stiction(device, runs, strategy):
+    """The firm grip pushes 4 N on the wall: the Coulomb feed-forward keeps the direction the
+    legs slid in (friction_play), so the legs' stiction holds little of the push; the speed
+    law it replaced (no Coulomb term below a 3 mm/s dead band) let stiction hold ~1.9 N."""
+    felt, _speed, _depth, _commands, reference = runs[strategy, 'firm']
+    error_rms, bias = contact_error(felt, reference)
+    old = run(device, strategy, 'firm', 4.0, friction_play=0.0)
+    old_rms, old_bias = contact_error(old[0], old[4])
+    print(f'{strategy}: contact error RMS {error_rms:.2f} N (bias {bias:+.2f}), speed law '
+          f'{old_rms:.2f} N ({old_bias:+.2f})')
+    assert error_rms < 0.6 * old_rms
