@@ -543,24 +543,34 @@ def test_unknown_estimator_is_rejected(device):
         make(device, estimator='kalman')
 
 
-def test_coulomb_play_keeps_the_last_direction_at_rest(device):
-    """friction_play > 0: the Coulomb term takes the direction the legs last travelled, keeps
-    it when they stop (a push held against a wall: no speed to take a sign from), and reverses
-    linearly over ``friction_play`` of travel the other way."""
+def test_contact_coulomb_keeps_the_direction_the_legs_last_moved(device):
+    """In contact (reference above contact_force_threshold) the Coulomb term takes the
+    direction the legs last travelled (a play operator on the leg positions), keeps it when
+    they stop -- a push held on a wall, where the speed is only noise -- at
+    contact_friction_compensation of the calibrated level, and reverses linearly over
+    friction_play of travel the other way. Out of contact at rest: none (the speed law)."""
     play = 3e-5
     down = [device.home_legs - 0.01 * n * PERIOD for n in range(100)]  # 1 mm down at 10 mm/s
     still = [down[-1]] * 200
-    cal = make(device).calibration
-    mid, half = cal.coulomb_levels()
+    mid, half = make(device).calibration.coulomb_levels()
+
+    def forces_after(seq, contact):
+        config = {'friction_compensation': 0.0, 'back_emf_compensation': 0.0,
+                  'virtual_damping': 0.0, 'rotational_virtual_damping': 0.0,
+                  'inertia_compensation': 0.0, 'friction_play': play,
+                  'contact_friction_compensation': 0.8}
+        ct = make(device, strategy='computed_torque', **config)
+        gc = make(device, strategy='gravity_compensation')
+        fe = np.array([0.0, 0.0, 1.0 if contact else 0.0, 0.0, 0.0, 0.0])
+        for n, legs in enumerate(seq):
+            for c in (ct, gc):
+                c.set_reference(fe, n * PERIOD)
+                c.step(n * PERIOD, legs, np.zeros(6))
+        return applied(ct) - applied(gc)
+
     for travel_back, share in ((0.0, -1.0), (0.5 * play, -0.5), (play, 0.0), (3 * play, 1.0)):
-        back = [down[-1] + travel_back * m / 20 for m in range(1, 21)] + [down[-1] + travel_back
-                                                                            ] * 200
-        seq = down + still + back
-        forces = _ct_minus_gravity(device, seq, inertia_compensation=0.0,
-                                   friction_compensation=1.0, friction_play=play)
-        # At rest (the estimate's speed has decayed), no viscous term left.
-        np.testing.assert_allclose(forces, mid + share * half, atol=3e-3)
-    # The speed law (friction_play 0) gives nothing at rest: the stiction band's middle.
-    forces = _ct_minus_gravity(device, down + still, inertia_compensation=0.0,
-                               friction_compensation=1.0, friction_dead_band=0.003)
-    np.testing.assert_allclose(forces, mid, atol=3e-3)
+        back = [down[-1] + travel_back * m / 20 for m in range(1, 21)]
+        seq = down + still + back + [back[-1]] * 200
+        np.testing.assert_allclose(forces_after(seq, True), mid + 0.8 * share * half,
+                                   atol=3e-3)
+    np.testing.assert_allclose(forces_after(down + still, False), mid, atol=3e-3)
