@@ -64,7 +64,7 @@ P_CONTACT_TORQUE = 40  # N m, reference torque above which the tool is in contac
 P_CONTACT_RETURN = 41  # s, inertia compensation returns over this time after a contact
 P_COULOMB_DEAD = 42  # m/s, leg speed below which no Coulomb feed-forward acts
 P_FRICTION_PLAY = 43  # m, leg travel over which the contact Coulomb feed-forward reverses
-P_CONTACT_FRICTION = 44  # scale of the Coulomb feed-forward in contact (play operator's sign)
+P_CONTACT_FRICTION = 44  # 1: in contact the Coulomb feed-forward takes the play operator's sign
 P_COUNT = 45
 
 # Rows of the per-leg calibration block ``cal`` (C_COUNT, 6) of control_cycle: the device's
@@ -79,8 +79,7 @@ C_COULOMB_HALF = 5  # N, (up + down) / 2: the part that changes sign with the sp
 C_VISCOUS_UP = 6  # N s/m, rising legs
 C_VISCOUS_DOWN = 7  # N s/m, lowering legs
 C_BACK_EMF_DEVICE = 8  # N s/m, the device's whole back-EMF loss (the PI leaves what ff does not)
-C_COULOMB_HALF_FULL = 9  # N, (up + down) / 2 unscaled (the contact law scales it itself)
-C_COUNT = 10
+C_COUNT = 9
 
 # Rows of the vector block ``vec`` (V_COUNT, 6) of fused_step.
 V_LEGS = 0
@@ -448,8 +447,8 @@ def control_cycle(
         # reversing linearly over P_FRICTION_PLAY of travel the other way. It keeps that
         # direction at rest and needs no speed estimate: in contact (a push held on a wall, the
         # speed ~0 and only noise, stiction holding part of the push) the Coulomb term takes it
-        # at P_CONTACT_FRICTION of the calibrated level, blended back to the speed law with
-        # the other contact terms (W_FREE).
+        # (P_CONTACT_FRICTION), at the same level, blended back to the speed law with the
+        # other contact terms (W_FREE).
         play = p[P_FRICTION_PLAY]
         if p[P_EST_RESET] != 0.0:
             anchor[i] = q[i]
@@ -460,9 +459,9 @@ def control_cycle(
         elif travel < -play:
             anchor[i] = q[i] + play
             travel = -play
-        if w[W_FREE] < 1.0:
-            coulomb = w[W_FREE] * coulomb + (1.0 - w[W_FREE]) * p[P_CONTACT_FRICTION] \
-                * cal[C_COULOMB_HALF_FULL, i] * travel / play
+        if w[W_FREE] < 1.0 and p[P_CONTACT_FRICTION] != 0.0:
+            coulomb = w[W_FREE] * coulomb + (1.0 - w[W_FREE]) * cal[C_COULOMB_HALF, i] \
+                * travel / play
         fric = cal[C_COULOMB_MID, i] + coulomb + w[W_FREE] * viscous * v
         # Stroke walls: push away from the end, never pull (passive spring + damper).
         wall = 0.0

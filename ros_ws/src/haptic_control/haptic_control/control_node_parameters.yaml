@@ -107,21 +107,20 @@ control_node:
     type: double
     default_value: 3.0e-5
     description: >-
-      m, leg travel over which the contact Coulomb feed-forward reverses after the leg reverses
+      m, leg travel over which the contact Coulomb feed-forward (contact_friction_memory)
+      reverses after the leg reverses
       (a play operator on the encoder position: it keeps the direction the leg last moved, also
       at rest, and needs no speed estimate)
     validation:
       bounds<>: [1.0e-6, 0.01]
-  contact_friction_compensation:
-    type: double
-    default_value: 0.6
+  contact_friction_memory:
+    type: bool
+    default_value: true
     description: >-
-      scale of the Coulomb feed-forward in contact with a virtual object, where it takes the
-      direction each leg last moved (friction_play) instead of the leg speed, which is ~0 while
-      a push is held: the stiction then holds little of the push (README "Contact and
-      friction"); 0: no Coulomb feed-forward in contact
-    validation:
-      bounds<>: [0.0, 1.5]
+      in contact with a virtual object the Coulomb feed-forward (friction_compensation of the
+      calibrated level) takes the direction each leg last moved (friction_play) instead of the
+      leg speed, which is ~0 while a push is held: the stiction then holds less of the push
+      (README "Contact and friction"); false: the speed law also in contact
   back_emf_compensation:
     type: double
     default_value: 1.0

@@ -88,7 +88,7 @@ class ControllerConfig:
     friction_compensation: float
     friction_dead_band: float
     friction_play: float
-    contact_friction_compensation: float
+    contact_friction_memory: bool
     back_emf_compensation: float
     gravity_compensation: bool
     virtual_damping: float
@@ -255,7 +255,7 @@ class Controller:
         p[k.P_COULOMB_SCALE] = d.friction.coulomb_velocity_scale
         p[k.P_COULOMB_DEAD] = c.friction_dead_band
         p[k.P_FRICTION_PLAY] = c.friction_play
-        p[k.P_CONTACT_FRICTION] = c.contact_friction_compensation
+        p[k.P_CONTACT_FRICTION] = 1.0 if c.contact_friction_memory else 0.0
         cal, rows = self.calibration, self._vec[k.V_CAL:k.V_CAL + k.C_COUNT]
         mid, half = cal.coulomb_levels()
         rows[k.C_FORCE_CONSTANT] = cal.force_constant
@@ -267,7 +267,6 @@ class Controller:
         # that opposes the motion, which leaves (1 - scale) of it in either direction.
         rows[k.C_COULOMB_MID] = mid
         rows[k.C_COULOMB_HALF] = c.friction_compensation * half
-        rows[k.C_COULOMB_HALF_FULL] = half
         rows[k.C_VISCOUS_UP] = c.friction_compensation * cal.viscous_up
         rows[k.C_VISCOUS_DOWN] = c.friction_compensation * cal.viscous_down
         rows[k.C_BACK_EMF_DEVICE] = cal.back_emf_damping

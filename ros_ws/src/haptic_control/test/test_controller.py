@@ -547,7 +547,7 @@ def test_contact_coulomb_keeps_the_direction_the_legs_last_moved(device):
     """In contact (reference above contact_force_threshold) the Coulomb term takes the
     direction the legs last travelled (a play operator on the leg positions), keeps it when
     they stop -- a push held on a wall, where the speed is only noise -- at
-    contact_friction_compensation of the calibrated level, and reverses linearly over
+    friction_compensation of the calibrated level, and reverses linearly over
     friction_play of travel the other way. Out of contact at rest: none (the speed law)."""
     play = 3e-5
     down = [device.home_legs - 0.01 * n * PERIOD for n in range(100)]  # 1 mm down at 10 mm/s
@@ -555,10 +555,10 @@ def test_contact_coulomb_keeps_the_direction_the_legs_last_moved(device):
     mid, half = make(device).calibration.coulomb_levels()
 
     def forces_after(seq, contact):
-        config = {'friction_compensation': 0.0, 'back_emf_compensation': 0.0,
+        config = {'back_emf_compensation': 0.0,
                   'virtual_damping': 0.0, 'rotational_virtual_damping': 0.0,
                   'inertia_compensation': 0.0, 'friction_play': play,
-                  'contact_friction_compensation': 0.8}
+                  'friction_compensation': 0.8}
         ct = make(device, strategy='computed_torque', **config)
         gc = make(device, strategy='gravity_compensation')
         fe = np.array([0.0, 0.0, 1.0 if contact else 0.0, 0.0, 0.0, 0.0])

@@ -153,10 +153,10 @@ def test_push_on_the_wall_feels_the_wall_not_the_stiction(device, runs, strategy
     """The firm grip pushes 4 N on the wall: in contact the Coulomb feed-forward keeps the
     direction the legs slid in (a play operator on their positions), so the legs' stiction
     holds less of the push than with the speed law out of contact, which gives no Coulomb
-    term below its 3 mm/s dead band (contact_friction_compensation 0: that law in contact)."""
+    term below its 3 mm/s dead band (contact_friction_memory false: that law in contact)."""
     felt, _speed, _depth, _commands, reference = runs[strategy, 'firm']
     error_rms, bias = contact_error(felt, reference)
-    old = run(device, strategy, 'firm', 4.0, contact_friction_compensation=0.0)
+    old = run(device, strategy, 'firm', 4.0, contact_friction_memory=False)
     old_rms, old_bias = contact_error(old[0], old[4])
     print(f'{strategy}: contact error RMS {error_rms:.2f} N (bias {bias:+.2f}), speed law '
           f'{old_rms:.2f} N ({old_bias:+.2f})')
