@@ -129,5 +129,15 @@ def test_session_with_the_light_grip():
     assert r['rest_after_release_s'] is not None and r['rest_after_release_s'] <= 1.0, r
 
 
+
+def test_session_push_on_the_wall_with_the_firm_grip():
+    """computed_torque_pi as shipped, the firm grip through the whole session: the push on
+    the wall feels the wall within 1.2 N RMS (the speed law alone in contact gave 2.22 N,
+    README "Contact and friction"), stable, at rest after the release."""
+    r = run_session('computed_torque_pi', 'firm')
+    assert r['stable'], r
+    assert r['contact_force_error_rms'] is not None and r['contact_force_error_rms'] <= 1.2, r
+    assert r['rest_after_release_s'] is not None and r['rest_after_release_s'] <= 1.0, r
+
 if __name__ == '__main__':
     sys.exit(main())
