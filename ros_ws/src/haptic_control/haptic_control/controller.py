@@ -87,6 +87,7 @@ class ControllerConfig:
     rotational_inertia_compensation: float
     friction_compensation: float
     friction_dead_band: float
+    # In contact the Coulomb term takes the direction each leg last moved (play operator).
     friction_play: float
     contact_friction_memory: bool
     back_emf_compensation: float
