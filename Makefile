@@ -51,6 +51,7 @@ demo: $(BUILD_STAMP)
 
 analysis: $(BUILD_STAMP)
 	$(RUN) python -m haptic_model.analysis --out results/analysis
+	$(RUN) python -m haptic_model.stability --out results/analysis
 
 # N >= 20 random plants through the four strategies (in-process, 2 workers): results/robustness*
 robustness: $(BUILD_STAMP)

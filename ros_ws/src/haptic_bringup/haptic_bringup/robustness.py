@@ -52,6 +52,9 @@ REQUIRED_KEYS = ('free_space_felt_force_rms', 'contact_force_error_rms', 'appare
                  'stable')
 
 
+USER_HAND = 'user.yaml'  # Run.hand's default: the session's hand (haptic_model's config)
+
+
 @dataclass(frozen=True)
 class Run:
     """One closed-loop run: which plant (draw), which strategy, what the user does."""
@@ -64,6 +67,16 @@ class Run:
     duration_s: float
     controller: dict | None = None  # ControllerConfig overrides (None: control.yaml as is)
     calibration: object = None  # DeviceCalibration or calibration_file value; None: control.yaml
+    # HandParameters, or None: nobody holds the tool; default: haptic_model's config/user.yaml.
+    hand: object = USER_HAND
+    initial_twist: tuple | None = None  # m/s, rad/s of the platform at the start (None: at rest)
+
+
+def hand_parameters(entry):
+    """HandParameters from a hands.yaml entry (a mapping, or None for the released hand)."""
+    from haptic_model.user import HandParameters
+
+    return None if entry is None else HandParameters.from_dict(entry)
 
 
 def _config(package: str, name: str) -> Path:
@@ -105,10 +118,13 @@ def closed_loop(run: Run) -> dict:
     from virtual_env.scene import resolve_scene
 
     device = DeviceModel.from_yaml(default_config_path('device.yaml'))
-    hand = HandParameters.from_yaml(default_config_path('user.yaml'))
-    motion = IntendedMotion.from_yaml(run.script, device.home_tcp_position,
-                                      device.home_pose[:3, :3])
+    hand = (HandParameters.from_yaml(default_config_path(USER_HAND)) if run.hand == USER_HAND
+            else run.hand)
+    motion = None if hand is None else IntendedMotion.from_yaml(
+        run.script, device.home_tcp_position, device.home_pose[:3, :3])
     sim = SimulatedDevice(device, run.sim_config, hand=hand, motion=motion)
+    if run.initial_twist is not None:
+        sim.reset(twist=np.asarray(run.initial_twist, dtype=float))
     ctrl = Controller(device, *controller_setup(run.strategy, device, run.controller,
                                                 run.calibration))
     renderer = Renderer(resolve_scene(run.scene))

@@ -18,16 +18,30 @@ control_node:
     description: 's, ramp of feed-forward/PI weights on a strategy change'
     validation:
       bounds<>: [0.0, 2.0]
+  estimator:
+    type: string
+    default_value: 'force_observer'
+    description: >-
+      leg estimator (0.01 mm encoders at 1 kHz): force_observer takes the measured actuator
+      force as an input, so only what the motors do not cause is estimated from the positions;
+      alpha_beta_gamma estimates everything from the positions (README "Estimation")
+    validation:
+      one_of<>: [[force_observer, alpha_beta_gamma]]
   estimator_bandwidth_hz:
     type: double
-    default_value: 40.0
-    description: 'Hz, pole frequency of the alpha-beta-gamma leg estimator'
+    default_value: 150.0
+    description: >-
+      Hz, triple pole of the leg estimator (exp(-2 pi f T)); with the force observer 150 Hz
+      keeps the loop's lag small enough for inertia_compensation (python -m
+      haptic_model.stability)
     validation:
       bounds<>: [1.0, 300.0]
   accel_cutoff_hz:
     type: double
-    default_value: 30.0
-    description: 'Hz, extra first-order low-pass on the acceleration estimate'
+    default_value: 40.0
+    description: >-
+      Hz, first-order low-pass on the acceleration estimate (the observer's whole estimate): it
+      bounds how fast the inertia compensation feeds the estimate back as force
     validation:
       bounds<>: [1.0, 500.0]
   current_filter_hz:
@@ -56,18 +70,57 @@ control_node:
       bounds<>: [0.0, 8.0]
   inertia_compensation:
     type: double
-    default_value: 0.25
+    default_value: 0.8
     description: >-
-      scale of the inertia term M X_dd of eq. (15); with the hand attached, > ~0.7 destabilises
-      (README)
+      scale of the inertia term M X_dd of eq. (15) along the TCP's translations. Full (1.0) is
+      not stable with the light grip of hands.yaml at 1 kHz, nor with a released hand once the
+      model's mass is a few % high; 0.8 keeps >= 10 % margin with every hand (python -m
+      haptic_model.stability, README)
+    validation:
+      bounds<>: [0.0, 1.5]
+  rotational_inertia_compensation:
+    type: double
+    default_value: 0.8
+    description: 'scale of M X_dd along the rotations about the TCP (the same argument)'
     validation:
       bounds<>: [0.0, 1.5]
   friction_compensation:
     type: double
-    default_value: 1.0
-    description: 'scale of the friction terms of ff() (1 = model values)'
+    default_value: 0.6
+    description: >-
+      scale of the friction that opposes the motion in ff() (Coulomb and viscous, calibrated
+      values; the constant part of asymmetric Coulomb friction is compensated in full): 0.4 of
+      it stays, more than the weight an uncalibrated model misses on the shipped plant (~0.66
+      N along z), so a released device comes to rest instead of sliding (README)
     validation:
       bounds<>: [0.0, 1.5]
+  friction_dead_band:
+    type: double
+    default_value: 0.003
+    description: >-
+      m/s, leg speed below which no Coulomb feed-forward acts out of contact: near rest its
+      slope (~100 N s/m a leg) would pump a stick-slip limit cycle with the estimate's noise;
+      the legs' stiction holds the rest
+    validation:
+      bounds<>: [0.0, 0.1]
+  friction_play:
+    type: double
+    default_value: 3.0e-5
+    description: >-
+      m, leg travel over which the contact Coulomb feed-forward (contact_friction_memory)
+      reverses after the leg reverses
+      (a play operator on the encoder position: it keeps the direction the leg last moved, also
+      at rest, and needs no speed estimate)
+    validation:
+      bounds<>: [1.0e-6, 0.01]
+  contact_friction_memory:
+    type: bool
+    default_value: true
+    description: >-
+      in contact with a virtual object the Coulomb feed-forward (friction_compensation of the
+      calibrated level) takes the direction each leg last moved (friction_play) instead of the
+      leg speed, which is ~0 while a push is held: the stiction then holds less of the push
+      (README "Contact and friction"); false: the speed law also in contact
   back_emf_compensation:
     type: double
     default_value: 1.0
@@ -78,6 +131,46 @@ control_node:
     type: bool
     default_value: true
     description: 'include G(X) of eq. (15) in the feed-forward'
+  virtual_damping:
+    type: double
+    default_value: 10.0
+    description: >-
+      N s/m, damping of the TCP velocity (a dynamics term): what a light grip needs at the
+      loop's delay once the device's own (friction, back-EMF, ~45 N s/m along z) is compensated
+      (python -m haptic_model.stability)
+    validation:
+      bounds<>: [0.0, 500.0]
+  rotational_virtual_damping:
+    type: double
+    default_value: 0.01
+    description: >-
+      N m s/rad, damping of the TCP angular velocity: the rotations need little (their largest
+      stable scale changes by < 0.01 between 0 and 0.04, haptic_model.stability); it helps a
+      released device stop turning
+    validation:
+      bounds<>: [0.0, 10.0]
+  contact_force_threshold:
+    type: double
+    default_value: 0.1
+    description: >-
+      N, reference force that means contact with a virtual object: the inertia compensation and
+      the compensation of the device's viscous friction and back-EMF are off at once (a stiff
+      object on a device without its inertia and damping is unstable: Z-width ~3 N/mm with
+      them, ~90 N/mm without, haptic_model.stability)
+    validation:
+      bounds<>: [0.0, 100.0]
+  contact_torque_threshold:
+    type: double
+    default_value: 0.005
+    description: 'N m, reference torque that means contact (the shaft of the drill)'
+    validation:
+      bounds<>: [0.0, 10.0]
+  contact_return_time:
+    type: double
+    default_value: 0.1
+    description: 's, after a contact those compensations ramp back in over this'
+    validation:
+      bounds<>: [0.0, 5.0]
   max_current:
     type: double
     default_value: 6.0

@@ -34,10 +34,11 @@ import numpy as np
 
 from haptic_common.parameter_spec import NodeParameters, spec_defaults
 from haptic_control import _kernels as k
-from haptic_control.estimation import LegEstimator, abg_gains, lowpass_alpha
+from haptic_control.estimation import ESTIMATOR_KINDS, LegEstimator, abg_gains, lowpass_alpha
 from haptic_model.calibration import DeviceCalibration
 from haptic_model.device import DeviceModel
-from haptic_model.kinematics import characteristic_length
+from haptic_model.dynamics import cartesian_terms
+from haptic_model.kinematics import characteristic_length, jacobian
 
 CONTROL_NODE_PARAMETERS = NodeParameters.from_package('haptic_control',
                                                      'control_node_parameters.yaml')
@@ -72,7 +73,8 @@ class ControllerConfig:
 
     strategy: str
     transition_time: float
-    # Estimation.
+    # Estimation (haptic_control.estimation, haptic_model.estimators).
+    estimator: str
     estimator_bandwidth_hz: float
     accel_cutoff_hz: float
     # Force loop (Fig. 7).
@@ -80,11 +82,23 @@ class ControllerConfig:
     kp: float
     ki: float
     integrator_limit: float
-    # Feed-forward model switches (eq. 15).
+    # Feed-forward model switches (eq. 15), per TCP direction for the inertia term.
     inertia_compensation: float
+    rotational_inertia_compensation: float
     friction_compensation: float
+    friction_dead_band: float
+    # In contact the Coulomb term takes the direction each leg last moved (play operator).
+    friction_play: float
+    contact_friction_memory: bool
     back_emf_compensation: float
     gravity_compensation: bool
+    virtual_damping: float
+    rotational_virtual_damping: float
+    # Contact: inertia compensation and the compensation of the device's viscous friction and
+    # back-EMF off while the reference says the tool touches.
+    contact_force_threshold: float
+    contact_torque_threshold: float
+    contact_return_time: float
     # Limits.
     max_current: float
     max_force: float
@@ -109,6 +123,9 @@ class ControllerConfig:
     def validate(self) -> None:
         if self.strategy not in STRATEGIES:
             raise ValueError(f'strategy must be one of {STRATEGIES}, got {self.strategy!r}')
+        if self.estimator not in ESTIMATOR_KINDS:
+            raise ValueError(f'estimator must be one of {ESTIMATOR_KINDS}, '
+                             f'got {self.estimator!r}')
         for f in fields(self):
             value = getattr(self, f.name)
             if isinstance(value, float) and not math.isfinite(value):
@@ -160,6 +177,15 @@ class CycleStats:
         self.rejected[reason] = self.rejected.get(reason, 0) + 1
 
 
+def leg_mass_inverse(device: DeviceModel) -> np.ndarray:
+    """(6, 6) inverse of the simplified model's leg-space mass matrix at home, J M_s^-1 J^T:
+    the leg accelerations that unit actuator forces cause (the force observer's input)."""
+    pose = device.home_pose
+    mass = cartesian_terms(device, pose, np.zeros(6), 'simplified').inertia
+    jac = jacobian(device, pose)
+    return np.ascontiguousarray(jac @ np.linalg.solve(mass, jac.T))
+
+
 class Controller:
     """Preallocated 1 kHz control cycle; no ROS. Outputs are attributes (views reused)."""
 
@@ -172,8 +198,10 @@ class Controller:
         self.config = config or ControllerConfig()
         self.config.validate()
         self.estimator = LegEstimator(
-            self.config.estimator_bandwidth_hz, self.config.accel_cutoff_hz
+            self.config.estimator_bandwidth_hz, self.config.accel_cutoff_hz,
+            self.config.estimator
         )
+        self._leg_mass_inv = leg_mass_inverse(device)
         self.stats = CycleStats()
         # Preallocated blocks handed to the fused kernel; the public attributes are views.
         self._vec = np.zeros((k.V_COUNT, 6))
@@ -204,6 +232,7 @@ class Controller:
         self._targets = _STRATEGY_WEIGHTS[self.config.strategy]
         for index, target in zip(_WEIGHT_INDEX, self._targets, strict=True):
             self.weights[index] = target
+        self.weights[k.W_FREE] = 1.0
         self._params = np.zeros(k.P_COUNT)
         self.jacobian = np.zeros((6, 6))
         self._work6 = np.zeros((6, 6))
@@ -225,16 +254,23 @@ class Controller:
         p[k.P_MAX_TORQUE] = c.max_torque
         p[k.P_MAX_CURRENT] = min(c.max_current, d.amplifier.max_current)
         p[k.P_COULOMB_SCALE] = d.friction.coulomb_velocity_scale
+        p[k.P_COULOMB_DEAD] = c.friction_dead_band
+        p[k.P_FRICTION_PLAY] = c.friction_play
+        p[k.P_CONTACT_FRICTION] = 1.0 if c.contact_friction_memory else 0.0
         cal, rows = self.calibration, self._vec[k.V_CAL:k.V_CAL + k.C_COUNT]
         mid, half = cal.coulomb_levels()
         rows[k.C_FORCE_CONSTANT] = cal.force_constant
         rows[k.C_CURRENT_GAIN] = cal.current_gain
         rows[k.C_CURRENT_OFFSET] = cal.current_offset
         rows[k.C_BACK_EMF] = c.back_emf_compensation * cal.back_emf_damping
-        rows[k.C_COULOMB_MID] = c.friction_compensation * mid
+        # The constant part of asymmetric Coulomb friction acts like a load (it does not change
+        # sign with the motion): compensated in full; friction_compensation scales the friction
+        # that opposes the motion, which leaves (1 - scale) of it in either direction.
+        rows[k.C_COULOMB_MID] = mid
         rows[k.C_COULOMB_HALF] = c.friction_compensation * half
         rows[k.C_VISCOUS_UP] = c.friction_compensation * cal.viscous_up
         rows[k.C_VISCOUS_DOWN] = c.friction_compensation * cal.viscous_down
+        rows[k.C_BACK_EMF_DEVICE] = cal.back_emf_damping
         p[k.P_STROKE_LOW], p[k.P_STROKE_HIGH] = d.stroke
         p[k.P_STROKE_MARGIN] = c.stroke_margin
         p[k.P_STROKE_K] = c.stroke_stiffness
@@ -254,8 +290,19 @@ class Controller:
         p[k.P_LINK_FRACTION] = d.link_mass_fraction_to_actuator
         p[k.P_FK_TOLERANCE] = c.fk_tolerance
         p[k.P_FK_MAX_ITERATIONS] = c.fk_max_iterations
-        p[k.P_INERTIA_SCALE] = c.inertia_compensation
-        self.estimator.configure(c.estimator_bandwidth_hz, c.accel_cutoff_hz)
+        p[k.P_INERTIA_TRANSLATION] = c.inertia_compensation
+        p[k.P_INERTIA_ROTATION] = c.rotational_inertia_compensation
+        p[k.P_DAMPING_TRANSLATION] = c.virtual_damping
+        p[k.P_DAMPING_ROTATION] = c.rotational_virtual_damping
+        p[k.P_CONTACT_FORCE] = c.contact_force_threshold
+        p[k.P_CONTACT_TORQUE] = c.contact_torque_threshold
+        p[k.P_CONTACT_RETURN] = c.contact_return_time
+        p[k.P_EST_FORCE] = 1.0 if c.estimator == 'force_observer' else 0.0
+        if (c.estimator != self.estimator.kind
+                or c.estimator_bandwidth_hz != self.estimator.bandwidth_hz
+                or c.accel_cutoff_hz != self.estimator.accel_cutoff_hz):
+            self.estimator.configure(c.estimator_bandwidth_hz, c.accel_cutoff_hz, c.estimator)
+            self.estimator.initialised = False  # another filter: start it at rest
         self._set_period(1e-3)
 
     def _set_period(self, dt: float) -> None:
@@ -358,8 +405,8 @@ class Controller:
             self._set_period(dt)
         p[k.P_EST_RESET] = 0.0 if estimator.initialised else 1.0
         status = k.fused_step(self._vec, self._geo, self._inert, self._poses, estimator.state,
-                              p, weights, self.jacobian, self._work6, self._work7,
-                              self.tcp_pose)
+                              self._leg_mass_inv, p, weights, self.jacobian, self._work6,
+                              self._work7, self.tcp_pose)
         self.status = status
         if status == 0:
             estimator.initialised = True

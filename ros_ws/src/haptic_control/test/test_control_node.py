@@ -195,7 +195,10 @@ def test_strategy_parameter_switches_at_run_time(graph):
 def test_parameters_have_descriptions_and_ranges(graph):
     from haptic_control.controller import CONTROL_NODE_PARAMETERS
 
-    assert len(CONTROL_NODE_PARAMETERS.parameters) == 35  # calibration_file, cpu_affinity
+    # 34 on main (calibration_file among them) + cpu_affinity (issue 17) + 8 of issue 11
+    # (estimator, rotational inertia, dead band, virtual damping x2, contact thresholds x2 and
+    # return time) + 2 (contact friction memory, friction play)
+    assert len(CONTROL_NODE_PARAMETERS.parameters) == 45
     for name, spec in CONTROL_NODE_PARAMETERS.parameters.items():
         desc = graph.node.describe_parameter(name)
         assert desc.description == spec.description, name
@@ -206,6 +209,8 @@ def test_parameters_have_descriptions_and_ranges(graph):
     strategy = graph.node.describe_parameter('strategy')
     assert strategy.additional_constraints == (
         'one of: open_loop, gravity_compensation, computed_torque, computed_torque_pi')
+    estimator = graph.node.describe_parameter('estimator')
+    assert estimator.additional_constraints == 'one of: force_observer, alpha_beta_gamma'
     assert graph.node.describe_parameter('device_config').read_only
 
 
