@@ -1,21 +1,37 @@
-"""The haptic graph for users with a full ROS 2 install.
+"""The haptic graph for ``ros2 launch``.
 
     ros2 launch haptic_bringup haptic.launch.py strategy:=computed_torque_pi scene:=tooth
 
 Starts driver_node (sim backend unless backend:=udp), control_node, virtual_env_node and,
 with record:=true, recorder_node. Real-time mode by default; mode:=lockstep runs every node on
 the driver's /clock. ``make demo`` starts the same executables without launch
-(haptic_bringup.session), because no launch wheel exists for the venv set-up.
+(haptic_bringup.session).
+
+Only the ``launch`` package is used (``ExecuteProcess`` of each installed executable with
+``--ros-args``), not ``launch_ros``: launch_ros imports ``composition_interfaces`` (for
+composable nodes, which this graph does not use), which the ros-jazzy-* wheels do not ship, so
+``ros2 launch`` (launch + ros2launch + ros2cli) works with the venv set-up as well as with a
+full ROS 2 install.
 """
 
 from pathlib import Path
 
-from ament_index_python.packages import get_package_share_directory
+from ament_index_python.packages import get_package_prefix, get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
+from launch.actions import DeclareLaunchArgument, ExecuteProcess
 from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration, PythonExpression
-from launch_ros.actions import Node
+
+
+def _node(package: str, executable: str, parameters: dict, **kwargs) -> ExecuteProcess:
+    """``lib/<package>/<executable> --ros-args -r __node:=<executable> -p name:=value ...``;
+    string values are YAML-quoted (an empty one stays a string)."""
+    command = [str(Path(get_package_prefix(package)) / 'lib' / package / executable),
+               '--ros-args', '-r', f'__node:={executable}']
+    for name, (value, quoted) in parameters.items():
+        quote = "'" if quoted else ''
+        command += ['-p', [f'{name}:={quote}', value, quote]]
+    return ExecuteProcess(cmd=command, name=executable, output='screen', **kwargs)
 
 
 def generate_launch_description() -> LaunchDescription:
@@ -39,19 +55,17 @@ def generate_launch_description() -> LaunchDescription:
     ]
     return LaunchDescription([
         *arguments,
-        Node(package='haptic_driver', executable='driver_node', name='driver_node',
-             output='screen',
-             parameters=[{'mode': mode, 'backend': LaunchConfiguration('backend'),
-                          'user_script': LaunchConfiguration('user_script')}]),
-        Node(package='haptic_control', executable='control_node', name='control_node',
-             output='screen',
-             parameters=[{'strategy': strategy, 'use_sim_time': use_sim_time,
-                          'sync_servo_cf': use_sim_time}]),
-        Node(package='virtual_env', executable='virtual_env_node', name='virtual_env_node',
-             output='screen',
-             parameters=[{'scene': LaunchConfiguration('scene'), 'use_sim_time': use_sim_time}]),
-        Node(package='haptic_tools', executable='recorder_node', name='recorder_node',
-             output='screen', condition=IfCondition(LaunchConfiguration('record')),
-             parameters=[{'output': LaunchConfiguration('bag'), 'strategy': strategy,
-                          'use_sim_time': use_sim_time}]),
+        _node('haptic_driver', 'driver_node',
+              {'mode': (mode, False), 'backend': (LaunchConfiguration('backend'), False),
+               'user_script': (LaunchConfiguration('user_script'), True)}),
+        _node('haptic_control', 'control_node',
+              {'strategy': (strategy, False), 'use_sim_time': (use_sim_time, False),
+               'sync_servo_cf': (use_sim_time, False)}),
+        _node('virtual_env', 'virtual_env_node',
+              {'scene': (LaunchConfiguration('scene'), True),
+               'use_sim_time': (use_sim_time, False)}),
+        _node('haptic_tools', 'recorder_node',
+              {'output': (LaunchConfiguration('bag'), True), 'strategy': (strategy, False),
+               'use_sim_time': (use_sim_time, False)},
+              condition=IfCondition(LaunchConfiguration('record'))),
     ])

@@ -8,6 +8,7 @@ an executor and always destroys the node and shuts rclpy down, whatever ends the
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+import signal
 from typing import Any
 
 import rclpy
@@ -91,9 +92,25 @@ def run_node(
         logger.fatal(f'{name} failed: {type(exc).__name__}: {exc}')
         return 1
     finally:
-        if spinner is not None:
-            spinner.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        # A second Ctrl-C while cleaning up (a terminal signals the whole process group, then
+        # ros2 launch signals each process again) must not cut the clean-up short with a
+        # traceback and a non-zero status.
+        previous = _ignore_interrupts()
+        try:
+            if spinner is not None:
+                spinner.shutdown()
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+        finally:
+            if previous is not None:
+                signal.signal(signal.SIGINT, previous)
 
+
+
+def _ignore_interrupts() -> Any:
+    """Ignore SIGINT; the handler it replaced (None: not the main thread, nothing changed)."""
+    try:
+        return signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the main thread (a test running a node in a thread)
+        return None

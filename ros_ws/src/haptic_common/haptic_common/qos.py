@@ -1,13 +1,30 @@
 """QoS profiles of the topic contract (docs/interfaces.md): one definition each.
 
-Every topic is RELIABLE. The publishers of the 1 kHz streams keep the last second, so that a
-recorder that falls behind for a moment still receives every sample; the nodes' own 1 kHz
-subscriptions keep 10, since a late sample is worth less than the newest one.
+Publishers are RELIABLE. The publishers of the 1 kHz streams keep the last second, so that a
+recorder that falls behind for a moment still receives every sample.
+
+The nodes' own subscriptions to a 1 kHz stream (``leg_states``, ``current_command``,
+``servo_cf``, ``measured_cp``, ``measured_cv``) are BEST_EFFORT, keep-last 10: a best-effort
+subscription matches reliable *and* best-effort publishers, so a client that publishes with
+``qos_profile_sensor_data`` (the usual choice for 1 kHz streams, front ends and device bridges)
+is heard, and a late sample is worth less than the newest one anyway. Each of these
+subscriptions also takes ``QoSOverridingOptions`` (:data:`STREAM_INPUT_OVERRIDES`): a user may
+set ``qos_overrides.<topic>.subscription.reliability``/``depth`` at start. Consumers that need
+every sample (the recorder) stay RELIABLE (:func:`recorder_qos`).
 """
 
 from __future__ import annotations
 
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+import copy
+
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSPolicyKind,
+    QoSProfile,
+    ReliabilityPolicy,
+)
+from rclpy.qos_overriding_options import QoSOverridingOptions
 
 STREAM_DEPTH = 1000
 """History of a 1 kHz stream's publisher: 1 s."""
@@ -16,9 +33,23 @@ STREAM_QOS = QoSProfile(depth=STREAM_DEPTH, history=HistoryPolicy.KEEP_LAST,
                         reliability=ReliabilityPolicy.RELIABLE)
 """Publishers of leg_states, current_command, servo_cf, measured_cp/cv/cf and sim/*."""
 
+STREAM_INPUT_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
+                              reliability=ReliabilityPolicy.BEST_EFFORT)
+"""A node's subscription to a 1 kHz stream: hears reliable and best-effort publishers. Give
+a node :func:`stream_input_qos` (a copy): rclpy writes the QoS overrides into the profile."""
+
+
+def stream_input_qos() -> QoSProfile:
+    """A fresh :data:`STREAM_INPUT_QOS` for one subscription."""
+    return copy.copy(STREAM_INPUT_QOS)
+
+STREAM_INPUT_OVERRIDES = QoSOverridingOptions(
+    policy_kinds=(QoSPolicyKind.RELIABILITY, QoSPolicyKind.DEPTH))
+"""What a user may override on a stream subscription (read-only ``qos_overrides.*``)."""
+
 INPUT_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
                        reliability=ReliabilityPolicy.RELIABLE)
-"""A node's subscription to a 1 kHz input; also /clock, /diagnostics and contact_markers."""
+"""/clock, /diagnostics and contact_markers (publishers), non-stream subscriptions."""
 
 LATCHED_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                          reliability=ReliabilityPolicy.RELIABLE,

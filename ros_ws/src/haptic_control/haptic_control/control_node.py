@@ -35,7 +35,7 @@ from haptic_common.contract import BASE_FRAME, LEG_NAMES
 from haptic_common.node import make_executor, run_node
 from haptic_common.parameter_spec import config_from
 from haptic_common.parameters import ParameterBinding
-from haptic_common.qos import INPUT_QOS, STREAM_QOS
+from haptic_common.qos import INPUT_QOS, STREAM_INPUT_OVERRIDES, STREAM_QOS, stream_input_qos
 from haptic_common.realtime import try_fifo_priority
 from haptic_control.controller import CONTROL_NODE_PARAMETERS, Controller, ControllerConfig
 from haptic_model import DeviceModel, default_config_path
@@ -84,10 +84,13 @@ class ControlNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, INPUT_QOS)
         # Raw (serialised) in and out: rclpy's message conversion costs more than the control
         # computation (see haptic_common.cdr and the README's benchmark section).
+        # Best effort (haptic_common.qos): reliable and best-effort publishers are both heard.
         self.create_subscription(JointState, contract.LEG_STATES, self._on_leg_states,
-                                 INPUT_QOS, raw=True)
+                                 stream_input_qos(), raw=True,
+                                 qos_overriding_options=STREAM_INPUT_OVERRIDES)
         self.create_subscription(WrenchStamped, contract.SERVO_CF, self._on_servo_cf,
-                                 INPUT_QOS, raw=True)
+                                 stream_input_qos(), raw=True,
+                                 qos_overriding_options=STREAM_INPUT_OVERRIDES)
 
         cmd = JointState()
         cmd.name = list(_NAMES)

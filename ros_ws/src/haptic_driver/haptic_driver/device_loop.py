@@ -83,7 +83,8 @@ class DeviceLoop:
         """Set when the loop died of an unexpected error."""
         self.failure = ''
         self.gate = CommandGate(LEG_NAMES, config.command_timeout, config.fade_time,
-                                config.max_current, exact_stamp=config.lockstep)
+                                config.max_current, exact_stamp=config.lockstep,
+                                clock_skew_s=config.clock_skew_tolerance)
         self.monitor = PeriodMonitor(config.period_s)
         self.pacer: LoopPacer | None = None
         self.active = False

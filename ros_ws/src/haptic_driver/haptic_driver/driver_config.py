@@ -52,6 +52,7 @@ class DriverConfig:
     mode: str
     rate_hz: float
     command_timeout: float
+    clock_skew_tolerance: float
     fade_time: float
     max_current: float
     device_config: str

@@ -8,8 +8,9 @@ Topics (see docs/interfaces.md):
 
 * publishes ``leg_states`` (sensor_msgs/JointState, leg_1..leg_6): position [m], velocity
   [m/s], effort = measured motor current [A], one stamp = sample time, every device cycle;
-* subscribes ``current_command`` (sensor_msgs/JointState): effort = current set-points [A],
-  header.stamp = stamp of the ``leg_states`` it answers;
+* subscribes ``current_command`` (sensor_msgs/JointState, best effort: hears reliable and
+  best-effort publishers): effort = current set-points [A], header.stamp = stamp of the
+  ``leg_states`` it answers (or the client's clock, real time; docs/interfaces.md);
 * publishes ``sim/interaction_wrench`` (WrenchStamped) and ``sim/true_pose`` (PoseStamped),
   ground truth of the simulated device, every cycle (sim backend only);
 * publishes ``/clock`` (rosgraph_msgs/Clock) in lockstep mode;
@@ -30,8 +31,9 @@ after its answer arrived, or 1 s) the node sets :attr:`DriverNode.finished` and 
 exits with status 0.
 
 Safety (module :mod:`haptic_driver.safety`): commands are validated (length, names, finite,
-stamp not stale or from the future) and clamped to ``max_current``; a watchdog fades the
-currents linearly to zero over ``fade_time`` when no valid command arrived for
+stamp not stale or from the future: the stamp of the sample it answers, or in real time the
+client's own clock within ``clock_skew_tolerance``) and clamped to ``max_current``; a
+watchdog fades the currents linearly to zero over ``fade_time`` when no valid command arrived for
 ``command_timeout``, so zero is reached ``command_timeout + fade_time`` after the last valid
 command's sample at the latest.
 
@@ -66,7 +68,7 @@ from haptic_common.contract import LEG_NAMES
 from haptic_common.node import make_executor, run_node, spin_until
 from haptic_common.parameter_spec import InvalidParameterError, config_from
 from haptic_common.parameters import ParameterBinding
-from haptic_common.qos import INPUT_QOS, STREAM_QOS
+from haptic_common.qos import INPUT_QOS, STREAM_INPUT_OVERRIDES, STREAM_QOS, stream_input_qos
 from haptic_common.realtime import try_fifo_priority
 
 from .backend import BackendError, LegSample
@@ -220,8 +222,8 @@ class DriverNode(rclpy.lifecycle.Node):
             self._pubs['clock'] = self.create_publisher(ClockMsg, contract.CLOCK, INPUT_QOS)
         # raw: the command is read in place (haptic_common.cdr), no rclpy message conversion
         self._command_sub = self.create_subscription(
-            JointState, contract.CURRENT_COMMAND, self._on_command, INPUT_QOS, raw=True
-        )
+            JointState, contract.CURRENT_COMMAND, self._on_command, stream_input_qos(), raw=True,
+            qos_overriding_options=STREAM_INPUT_OVERRIDES)
         loop.start()
         self.get_logger().info(
             f'configured: backend={config.backend} mode={config.mode} '

@@ -34,6 +34,15 @@ driver_node:
       newest sample are rejected
     validation:
       bounds<>: [0.0005, 1.0]
+  clock_skew_tolerance:
+    type: double
+    default_value: 0.002
+    description: >-
+      realtime: a command stamped by the client's own clock is accepted up to this much later
+      than the local clock at its arrival [s] (clock offset between machines); lockstep matches
+      stamps exactly
+    validation:
+      bounds<>: [0.0, 0.1]
   fade_time:
     type: double
     default_value: 0.005

@@ -11,7 +11,9 @@ command passes three stages before it reaches the backend:
      (a correctly named command in another order is re-ordered, an unnamed one is taken in
      leg order);
    * ``non_finite``: an effort is NaN or infinite;
-   * ``future``: its stamp is newer than the newest published sample (it cannot answer it);
+   * ``future``: no sample published yet, or its stamp is later than the local clock at its
+     arrival plus ``clock_skew_tolerance`` (real time), or newer than the newest sample
+     (lockstep, where stamps are the simulation's steps);
    * ``stale``: its stamp is more than ``command_timeout`` older than the newest sample;
    * ``out_of_order``: its stamp is older than that of the last accepted command;
    * ``not_current_step`` (lockstep only): it answers an earlier step than the current one.
@@ -28,6 +30,14 @@ command passes three stages before it reaches the backend:
    10 ms + 5 ms = 15 ms) after the sample the last valid command answered. The first valid
    command after a trip is applied immediately and ends the episode. Before any command (and
    after :meth:`CurrentWatchdog.reset`, e.g. on lifecycle activation) the output is zero.
+
+Stamp policy (docs/interfaces.md). A command stamped with the stamp of a published sample
+answers that sample (what control_node does; lockstep accepts nothing else). In real time a
+client may also stamp with its own clock (``now()``, as CRTK and ros2_control clients do): such
+a command is accepted when it is within ``command_timeout`` of the newest sample and not later
+than the local clock at arrival plus ``clock_skew_tolerance``; it answers the newest sample at
+its arrival (counted in ``commands_client_stamped``), and the watchdog times it from the
+earlier of its stamp and its arrival, so a clock running ahead never extends a command's life.
 
 All times are seconds on one time base: the stamps of the published samples (wall clock in
 real-time mode, simulation time in lockstep), so the behaviour is deterministic in lockstep.
@@ -80,13 +90,17 @@ def validate_command(
     leg_names: Sequence[str],
     last_accepted_stamp_s: float | None = None,
     exact_stamp: bool = False,
+    received_s: float | None = None,
+    clock_skew_s: float = 0.0,
 ) -> Validation:
     """Check one command (pure function; see the module docstring for the reasons).
 
     ``sample_stamp_s`` is the stamp of the newest published sample (None before the first:
     every command is then ``future``). With ``exact_stamp`` (lockstep) only a command whose
     stamp equals the newest sample's is accepted: older ones are ``not_current_step`` (or
-    ``stale`` beyond the timeout), newer ones ``future``.
+    ``stale`` beyond the timeout), newer ones ``future``. Otherwise, given the local arrival
+    time ``received_s``, a stamp up to ``received_s + clock_skew_s`` is accepted (a client's
+    own clock); without it, up to the newest sample's stamp.
     """
     n_legs = len(leg_names)
     values = np.asarray(efforts, dtype=np.float64).ravel()
@@ -100,7 +114,13 @@ def validate_command(
             values = values[[order[name] for name in leg_names]]
     if not np.all(np.isfinite(values)):
         return Validation(False, 'non_finite', None)
-    if not math.isfinite(stamp_s) or sample_stamp_s is None or stamp_s > sample_stamp_s:
+    if not math.isfinite(stamp_s) or sample_stamp_s is None:
+        return Validation(False, 'future', None)
+    if exact_stamp or received_s is None:
+        latest_s = sample_stamp_s
+    else:
+        latest_s = max(sample_stamp_s, received_s + clock_skew_s)
+    if stamp_s > latest_s + TIME_TOLERANCE_S:
         return Validation(False, 'future', None)
     if sample_stamp_s - stamp_s > command_timeout_s + TIME_TOLERANCE_S:
         return Validation(False, 'stale', None)
@@ -131,11 +151,15 @@ class CommandValidator:
         max_current_a: float,
         *,
         exact_stamp: bool = False,
+        clock_skew_s: float = 0.0,
     ) -> None:
         if not (math.isfinite(command_timeout_s) and command_timeout_s > 0):
             raise ValueError('command_timeout_s must be finite and > 0')
         if not (math.isfinite(max_current_a) and max_current_a >= 0):
             raise ValueError('max_current_a must be finite and >= 0')
+        if not (math.isfinite(clock_skew_s) and clock_skew_s >= 0):
+            raise ValueError('clock_skew_s must be finite and >= 0')
+        self.clock_skew_s = float(clock_skew_s)
         self.leg_names = tuple(leg_names)
         self.command_timeout_s = float(command_timeout_s)
         self.max_current_a = float(max_current_a)
@@ -145,6 +169,8 @@ class CommandValidator:
         self.rejected = dict.fromkeys(REJECTION_REASONS, 0)
         self.commands_clamped = 0
         self.values_clamped = 0
+        self.client_stamped = 0
+        """Accepted commands whose stamp is no sample's (stamped with the client's clock)."""
 
     def check(
         self,
@@ -152,6 +178,7 @@ class CommandValidator:
         efforts: Sequence[float],
         stamp_s: float,
         sample_stamp_s: float | None,
+        received_s: float | None = None,
     ) -> Validation:
         """Validate and clamp one command; the returned currents are the clamped ones."""
         result = validate_command(
@@ -163,6 +190,8 @@ class CommandValidator:
             leg_names=self.leg_names,
             last_accepted_stamp_s=self.last_accepted_stamp_s,
             exact_stamp=self.exact_stamp,
+            received_s=received_s,
+            clock_skew_s=self.clock_skew_s,
         )
         if not result.accepted:
             self.rejected[result.reason] += 1
@@ -173,6 +202,8 @@ class CommandValidator:
             self.commands_clamped += 1
             self.values_clamped += n
         self.accepted += 1
+        if stamp_s != sample_stamp_s:
+            self.client_stamped += 1
         self.last_accepted_stamp_s = stamp_s
         return Validation(True, None, clamped)
 
@@ -187,6 +218,7 @@ class CommandValidator:
     def statistics(self) -> dict[str, int]:
         stats = {'commands_accepted': self.accepted, 'commands_rejected': self.rejected_total}
         stats.update({f'commands_rejected.{k}': v for k, v in self.rejected.items()})
+        stats['commands_client_stamped'] = self.client_stamped
         stats['commands_clamped'] = self.commands_clamped
         stats['values_clamped'] = self.values_clamped
         return stats
@@ -269,10 +301,13 @@ class CommandGate:
         max_current_a: float,
         *,
         exact_stamp: bool = False,
+        clock_skew_s: float = 0.0,
     ) -> None:
         self.validator = CommandValidator(
-            leg_names, command_timeout_s, max_current_a, exact_stamp=exact_stamp
+            leg_names, command_timeout_s, max_current_a, exact_stamp=exact_stamp,
+            clock_skew_s=clock_skew_s,
         )
+        self.exact_stamp = exact_stamp
         self.watchdog = CurrentWatchdog(len(leg_names), command_timeout_s, fade_time_s)
         self._lock = threading.Lock()
         self._sample_stamp_s: float | None = None
@@ -292,12 +327,20 @@ class CommandGate:
     ) -> Validation:
         """Check a command stamped ``stamp_s`` (received at ``received_s``, same clock)."""
         with self._lock:
-            result = self.validator.check(names, efforts, stamp_s, self._sample_stamp_s)
+            sample_s = self._sample_stamp_s
+            result = self.validator.check(names, efforts, stamp_s, sample_s, received_s)
+            if sample_s is None:
+                return result
             if result.accepted:
-                self.watchdog.command(result.currents_a, stamp_s)
-            if self._sample_stamp_s is not None and stamp_s == self._sample_stamp_s:
-                # Answers the newest sample (valid or not): lockstep may advance.
-                self._answered_stamp_s = stamp_s
+                # The watchdog times a command from its stamp, never from later than its
+                # arrival on the local clock (a client clock running ahead).
+                since_s = (stamp_s if received_s is None or self.exact_stamp
+                           else min(stamp_s, received_s))
+                self.watchdog.command(result.currents_a, since_s)
+            if stamp_s == sample_s or (result.accepted and not self.exact_stamp):
+                # Answers the newest sample: its own stamp (valid or not: lockstep may
+                # advance), or, stamped by the client's clock, the newest one at arrival.
+                self._answered_stamp_s = sample_s
                 self._answered_received_s = received_s
             return result
 

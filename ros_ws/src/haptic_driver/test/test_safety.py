@@ -228,3 +228,66 @@ def test_gate_remembers_when_the_answer_arrived_and_counts_malformed():
     gate.reject_malformed()
     stats = gate.statistics()
     assert stats['commands_rejected.malformed'] == 1 and stats['commands_rejected'] == 1
+
+
+# -- stamp policy: commands stamped with the client's own clock (issue 16) ------------------
+
+SKEW = 0.002
+
+
+def test_client_clock_stamp_accepted_up_to_arrival_plus_skew():
+    # sample at 1.0, command stamped by the client at 1.0004, arriving at 1.0005
+    assert _validate(stamp=1.0004, received_s=1.0005, clock_skew_s=SKEW).accepted
+    # a client clock ahead of the local one by less than the tolerance
+    assert _validate(stamp=1.0005 + 0.0019, received_s=1.0005, clock_skew_s=SKEW).accepted
+    ahead = _validate(stamp=1.0005 + 0.0021, received_s=1.0005, clock_skew_s=SKEW)
+    assert ahead.reason == 'future'
+    # behind, but within the command timeout of the newest sample
+    assert _validate(stamp=1.0 - 0.9 * TIMEOUT, received_s=1.0005, clock_skew_s=SKEW).accepted
+    assert _validate(stamp=1.0 - 1.1 * TIMEOUT, received_s=1.0005,
+                     clock_skew_s=SKEW).reason == 'stale'
+
+
+def test_lockstep_keeps_exact_matching_whatever_the_arrival_time():
+    kwargs = {'exact_stamp': True, 'received_s': 5.0, 'clock_skew_s': SKEW}
+    assert _validate(stamp=1.0, **kwargs).accepted
+    assert _validate(stamp=1.0005, **kwargs).reason == 'future'
+    assert _validate(stamp=0.9995, **kwargs).reason == 'not_current_step'
+
+
+def test_gate_client_stamped_command_answers_the_newest_sample():
+    gate = CommandGate(LEGS, TIMEOUT, FADE, 8.0, clock_skew_s=SKEW)
+    gate.set_sample_stamp(1.0)
+    result = gate.submit(LEGS, [1.0] * 6, 1.0003, received_s=1.0004)
+    assert result.accepted
+    assert gate.answered(1.0) and gate.answer_received(1.0) == 1.0004
+    stats = gate.statistics()
+    assert stats['commands_client_stamped'] == 1 and stats['commands_rejected'] == 0
+    # A matching stamp is an exact answer, not counted as client-stamped.
+    gate.set_sample_stamp(1.001)
+    assert gate.submit(LEGS, [1.0] * 6, 1.001, received_s=1.0012).accepted
+    assert gate.statistics()['commands_client_stamped'] == 1
+
+
+def test_gate_times_a_command_from_its_arrival_when_the_client_clock_runs_ahead():
+    gate = CommandGate(LEGS, TIMEOUT, FADE, 8.0, clock_skew_s=SKEW)
+    gate.set_sample_stamp(1.0)
+    assert gate.submit(LEGS, [1.0] * 6, 1.0015, received_s=1.0).accepted  # 1.5 ms ahead
+    np.testing.assert_array_equal(gate.setpoints(1.0 + TIMEOUT), np.ones(6))
+    # expired TIMEOUT after its arrival, not after its (later) stamp
+    assert np.all(gate.setpoints(1.0 + TIMEOUT + 0.0012) < 1.0)
+
+
+def test_client_stamping_every_sample_with_its_clock_is_never_rejected():
+    """A 1 kHz client answering each sample 0.1-0.9 ms after it with now(): 0 rejections,
+    no watchdog trip (the case of issue 16: 44 % were rejected as future)."""
+    rng = np.random.default_rng(4)
+    gate = CommandGate(LEGS, TIMEOUT, FADE, 8.0, clock_skew_s=SKEW)
+    for k in range(2000):
+        t = 100.0 + k * 1e-3
+        gate.set_sample_stamp(t)
+        gate.setpoints(t)
+        delay = rng.uniform(1e-4, 9e-4)
+        gate.submit(LEGS, [0.5] * 6, t + delay, received_s=t + delay + 2e-5)
+    stats = gate.statistics()
+    assert stats['commands_rejected'] == 0 and stats['watchdog_trips'] == 0

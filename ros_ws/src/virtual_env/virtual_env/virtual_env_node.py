@@ -19,7 +19,13 @@ from visualization_msgs.msg import Marker, MarkerArray
 from haptic_common import contract
 from haptic_common.node import run_node
 from haptic_common.parameters import ParameterBinding
-from haptic_common.qos import INPUT_QOS, LATCHED_QOS, STREAM_QOS
+from haptic_common.qos import (
+    INPUT_QOS,
+    LATCHED_QOS,
+    STREAM_INPUT_OVERRIDES,
+    STREAM_QOS,
+    stream_input_qos,
+)
 from haptic_common.rotations import matrix_from_quaternion, quaternion_from_matrix
 
 from .renderer import VIRTUAL_ENV_NODE_PARAMETERS, Renderer, RenderSettings, Tool
@@ -56,8 +62,11 @@ class VirtualEnvNode(Node):
         self.pub_contacts = self.create_publisher(MarkerArray, contract.CONTACT_MARKERS,
                                                   INPUT_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, INPUT_QOS)
-        self.create_subscription(PoseStamped, contract.MEASURED_CP, self._on_pose, INPUT_QOS)
-        self.create_subscription(TwistStamped, contract.MEASURED_CV, self._on_twist, INPUT_QOS)
+        # Best effort (haptic_common.qos): reliable and best-effort publishers are both heard.
+        self.create_subscription(PoseStamped, contract.MEASURED_CP, self._on_pose,
+                                 stream_input_qos(), qos_overriding_options=STREAM_INPUT_OVERRIDES)
+        self.create_subscription(TwistStamped, contract.MEASURED_CV, self._on_twist,
+                                 stream_input_qos(), qos_overriding_options=STREAM_INPUT_OVERRIDES)
         self._velocity = np.zeros(3)
         self._twist_time = -math.inf
         self._last_pos = None
