@@ -25,6 +25,8 @@ SIM_INTERACTION_WRENCH = 'sim/interaction_wrench'
 SIM_TRUE_POSE = 'sim/true_pose'
 SCENE_MARKERS = 'scene_markers'
 CONTACT_MARKERS = 'contact_markers'
+ENGAGEMENT = 'engagement'
+"""std_msgs/String, driver -> control: the engagement state (haptic_common.engagement)."""
 CLOCK = '/clock'
 DIAGNOSTICS = '/diagnostics'
 

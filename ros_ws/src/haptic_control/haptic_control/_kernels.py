@@ -54,7 +54,8 @@ P_EST_H = 31
 P_EST_K = 32
 P_EST_ACCEL_ALPHA = 33
 P_EST_RESET = 34  # 1: start the estimator at rest at this sample
-P_COUNT = 35
+P_HOLD_INTEGRATOR = 35  # 1: the integrator holds (the driver does not apply the commands)
+P_COUNT = 36
 
 # Rows of the per-leg calibration block ``cal`` (C_COUNT, 6) of control_cycle: the device's
 # identified actuator constants (haptic_model.calibration), friction and back-EMF already
@@ -418,6 +419,8 @@ def control_cycle(
     for i in range(6):
         if wpi <= 0.0:
             integ[i] = 0.0
+            continue
+        if p[P_HOLD_INTEGRATOR] > 0.0:
             continue
         err = i_des[i] - i_filt[i]
         if cscale < 1.0 and err * i_cmd[i] > 0.0:

@@ -21,6 +21,7 @@ import numpy as np
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String as StringMsg
 
 from haptic_common import contract
 from haptic_common.cdr import (
@@ -32,10 +33,18 @@ from haptic_common.cdr import (
     parse_wrench_stamped,
 )
 from haptic_common.contract import BASE_FRAME, LEG_NAMES
+from haptic_common.engagement import STATES as ENGAGEMENT_STATES
+from haptic_common.engagement import integrator_may_run
 from haptic_common.node import make_executor, run_node
 from haptic_common.parameter_spec import config_from
 from haptic_common.parameters import ParameterBinding
-from haptic_common.qos import INPUT_QOS, STREAM_INPUT_OVERRIDES, STREAM_QOS, stream_input_qos
+from haptic_common.qos import (
+    INPUT_QOS,
+    LATCHED_QOS,
+    STREAM_INPUT_OVERRIDES,
+    STREAM_QOS,
+    stream_input_qos,
+)
 from haptic_common.realtime import try_fifo_priority
 from haptic_control.controller import CONTROL_NODE_PARAMETERS, Controller, ControllerConfig
 from haptic_model import DeviceModel, default_config_path
@@ -91,6 +100,10 @@ class ControlNode(Node):
         self.create_subscription(WrenchStamped, contract.SERVO_CF, self._on_servo_cf,
                                  stream_input_qos(), raw=True,
                                  qos_overriding_options=STREAM_INPUT_OVERRIDES)
+        # The driver's engagement state: the integrator holds unless the commands are applied.
+        self._engagement = 'unknown'
+        self.create_subscription(StringMsg, contract.ENGAGEMENT, self._on_engagement,
+                                 LATCHED_QOS)
 
         cmd = JointState()
         cmd.name = list(_NAMES)
@@ -179,6 +192,16 @@ class ControlNode(Node):
         if pending is not None and self._last_cf_stamp == self._last_cp_stamp:
             self._pending = None
             self._cycle(pending)
+
+    def _on_engagement(self, msg: StringMsg) -> None:
+        state = msg.data
+        if state not in ENGAGEMENT_STATES:
+            self.controller.stats.reject('engagement_unknown_state')
+            return
+        if state != self._engagement:
+            self.get_logger().info(f'driver engagement: {state}')
+        self._engagement = state
+        self.controller.hold_integrator(not integrator_may_run(state))
 
     def _on_leg_states(self, msg: bytes) -> None:
         now = time.perf_counter()
@@ -269,6 +292,8 @@ class ControlNode(Node):
 
         values = {
             'strategy': self.controller.config.strategy,
+            'driver_engagement': self._engagement,
+            'integrator_held': self.controller.integrator_held,
             'loop_rate_hz': self._compute.count / elapsed,
             'period_mean_ms': 1e3 * float(arrivals.mean()) if arrivals.size else 0.0,
             'jitter_std_ms': 1e3 * float(arrivals.std()) if arrivals.size else 0.0,

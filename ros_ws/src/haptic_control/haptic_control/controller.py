@@ -277,6 +277,15 @@ class Controller:
         self._targets = _STRATEGY_WEIGHTS[candidate.strategy]
         self._configure_params()
 
+    @property
+    def integrator_held(self) -> bool:
+        return self._params[k.P_HOLD_INTEGRATOR] > 0.0
+
+    def hold_integrator(self, hold: bool) -> None:
+        """Hold the PI integrator (no integration, value kept) while the driver does not apply
+        the commands as computed (haptic_common.engagement), so it never winds up."""
+        self._params[k.P_HOLD_INTEGRATOR] = 1.0 if hold else 0.0
+
     def set_strategy(self, strategy: str) -> None:
         """Switch strategy; the output ramps over ``transition_time`` (bumpless)."""
         self.update_config(strategy=strategy)

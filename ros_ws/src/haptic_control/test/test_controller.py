@@ -429,3 +429,20 @@ def test_friction_feed_forward_per_leg_and_direction(device):
     for c in (rest, gc):
         run_static(c, device.home_legs, 50, fe=np.zeros(6))
     np.testing.assert_allclose(applied(rest) - applied(gc), 0.5 * (up - down), atol=1e-9)
+
+
+def test_integrator_holds_while_the_driver_does_not_apply(device, posed):
+    """The measured currents stay zero (the driver applies nothing: disengaged or tripped):
+    with the integrator held it keeps its value instead of winding up to its limit (the jolt
+    of issue 13), and it integrates again once released."""
+    _pose, legs = posed
+    ctrl = make(device, strategy='computed_torque_pi')
+    ctrl.hold_integrator(True)
+    assert ctrl.integrator_held
+    t = run_static(ctrl, legs, 300)
+    np.testing.assert_array_equal(ctrl.integrator, np.zeros(6))
+    held = ctrl.current_command.copy()
+    ctrl.hold_integrator(False)
+    run_static(ctrl, legs, 300, t0=t)
+    assert np.abs(ctrl.integrator).max() > 0.1  # winds up against the zero currents now
+    assert np.abs(ctrl.current_command).max() > np.abs(held).max()

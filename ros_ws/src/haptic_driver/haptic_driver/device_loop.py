@@ -59,6 +59,9 @@ class LoopOutputs(Protocol):
     def flush(self, timeout_s: float) -> list[str]:
         """Wait until subscribers acknowledged everything; the topics that did not."""
 
+    def publish_engagement(self, state: str) -> None:
+        """The engagement state (haptic_common.engagement), on every change."""
+
 
 def zero_counters() -> dict[str, int]:
     """The loop's counters at the start of a run."""
@@ -84,7 +87,9 @@ class DeviceLoop:
         self.failure = ''
         self.gate = CommandGate(LEG_NAMES, config.command_timeout, config.fade_time,
                                 config.max_current, exact_stamp=config.lockstep,
-                                clock_skew_s=config.clock_skew_tolerance)
+                                clock_skew_s=config.clock_skew_tolerance,
+                                ramp_time_s=config.engagement_ramp_time)
+        self._engagement_published = ''
         self.monitor = PeriodMonitor(config.period_s)
         self.pacer: LoopPacer | None = None
         self.active = False
@@ -281,10 +286,20 @@ class DeviceLoop:
         self._sim_wall_dev_s += 0.05 * (abs(error) - self._sim_wall_dev_s)
         return sample
 
+    def _publish_engagement(self) -> None:
+        """Tell the controller (topic ``engagement``) when the engagement state changed."""
+        state = self.gate.engagement
+        if state != self._engagement_published:
+            self._engagement_published = state
+            publish = getattr(self._outputs, 'publish_engagement', None)
+            if publish is not None:
+                publish(state)
+
     def _emit_sample(self, sample: LegSample, now_ns: int) -> None:
         """Publish a real-time sample stamped ``now_ns`` and count the cycle."""
         self.gate.set_sample_stamp(now_ns / NS_PER_S)
         self.last_sample_ns = now_ns
+        self._publish_engagement()
         self._outputs.publish_sample(sample, now_ns)
         with self.stats_lock:
             self.monitor.tick(time.monotonic())
@@ -310,6 +325,7 @@ class DeviceLoop:
             gate.set_sample_stamp(t_s)  # from here on only an answer to t_ns counts
             self.last_sample_ns = t_ns
             outputs.publish_clock(t_ns)
+            self._publish_engagement()
             outputs.publish_sample(sample, t_ns)
             with self.stats_lock:
                 monitor.tick(time.monotonic())

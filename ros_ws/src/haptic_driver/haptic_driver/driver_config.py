@@ -53,6 +53,7 @@ class DriverConfig:
     rate_hz: float
     command_timeout: float
     clock_skew_tolerance: float
+    engagement_ramp_time: float
     fade_time: float
     max_current: float
     device_config: str

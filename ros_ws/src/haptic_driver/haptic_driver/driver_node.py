@@ -13,6 +13,10 @@ Topics (see docs/interfaces.md):
   ``leg_states`` it answers (or the client's clock, real time; docs/interfaces.md);
 * publishes ``sim/interaction_wrench`` (WrenchStamped) and ``sim/true_pose`` (PoseStamped),
   ground truth of the simulated device, every cycle (sim backend only);
+* publishes ``engagement`` (std_msgs/String, latched) on every change of the engagement state
+  (:mod:`haptic_common.engagement`: the set-points are ramped in over
+  ``engagement_ramp_time`` after a start or a trip; the controller holds its integrator
+  unless ``engaged``);
 * publishes ``/clock`` (rosgraph_msgs/Clock) in lockstep mode;
 * publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) every ``diagnostics_period``.
 
@@ -61,6 +65,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
+from std_msgs.msg import String as StringMsg
 
 from haptic_common import contract
 from haptic_common.cdr import JS_OK, JointStateReader, RawTemplate
@@ -68,7 +73,13 @@ from haptic_common.contract import LEG_NAMES
 from haptic_common.node import make_executor, run_node, spin_until
 from haptic_common.parameter_spec import InvalidParameterError, config_from
 from haptic_common.parameters import ParameterBinding
-from haptic_common.qos import INPUT_QOS, STREAM_INPUT_OVERRIDES, STREAM_QOS, stream_input_qos
+from haptic_common.qos import (
+    INPUT_QOS,
+    LATCHED_QOS,
+    STREAM_INPUT_OVERRIDES,
+    STREAM_QOS,
+    stream_input_qos,
+)
 from haptic_common.realtime import try_fifo_priority
 
 from .backend import BackendError, LegSample
@@ -220,6 +231,9 @@ class DriverNode(rclpy.lifecycle.Node):
                                                        STREAM_QOS)
         if config.lockstep:
             self._pubs['clock'] = self.create_publisher(ClockMsg, contract.CLOCK, INPUT_QOS)
+        # latched: a controller that (re)starts learns the state at once
+        self._pubs['engagement'] = self.create_publisher(StringMsg, contract.ENGAGEMENT,
+                                                         LATCHED_QOS)
         # raw: the command is read in place (haptic_common.cdr), no rclpy message conversion
         self._command_sub = self.create_subscription(
             JointState, contract.CURRENT_COMMAND, self._on_command, stream_input_qos(), raw=True,
@@ -300,6 +314,9 @@ class DriverNode(rclpy.lifecycle.Node):
         loop.submit_command(names, efforts, (sec * NS_PER_S + nanosec) / NS_PER_S, received_s)
 
     # -- the loop's outputs (device loop thread) --------------------------------------------
+
+    def publish_engagement(self, state: str) -> None:
+        self._pubs['engagement'].publish(StringMsg(data=state))
 
     def publish_clock(self, t_ns: int) -> None:
         self._pubs['clock'].publish(ClockMsg(clock=_stamp(t_ns)))

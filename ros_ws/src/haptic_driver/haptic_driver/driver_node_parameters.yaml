@@ -43,6 +43,15 @@ driver_node:
       stamps exactly
     validation:
       bounds<>: [0.0, 0.1]
+  engagement_ramp_time:
+    type: double
+    default_value: 1.0
+    description: >-
+      the applied set-points are ramped in from zero over this [s] after a start, a restart of
+      any node or a watchdog trip (haptic_common.engagement; 1 s: the device's 34 N weight at
+      34 N/s); 0 = applied at once
+    validation:
+      bounds<>: [0.0, 10.0]
   fade_time:
     type: double
     default_value: 0.005

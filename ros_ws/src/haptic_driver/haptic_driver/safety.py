@@ -23,13 +23,15 @@ command passes three stages before it reaches the backend:
    clamped value (``values_clamped``).
 
 3. :class:`CurrentWatchdog` -- the applied set-points are those of the newest accepted
-   command, as long as its stamp is at most ``command_timeout`` older than the time the
-   set-points are applied. After that the watchdog *trips* (counted once per episode): the
-   currents fall linearly from the last applied values to zero over ``fade_time`` and then
-   stay at zero. Zero is thus reached at most ``command_timeout + fade_time`` (default
-   10 ms + 5 ms = 15 ms) after the sample the last valid command answered. The first valid
-   command after a trip is applied immediately and ends the episode. Before any command (and
-   after :meth:`CurrentWatchdog.reset`, e.g. on lifecycle activation) the output is zero.
+   command (ramped in over ``engagement_ramp_time`` after a start or a trip, see
+   :mod:`haptic_common.engagement`), as long as its stamp is at most ``command_timeout``
+   older than the time the set-points are applied. After that the watchdog *trips* (counted
+   once per episode): the currents fall linearly from the last applied values to zero over
+   ``fade_time`` and then stay at zero. Zero is thus reached at most
+   ``command_timeout + fade_time`` after the sample the last valid command answered. The
+   first valid command after a trip ends the episode and is ramped in from the fraction still
+   applied. Before any command (and after :meth:`CurrentWatchdog.reset`, e.g. on lifecycle
+   activation) the output is zero.
 
 Stamp policy (docs/interfaces.md). A command stamped with the stamp of a published sample
 answers that sample (what control_node does; lockstep accepts nothing else). In real time a
@@ -51,6 +53,8 @@ import math
 import threading
 
 import numpy as np
+
+from haptic_common.engagement import DISENGAGED, ENGAGED, ENGAGING, FADING, GainRamp
 
 REJECTION_REASONS = (
     'malformed',
@@ -225,32 +229,52 @@ class CommandValidator:
 
 
 class CurrentWatchdog:
-    """Newest valid command -> applied set-points, fading to zero when commands stop.
+    """Newest valid command -> applied set-points: ramped in, fading to zero when commands stop.
 
-    States: ``idle`` (no command since reset: zeros), ``ok`` (command fresh), ``fading``
-    (tripped, linear ramp to zero), ``zero`` (tripped, ramp done). See the module docstring.
+    Watchdog states (``state``): ``idle`` (no command since reset: zeros), ``ok`` (command
+    fresh), ``fading`` (tripped, linear ramp to zero), ``zero`` (tripped, ramp done).
+    Engagement (``engagement``, :mod:`haptic_common.engagement`): the applied set-points are
+    ``gain * command``; the gain rises at ``1 / ramp_time_s`` while the command is fresh (from
+    0 after a reset or a completed fade, so the first command after a start, a restart or a
+    trip is ramped in, never applied at once) and falls linearly over ``fade_time_s`` from a
+    trip. With ``ramp_time_s == 0`` a fresh command is applied at once (the gain is 1).
     """
 
-    def __init__(self, n_legs: int, command_timeout_s: float, fade_time_s: float) -> None:
+    def __init__(self, n_legs: int, command_timeout_s: float, fade_time_s: float,
+                 ramp_time_s: float = 0.0) -> None:
         if not (math.isfinite(command_timeout_s) and command_timeout_s > 0):
             raise ValueError('command_timeout_s must be finite and > 0')
         if not (math.isfinite(fade_time_s) and fade_time_s >= 0):
             raise ValueError('fade_time_s must be finite and >= 0')
+        if not (math.isfinite(ramp_time_s) and ramp_time_s >= 0):
+            raise ValueError('ramp_time_s must be finite and >= 0')
         self.n_legs = n_legs
         self.command_timeout_s = float(command_timeout_s)
         self.fade_time_s = float(fade_time_s)
         self.trips = 0
+        self.engagements = 0
+        """Episodes of ramping in (from disengaged or from a fade)."""
+        self._ramp = GainRamp(ramp_time_s)
         self._zeros = np.zeros(n_legs)
+        self._out = np.zeros(n_legs)
         self.reset()
 
     def reset(self) -> None:
-        """Back to ``idle``: zero output until the next command (trip count kept)."""
+        """Back to ``idle``/disengaged: zero output until the next command (counts kept)."""
         self._command: np.ndarray | None = None
         self._command_stamp_s = -math.inf
         self._last_output = self._zeros.copy()
         self._trip_time_s: float | None = None
-        self._fade_from = self._zeros
+        self._trip_gain = 0.0
+        self._last_t_s: float | None = None
+        self._ramp.set(0.0)
         self.state = 'idle'
+        self.engagement = DISENGAGED
+
+    @property
+    def gain(self) -> float:
+        """Applied fraction of the command, in [0, 1]."""
+        return self._ramp.gain
 
     def command(self, currents_a: np.ndarray, stamp_s: float) -> None:
         """A valid (validated, clamped) command answering the sample at ``stamp_s``."""
@@ -259,24 +283,40 @@ class CurrentWatchdog:
 
     def output(self, t_s: float) -> np.ndarray:
         """Set-points to apply at time ``t_s`` (same time base as the command stamps)."""
+        last = self._last_t_s
+        dt = 0.0 if last is None else max(0.0, t_s - last)
+        self._last_t_s = t_s
+        ramp = self._ramp
         if self._command is None:
+            ramp.set(0.0)
             out = self._zeros
         elif t_s - self._command_stamp_s <= self.command_timeout_s + TIME_TOLERANCE_S:
+            if self.engagement in (DISENGAGED, FADING):
+                self.engagements += 1
             self._trip_time_s = None
             self.state = 'ok'
-            out = self._command
+            gain = ramp.up(dt)
+            self.engagement = ENGAGED if gain >= 1.0 else ENGAGING
+            np.multiply(self._command, gain, out=self._out)
+            out = self._out
         else:
             if self._trip_time_s is None:
-                # Trip: the fade starts where the command would have expired.
+                # Trip: the fade starts where the command would have expired, from the
+                # fraction applied then.
                 self.trips += 1
                 self._trip_time_s = self._command_stamp_s + self.command_timeout_s
-                self._fade_from = self._command
+                self._trip_gain = ramp.gain
             elapsed = t_s - self._trip_time_s
-            if elapsed < self.fade_time_s - TIME_TOLERANCE_S:
+            if self._trip_gain > 0.0 and elapsed < self.fade_time_s - TIME_TOLERANCE_S:
                 self.state = 'fading'
-                out = self._fade_from * (1.0 - elapsed / self.fade_time_s)
+                self.engagement = FADING
+                gain = ramp.set(self._trip_gain * (1.0 - elapsed / self.fade_time_s))
+                np.multiply(self._command, gain, out=self._out)
+                out = self._out
             else:
                 self.state = 'zero'
+                self.engagement = DISENGAGED
+                ramp.set(0.0)
                 out = self._zeros
         self._last_output = out
         return out.copy()
@@ -302,13 +342,15 @@ class CommandGate:
         *,
         exact_stamp: bool = False,
         clock_skew_s: float = 0.0,
+        ramp_time_s: float = 0.0,
     ) -> None:
         self.validator = CommandValidator(
             leg_names, command_timeout_s, max_current_a, exact_stamp=exact_stamp,
             clock_skew_s=clock_skew_s,
         )
         self.exact_stamp = exact_stamp
-        self.watchdog = CurrentWatchdog(len(leg_names), command_timeout_s, fade_time_s)
+        self.watchdog = CurrentWatchdog(len(leg_names), command_timeout_s, fade_time_s,
+                                        ramp_time_s)
         self._lock = threading.Lock()
         self._sample_stamp_s: float | None = None
         self._answered_stamp_s: float | None = None
@@ -376,4 +418,13 @@ class CommandGate:
             stats: dict[str, int | str] = dict(self.validator.statistics())
             stats['watchdog_trips'] = self.watchdog.trips
             stats['watchdog_state'] = self.watchdog.state
+            stats['engagement'] = self.watchdog.engagement
+            stats['engagement_gain'] = round(self.watchdog.gain, 4)
+            stats['engagements'] = self.watchdog.engagements
             return stats
+
+    @property
+    def engagement(self) -> str:
+        """The engagement state after the latest :meth:`setpoints`."""
+        with self._lock:
+            return self.watchdog.engagement

@@ -50,7 +50,11 @@ class Outputs:
     def __init__(self):
         self.samples = []
         self.clock = []
+        self.engagement = []
         self.answer = None
+
+    def publish_engagement(self, state):
+        self.engagement.append(state)
 
     def publish_sample(self, sample, t_ns):
         self.samples.append((t_ns, sample))
@@ -99,7 +103,8 @@ def test_the_module_needs_no_rclpy():
 
 
 def test_lockstep_steps_only_when_answered_and_applies_the_answer():
-    loop, outputs, _ = make(mode='lockstep', max_steps=50, command_timeout=0.005)
+    loop, outputs, _ = make(mode='lockstep', max_steps=50, command_timeout=0.005,
+                            engagement_ramp_time=0.0)
     loop.set_active(True)
 
     def answer(t_ns):
@@ -117,6 +122,25 @@ def test_lockstep_steps_only_when_answered_and_applies_the_answer():
     assert len(applied) >= 49 and all(np.allclose(sp, 0.5) for sp in applied)
 
 
+def test_lockstep_ramps_the_commands_in_and_publishes_the_engagement():
+    """The first answered steps apply a growing fraction of the command (20 ms ramp: 5 % a
+    step), never the whole command at once; the state goes disengaged -> engaging ->
+    engaged, each change published once."""
+    loop, outputs, _ = make(mode='lockstep', max_steps=40, command_timeout=0.005,
+                            engagement_ramp_time=0.02)
+    loop.set_active(True)
+    outputs.answer = lambda t_ns: loop.submit_command(LEGS, [2.0] * 6, t_ns / 1e9, time.time())
+    loop.start()
+    assert loop.finished.wait(10.0)
+    loop.stop()
+    applied = np.array([sp[0] for sp, enabled in loop.backend.calls[1:] if enabled])
+    assert applied[0] <= 0.1 + 1e-9
+    steps = np.diff(applied)
+    assert np.all(steps >= -1e-12) and np.all(steps <= 2.0 * 0.05 + 1e-9)
+    np.testing.assert_allclose(applied[-10:], 2.0)
+    assert outputs.engagement == ['disengaged', 'engaging', 'engaged']
+
+
 def test_lockstep_republishes_an_unanswered_step():
     loop, outputs, _ = make(mode='lockstep', lockstep_republish_period=0.01)
     loop.start()
@@ -128,7 +152,7 @@ def test_lockstep_republishes_an_unanswered_step():
 
 def test_realtime_paces_and_the_watchdog_zeroes_the_currents():
     loop, outputs, _ = make(rate_hz=500.0, command_timeout=0.02, fade_time=0.01,
-                            max_steps=200)
+                            max_steps=200, engagement_ramp_time=0.02)
     loop.set_active(True)
     sent = []
 

@@ -291,3 +291,57 @@ def test_client_stamping_every_sample_with_its_clock_is_never_rejected():
         gate.submit(LEGS, [0.5] * 6, t + delay, received_s=t + delay + 2e-5)
     stats = gate.statistics()
     assert stats['commands_rejected'] == 0 and stats['watchdog_trips'] == 0
+
+
+# -- engagement: ramped in, never a step (issue 13) -----------------------------------------
+
+RAMP = 0.1
+
+
+def _run(w, cmd, times, fresh_until=None):
+    out = []
+    for t in times:
+        if fresh_until is None or t <= fresh_until:
+            w.command(cmd, t)
+        out.append(w.output(t)[0])
+    return np.array(out)
+
+
+def test_watchdog_ramps_the_first_command_in_at_the_ramp_rate():
+    w = CurrentWatchdog(6, TIMEOUT, FADE, RAMP)
+    times = np.arange(0, 0.2, 0.001)
+    out = _run(w, np.full(6, 5.0), times)
+    assert out[0] == 0.0  # nothing at once
+    steps = np.diff(out)
+    assert steps.max() <= 5.0 * 0.001 / RAMP + 1e-9  # 0.05 A per 1 ms
+    assert np.all(steps >= -1e-12)
+    assert out[-1] == 5.0 and w.engagement == 'engaged'
+    assert w.engagements == 1
+
+
+def test_watchdog_ramps_in_again_after_a_trip_and_resumes_from_the_fade():
+    w = CurrentWatchdog(6, TIMEOUT, 0.05, RAMP)
+    cmd = np.full(6, 4.0)
+    _run(w, cmd, np.arange(0, 0.2, 0.001))  # engaged
+    assert w.engagement == 'engaged'
+    # silence: trip after TIMEOUT, fade over 50 ms; commands come back half-way through it
+    t_silent = np.arange(0.201, 0.236, 0.001)
+    faded = _run(w, cmd, t_silent, fresh_until=0.2)
+    assert w.engagement == 'fading' and w.trips == 1
+    assert 0.0 < faded[-1] < 4.0
+    back = _run(w, cmd, np.arange(0.236, 0.4, 0.001))
+    assert back[0] >= faded[-1] - 1e-9  # resumes from where the fade was, no drop ...
+    assert back[0] - faded[-1] <= 4.0 * 0.001 / RAMP + 1e-9  # ... and no jump
+    assert np.all(np.diff(back) <= 4.0 * 0.001 / RAMP + 1e-9)
+    assert w.engagement == 'engaged' and w.engagements == 2
+
+
+def test_watchdog_after_a_complete_fade_starts_from_zero():
+    w = CurrentWatchdog(6, TIMEOUT, FADE, RAMP)
+    cmd = np.full(6, 4.0)
+    _run(w, cmd, np.arange(0, 0.2, 0.001))
+    _run(w, cmd, np.arange(0.201, 0.3, 0.001), fresh_until=0.2)
+    assert w.engagement == 'disengaged' and w.state == 'zero'
+    again = _run(w, cmd, np.arange(0.3, 0.31, 0.001))
+    assert again[0] <= 4.0 * 0.001 / RAMP + 1e-9
+    assert w.engagement == 'engaging'
