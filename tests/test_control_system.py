@@ -97,6 +97,8 @@ def run_graph(start_node, ros_domain_id: int, tmp_path: Path, strategy: str, scr
                         '-p', 'mode:=lockstep', '-p', 'backend:=sim',
                         '-p', f'max_steps:={steps}', '-p', f'user_script:={script_path}',
                         '-p', 'seed:=3',
+                        # engaged within the first 0.1 s, before the windows measured here
+                        '-p', 'engagement_ramp_time:=0.1',
                         '-p', 'lockstep_wait_for_subscribers:=2')  # control + this node
     try:
         last_servo = 0.0

@@ -45,7 +45,8 @@ def joint_state_into(data, names, name_lengths, positions, efforts, stamp, scrat
     n = data.shape[0]
     if n < 16 or data[0] != 0 or data[1] != 1:
         return JS_MALFORMED
-    stamp[0] = _u32(data, 4)
+    sec = _u32(data, 4)
+    stamp[0] = sec - 4294967296 if sec >= 2147483648 else sec  # int32
     stamp[1] = _u32(data, 8)
     status = JS_OK
     pos = 12

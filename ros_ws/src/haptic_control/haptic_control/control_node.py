@@ -46,6 +46,7 @@ from haptic_common.qos import (
     stream_input_qos,
 )
 from haptic_common.realtime import try_fifo_priority
+from haptic_common.validation import stamp_problem, stamp_seconds, values_problem
 from haptic_control.controller import CONTROL_NODE_PARAMETERS, Controller, ControllerConfig
 from haptic_model import DeviceModel, default_config_path
 from haptic_model.calibration import DeviceCalibration
@@ -55,6 +56,14 @@ _BASE_BYTES = BASE_FRAME.encode()
 _NAMES = list(LEG_NAMES)
 
 _CONTROLLER_FIELDS = frozenset(f.name for f in fields(ControllerConfig))
+POSITION_MARGIN_M = 0.02
+"""A leg position further than this outside its stroke is no measurement (rejected)."""
+CURRENT_LIMIT_FACTOR = 4.0
+"""A measured current above this times the amplifier limit is no measurement (rejected)."""
+TIME_BASE_RESET_S = 0.2
+"""s (wall): leg_states older than the newest accepted one for this long are a new time base."""
+REFERENCE_LIMIT = 1e4
+"""N, N m: a servo_cf value beyond this is no wrench for a hand-held device (rejected)."""
 
 
 def _validate_parameters(values: dict, changed: dict) -> str | None:
@@ -85,6 +94,12 @@ class ControlNode(Node):
         self._warm_up(config)
         self._sync = values['sync_servo_cf']
         self._sync_timeout = values['sync_timeout']
+        self._stamp_tolerance = values['stamp_tolerance']
+        self._backwards_since: float | None = None
+        # Plausible leg_states: positions within the stroke +- this, currents within this.
+        low, high = self.device.stroke
+        self._position_range = (low - POSITION_MARGIN_M, high + POSITION_MARGIN_M)
+        self._current_limit = CURRENT_LIMIT_FACTOR * self.device.amplifier.max_current
 
         self._cmd_pub = self.create_publisher(JointState, contract.CURRENT_COMMAND, STREAM_QOS)
         self._cp_pub = self.create_publisher(PoseStamped, contract.MEASURED_CP, STREAM_QOS)
@@ -172,20 +187,38 @@ class ControlNode(Node):
 
     # -- inputs ----------------------------------------------------------------------------
 
+    def _now(self) -> float:
+        """The local clock [s]: ROS time (/clock with use_sim_time, else system time)."""
+        if self._wall_stamps:
+            return time.time()
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _reject_servo(self, reason: str) -> None:
+        self._rejected_servo += 1
+        self.controller.stats.reject(f'servo_cf.{reason}')
+
     def _on_servo_cf(self, data: bytes) -> None:
+        # Every check before any state changes: a rejected sample changes nothing.
         try:
             sec, nanosec, frame, values = parse_wrench_stamped(data)
         except CdrError:
-            self._rejected_servo += 1
-            self.controller.stats.reject('reference_malformed')
+            self._reject_servo('malformed')
             return
         if frame and frame != _BASE_BYTES:
-            self._rejected_servo += 1
-            self.controller.stats.reject('reference_frame')
+            self._reject_servo('wrong_frame')
             return
-        if not self.controller.set_reference(values, self._sample_time):
-            self._rejected_servo += 1
+        reason = stamp_problem(sec, nanosec, self._now(), self._stamp_tolerance)
+        if reason is None and self._sample_time > -math.inf:
+            t = stamp_seconds(sec, nanosec)
+            if t < self._sample_time - self._stamp_tolerance:
+                reason = 'stale'
+        if reason is None:
+            reason = values_problem(values, REFERENCE_LIMIT)
+        if reason is not None:
+            self._reject_servo(reason)
             return
+        # Freshness: the arrival, on the clock of the (validated) samples.
+        self.controller.set_reference(values, self._sample_time)
         self._servo_seen = True
         self._last_cf_stamp = (sec, nanosec)
         pending = self._pending
@@ -232,24 +265,52 @@ class ControlNode(Node):
 
     # -- the cycle -------------------------------------------------------------------------
 
+    def _leg_states_problem(self, status: int) -> str | None:
+        """Why the sample just read cannot be used (haptic_common.validation), or None."""
+        if status != JS_OK:
+            return 'bad_layout'
+        reader = self._reader
+        sec, nanosec = reader.stamp.tolist()
+        reason = stamp_problem(sec, nanosec, self._now(), self._stamp_tolerance)
+        if reason is not None:
+            return reason
+        if stamp_seconds(sec, nanosec) < self._sample_time:  # equal: a re-published step
+            # A lone old sample is dropped; a new time base (a restarted lockstep driver
+            # starts again at 0) is taken once it has lasted TIME_BASE_RESET_S.
+            now = time.monotonic()
+            if self._backwards_since is None:
+                self._backwards_since = now
+            if now - self._backwards_since < TIME_BASE_RESET_S:
+                return 'out_of_order'
+            self.get_logger().warning('leg_states stamps went back for good: new time base')
+        self._backwards_since = None
+        positions, currents = reader.positions, reader.efforts
+        low, high = self._position_range
+        limit = self._current_limit
+        # (NaN fails every comparison: one test covers finite and in range)
+        if (low <= positions.min() and positions.max() <= high
+                and -limit <= currents.min() and currents.max() <= limit):
+            return None
+        if not (np.all(np.isfinite(positions)) and np.all(np.isfinite(currents))):
+            return 'non_finite'
+        return 'out_of_range'
+
     def _cycle(self, data: bytes) -> None:
         start = time.perf_counter()
         ctrl = self.controller
         reader = self._reader
         status = reader.read(data)
-        if status == JS_MALFORMED:  # cannot even answer it
+        reason = 'malformed' if status == JS_MALFORMED else self._leg_states_problem(status)
+        if reason is not None:
+            # Not answered, nothing changes: the driver keeps the last command until its
+            # watchdog, and lockstep re-publishes the step.
             self._rejected_legs += 1
-            ctrl.stats.reject('leg_states_malformed')
+            ctrl.stats.reject(f'leg_states.{reason}')
             return
         sec, nanosec = reader.stamp.tolist()
-        ok = status == JS_OK
-        if ok:
-            t = sec + nanosec * 1e-9
-            self._sample_time = t
-            ok = ctrl.step(t, reader.positions, reader.efforts)
-        else:
-            ctrl.stats.reject('leg_states_malformed')
-            ctrl.zero_output()
+        t = sec + nanosec * 1e-9
+        self._sample_time = t
+        ok = ctrl.step(t, reader.positions, reader.efforts)
         if not ok:
             self._rejected_legs += 1
         self._cmd_pub.publish(self._cmd_raw.fill(sec, nanosec, ctrl.current_command.tolist()))

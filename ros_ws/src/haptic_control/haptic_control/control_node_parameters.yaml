@@ -191,6 +191,16 @@ control_node:
       (identified on the default simulated device); "nominal" = device.yaml's values (an
       uncalibrated device)
     read_only: true
+  stamp_tolerance:
+    type: double
+    default_value: 1.0
+    description: >-
+      s: a leg_states or servo_cf stamp later than the local clock (system time, or /clock with
+      use_sim_time) by more than this is rejected as future; a servo_cf stamp older than the
+      newest sample by more than this as stale (haptic_common.validation)
+    read_only: true
+    validation:
+      bounds<>: [0.001, 1000000.0]
   sync_servo_cf:
     type: bool
     default_value: false

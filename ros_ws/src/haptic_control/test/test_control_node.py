@@ -69,15 +69,16 @@ class Graph:
         if servo is not None:
             w = WrenchStamped()
             w.header.frame_id = 'base'
+            # answers the previous sample (what virtual_env does)
+            w.header.stamp.sec, w.header.stamp.nanosec = divmod(self.time_ns - 1_000_000,
+                                                                1_000_000_000)
             w.wrench.force.x, w.wrench.force.y, w.wrench.force.z = servo[:3]
             w.wrench.torque.x, w.wrench.torque.y, w.wrench.torque.z = servo[3:]
-            count = self.node.controller.stats.rejected.get('reference_nonfinite', 0)
             before = self.node._rejected_servo
             self.servo_pub.publish(w)
             self.spin_until(lambda: self.node._rejected_servo > before
-                            or self.node.controller._reference_time == self.node._sample_time
-                            or self.node.controller.stats.rejected.get(
-                                'reference_nonfinite', 0) > count, 1.0)
+                            or self.node.controller._reference_time == self.node._sample_time,
+                            1.0)
         msg = self.legs_msg() if msg is None else msg
         n = len(self.commands)
         self.legs_pub.publish(msg)
@@ -138,29 +139,53 @@ def test_reference_is_applied_and_fades_when_stale(graph):
 
 
 @pytest.mark.parametrize('graph', [{'strategy': 'computed_torque'}], indirect=True)
-def test_bad_inputs_are_rejected_with_zero_current(graph):
+def test_bad_inputs_are_rejected_counted_and_change_nothing(graph):
+    """A rejected leg_states is not answered and changes no state (the driver keeps its last
+    command until its watchdog); a rejected servo_cf leaves the reference as it was."""
     for _ in range(20):
         cmd = graph.cycle()
     assert np.abs(effort(cmd)).max() > 0.3  # gravity compensation: 1.83 N / 4.98 N/A a leg
     legs = list(graph.device.home_legs)
     legs[1] = math.nan
-    bad_cases = [
-        graph.legs_msg(legs=legs),
-        graph.legs_msg(currents=[0.0, 0.0, math.inf, 0.0, 0.0, 0.0]),
-        graph.legs_msg(legs=list(graph.device.home_legs)[:5]),
-        graph.legs_msg(names=['a', 'b', 'c', 'd', 'e', 'f']),
-    ]
-    for msg in bad_cases:
-        cmd = graph.cycle(msg)
-        assert (cmd.header.stamp.sec, cmd.header.stamp.nanosec) == (
-            msg.header.stamp.sec, msg.header.stamp.nanosec)
-        np.testing.assert_array_equal(effort(cmd), 0.0)
-    graph.cycle(servo=[math.nan, 0, 0, 0, 0, 0])
-    assert graph.node._rejected_legs == 4
-    assert graph.node._rejected_servo == 1
+    far = list(graph.device.home_legs)
+    far[0] = 1e308
+    past = graph.legs_msg()
+    past.header.stamp.sec -= 1  # older than the last accepted sample
+    negative = graph.legs_msg()
+    negative.header.stamp.sec = -5  # crashed the node once (issue 13)
+    future = graph.legs_msg()
+    future.header.stamp.sec = 4_000_000_000 // 2  # far after the local clock
+    bad_cases = {
+        'non_finite': [graph.legs_msg(legs=legs),
+                       graph.legs_msg(currents=[0.0, 0.0, math.inf, 0.0, 0.0, 0.0])],
+        'out_of_range': [graph.legs_msg(legs=far),
+                         graph.legs_msg(currents=[0.0, 1e308, 0.0, 0.0, 0.0, 0.0])],
+        'bad_layout': [graph.legs_msg(legs=list(graph.device.home_legs)[:5]),
+                       graph.legs_msg(names=['a', 'b', 'c', 'd', 'e', 'f'])],
+        'out_of_order': [past],
+        'bad_stamp': [negative],
+        'future': [future],
+    }
+    n_commands = len(graph.commands)
+    for msgs in bad_cases.values():
+        for msg in msgs:
+            graph.legs_pub.publish(msg)
+    graph.spin_until(lambda: graph.node._rejected_legs >= 9, 5.0)
+    graph.spin_until(lambda: False, 0.1)
+    assert len(graph.commands) == n_commands  # none answered
     rejected = graph.node.controller.stats.rejected
-    assert rejected['legs_nonfinite'] == 1 and rejected['current_nonfinite'] == 1
-    assert rejected['leg_states_malformed'] == 2 and rejected['reference_nonfinite'] == 1
+    for reason, msgs in bad_cases.items():
+        assert rejected.get(f'leg_states.{reason}', 0) == len(msgs), (reason, rejected)
+    assert graph.node._rejected_legs == 9
+    # The next good sample is answered as if nothing had happened.
+    again = graph.cycle()
+    np.testing.assert_allclose(effort(again), effort(cmd), atol=1e-6)
+    before = graph.node.controller.reference.copy()
+    graph.cycle(servo=[math.nan, 0, 0, 0, 0, 0])
+    graph.cycle(servo=[1e300, 0, 0, 0, 0, 0])
+    np.testing.assert_array_equal(graph.node.controller.reference, before)
+    assert rejected['servo_cf.non_finite'] == 1 and rejected['servo_cf.out_of_range'] == 1
+    assert graph.node._rejected_servo == 2
     # Recovers on good input; never non-finite.
     cmd = graph.cycle()
     assert np.all(np.isfinite(effort(cmd))) and np.abs(effort(cmd)).max() > 0.1
@@ -171,8 +196,9 @@ def test_bad_inputs_are_rejected_with_zero_current(graph):
     graph.node._publish_diagnostics()
     assert graph.spin_until(lambda: graph.diags, 2.0)
     values = {kv.key: kv.value for kv in graph.diags[-1].status[0].values}
-    assert values['rejected_leg_states'] == '4'
-    assert values['rejected_servo_cf'] == '1'
+    assert values['rejected_leg_states'] == '9'
+    assert values['rejected_servo_cf'] == '2'
+    assert 'leg_states.bad_stamp=1' in values['rejected_by_reason']
     for key in ('loop_rate_hz', 'jitter_std_ms', 'compute_median_us', 'fk_iterations_max',
                 'fk_residual_max_m', 'jacobian_inverse_condition_min', 'current_limited_cycles'):
         assert key in values
@@ -195,7 +221,7 @@ def test_strategy_parameter_switches_at_run_time(graph):
 def test_parameters_have_descriptions_and_ranges(graph):
     from haptic_control.controller import CONTROL_NODE_PARAMETERS
 
-    assert len(CONTROL_NODE_PARAMETERS.parameters) == 34  # calibration_file among them
+    assert len(CONTROL_NODE_PARAMETERS.parameters) == 35  # calibration_file among them
     for name, spec in CONTROL_NODE_PARAMETERS.parameters.items():
         desc = graph.node.describe_parameter(name)
         assert desc.description == spec.description, name
