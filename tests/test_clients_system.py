@@ -146,7 +146,8 @@ def test_best_effort_servo_cf_is_felt_at_the_hand(start_node, client, tmp_path):
     steps = 2200
     driver = start_node('haptic_driver', 'driver_node', '-p', 'mode:=lockstep',
                         '-p', f'max_steps:={steps}', '-p', f'user_script:={script}',
-                        '-p', 'seed:=3', '-p', 'lockstep_wait_for_subscribers:=2')
+                        '-p', 'seed:=3', '-p', 'lockstep_wait_for_subscribers:=2',
+                        '-p', 'engagement_ramp_time:=0.1')  # engaged before the window
     last = 0.0
     deadline = time.monotonic() + 120
     while driver.running() and time.monotonic() < deadline:

@@ -28,6 +28,8 @@ from collections.abc import Sequence
 import math
 
 NS_PER_S = 1_000_000_000
+STAMP_TOLERANCE_S = 1.0
+"""Default plausibility tolerance of a stamp against the local clock [s]."""
 QUATERNION_NORM_TOLERANCE = 1e-3
 """|norm - 1| above this is not a unit quaternion (a float32 round trip gives ~1e-7)."""
 

@@ -27,6 +27,14 @@ from haptic_common.qos import (
     stream_input_qos,
 )
 from haptic_common.rotations import matrix_from_quaternion, quaternion_from_matrix
+from haptic_common.validation import (
+    STAMP_TOLERANCE_S,
+    Rejections,
+    quaternion_problem,
+    stamp_problem,
+    stamp_seconds,
+    values_problem,
+)
 
 from .renderer import VIRTUAL_ENV_NODE_PARAMETERS, Renderer, RenderSettings, Tool
 from .scene import (
@@ -38,6 +46,11 @@ from .scene import (
     Sphere,
     resolve_scene,
 )
+
+MAX_DISTANCE_M = 1.0
+"""A TCP position further than this from the base is no measurement of the device."""
+MAX_SPEED_M_S = 10.0
+"""A TCP speed above this (per axis) is no measurement of a hand-held tool."""
 
 TOOL_PARAMS = ('burr_radius', 'shaft_radius', 'shaft_length')
 SETTING_PARAMS = ('max_force', 'max_torque', 'passivity', 'max_passivity_damping')
@@ -77,6 +90,7 @@ class VirtualEnvNode(Node):
         self._msg.header.frame_id = self.frame_id
         self.cycles = 0
         self.rejected = 0
+        self.rejections = Rejections()
         self._reset_window()
         self.create_timer(1.0 / values['diagnostics_rate'], self._diagnostics)
         self.create_timer(1.0 / values['marker_rate'], self._contact_markers)
@@ -126,24 +140,51 @@ class VirtualEnvNode(Node):
             self.get_logger().info(f'scene {renderer.scene.name!r} loaded')
 
     # ------------------------------------------------------------------ hot path
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _reject(self, topic: str, reason: str) -> None:
+        self.rejected += 1
+        self.rejections.reject(topic, reason)
+
     def _on_twist(self, msg: TwistStamped) -> None:
+        # Checked before any state changes (haptic_common.validation).
+        frame = msg.header.frame_id
         v = msg.twist.linear
-        if math.isfinite(v.x) and math.isfinite(v.y) and math.isfinite(v.z):
-            self._velocity[0], self._velocity[1], self._velocity[2] = v.x, v.y, v.z
-            self._twist_time = time.monotonic()
-        else:
-            self.rejected += 1
+        reason = 'wrong_frame' if frame and frame != self.frame_id else None
+        if reason is None:
+            stamp = msg.header.stamp
+            reason = stamp_problem(stamp.sec, stamp.nanosec, self._now(), STAMP_TOLERANCE_S)
+        if reason is None:
+            reason = values_problem((v.x, v.y, v.z), MAX_SPEED_M_S)
+        if reason is not None:
+            self._reject('measured_cv', reason)
+            return
+        self._velocity[0], self._velocity[1], self._velocity[2] = v.x, v.y, v.z
+        self._twist_time = time.monotonic()
+
+    def _pose_problem(self, msg: PoseStamped) -> str | None:
+        frame = msg.header.frame_id
+        if frame and frame != self.frame_id:
+            return 'wrong_frame'
+        stamp = msg.header.stamp
+        reason = stamp_problem(stamp.sec, stamp.nanosec, self._now(), STAMP_TOLERANCE_S)
+        if reason is not None:
+            return reason
+        if self._last_stamp is not None and stamp_seconds(stamp.sec, stamp.nanosec) < (
+                self._last_stamp):
+            return 'out_of_order'
+        p, q = msg.pose.position, msg.pose.orientation
+        return (values_problem((p.x, p.y, p.z), MAX_DISTANCE_M)
+                or quaternion_problem(q.x, q.y, q.z, q.w))
 
     def _on_pose(self, msg: PoseStamped) -> None:
+        reason = self._pose_problem(msg)
+        if reason is not None:
+            self._reject('measured_cp', reason)
+            return
         p = msg.pose.position
         q = msg.pose.orientation
-        vals = (p.x, p.y, p.z, q.x, q.y, q.z, q.w)
-        if (
-            not all(math.isfinite(v) for v in vals)
-            or q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w < 1e-12
-        ):
-            self.rejected += 1
-            return
         t0 = time.perf_counter()
         pos = self._position
         pos[0], pos[1], pos[2] = p.x, p.y, p.z
@@ -163,7 +204,7 @@ class VirtualEnvNode(Node):
         r = self.renderer
         w = r.render(pos, rot, vel, dt)
         if w is None:
-            self.rejected += 1
+            self._reject('measured_cp', 'not_rendered')
             return
         m = self._msg
         m.header.stamp = msg.header.stamp
@@ -200,7 +241,7 @@ class VirtualEnvNode(Node):
             st.message = 'tool started inside an object: no force until it is free'
         elif self.rejected:
             st.level = DiagnosticStatus.WARN
-            st.message = f'{self.rejected} non-finite inputs rejected'
+            st.message = f'{self.rejected} inputs rejected'
         else:
             st.level = DiagnosticStatus.OK
             st.message = 'in contact' if r.in_contact else 'free'
@@ -215,6 +256,7 @@ class VirtualEnvNode(Node):
             'penetration_depth_m': f'{r.penetration_depth:.6g}',
             'penetration_depth_max_in_window_m': f'{self._win_depth:.6g}',
             'rejected_inputs': str(self.rejected),
+            'rejected_by_reason': self.rejections.summary(),
             'passivity_damping': f'{r.passivity_damping:.3g}',
         }
         st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
