@@ -6,7 +6,8 @@ import math
 import time
 
 from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
