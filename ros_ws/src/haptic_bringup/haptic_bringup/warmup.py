@@ -51,11 +51,13 @@ def warm_up() -> dict[str, float]:
 
     start = time.monotonic()
     from haptic_driver.sim_device import SimulatedDevice
+    from haptic_driver.tcp_guard import TcpGuard
     from haptic_model.user import HandParameters
 
     sim = SimulatedDevice(device, hand=HandParameters())
     for _ in range(3):
         sim.step(np.zeros(6))
+    TcpGuard(device, 100.0, 5.0, 2.0).limit(np.ones(6), device.home_legs, np.zeros(6))
     spent['haptic_driver'] = time.monotonic() - start
 
     start = time.monotonic()

@@ -22,7 +22,8 @@ M_INDUCTANCE = 3  # H
 M_GAIN = 4  # V/A
 M_SUPPLY = 5  # V
 M_PULLEY = 6  # m
-MOTOR_PARAMETERS = 7
+M_CURRENT_LIMIT = 7  # A, the amplifier's output current limit (device.yaml amplifier.max_current)
+MOTOR_PARAMETERS = 8
 
 # Layout of the hand vector: stiffness, damping, rotational stiffness, rotational damping.
 HAND_PARAMETERS = 4
@@ -195,6 +196,17 @@ def substep(qpos, qvel, ctrl, xfrc, work, index):
         if enabled:
             omega = rate / motor[M_PULLEY]
             i1, mean = amplifier_current(currents[k], setpoints[k], omega, motor, h)
+            # The amplifier limits its output current (back-EMF of a leg driven against
+            # the command would otherwise push it above the set-point range).
+            limit = motor[M_CURRENT_LIMIT]
+            if i1 > limit:
+                i1 = limit
+            elif i1 < -limit:
+                i1 = -limit
+            if mean > limit:
+                mean = limit
+            elif mean < -limit:
+                mean = -limit
         else:
             i1, mean = 0.0, 0.0  # amplifier output open: no current can flow
         currents[k] = i1

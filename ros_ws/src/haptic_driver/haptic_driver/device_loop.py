@@ -26,11 +26,13 @@ import numpy as np
 
 from haptic_common.contract import LEG_NAMES
 from haptic_common.realtime import set_timer_slack, try_fifo_priority
+from haptic_model import DeviceModel
 from haptic_model.stats import SampleWindow
 
 from .backend import N_LEGS, BackendError, BoardTimeoutError, DeviceBackend, LegSample
 from .driver_config import NS_PER_S, DriverConfig
 from .safety import CommandGate
+from .tcp_guard import TcpGuard
 from .timing import LoopPacer, PeriodMonitor
 
 FINISH_ACK_TIMEOUT_S = 5.0  # at max_steps/duration: wait this long for subscribers to catch up
@@ -90,6 +92,12 @@ class DeviceLoop:
                                 clock_skew_s=config.clock_skew_tolerance,
                                 ramp_time_s=config.engagement_ramp_time)
         self._engagement_published = ''
+        self.guard = TcpGuard(DeviceModel.from_yaml(config.device_config_path),
+                              config.max_tcp_force, config.max_tcp_torque, config.max_tcp_speed)
+        self._guard_sample: LegSample | None = None  # the newest sample: legs and rates
+        # load the guard's compiled kernel now, not in the loop's first cycle
+        home = self.guard._device.home_legs
+        self.guard.limit(np.full(N_LEGS, 1e-3), home, np.zeros(N_LEGS))
         self.monitor = PeriodMonitor(config.period_s)
         self.pacer: LoopPacer | None = None
         self.active = False
@@ -231,7 +239,7 @@ class DeviceLoop:
                 pending = None
                 sample = self._simulate_period(now_ns / NS_PER_S, woke, active)
             else:
-                setpoints = gate.setpoints(now_ns / NS_PER_S) if active else zeros
+                setpoints = self._guarded(gate.setpoints(now_ns / NS_PER_S)) if active else zeros
                 sample = self.exchange(setpoints, active)
             if sample is None:
                 continue
@@ -258,7 +266,7 @@ class DeviceLoop:
         simulation used to run then, and delayed it). A later answer applies from the next
         period on (counted in ``late_answers``)."""
         gate = self.gate
-        held = gate.setpoints(stamp_s) if active else self._zeros
+        held = self._guarded(gate.setpoints(stamp_s)) if active else self._zeros
         if not active:
             return self.exchange(held, False)
         # start no later than lets a slow simulated period (mean + 3 mean deviations) end by
@@ -278,13 +286,20 @@ class DeviceLoop:
         if received is None:
             self.counters['late_answers'] += 1
         else:
-            update = (gate.setpoints(received), received - stamp_s)
+            update = (self._guarded(gate.setpoints(received)), received - stamp_s)
         begin = time.monotonic()
         sample = self.exchange(held, True, update)
         error = time.monotonic() - begin - self._sim_wall_s
         self._sim_wall_s += 0.05 * error
         self._sim_wall_dev_s += 0.05 * (abs(error) - self._sim_wall_dev_s)
         return sample
+
+    def _guarded(self, setpoints: np.ndarray) -> np.ndarray:
+        """The gate's set-points through the TCP guard (at the newest sample's pose)."""
+        sample = self._guard_sample
+        if sample is None or not setpoints.any():
+            return setpoints
+        return self.guard.limit(setpoints, sample.positions_m, sample.velocities_m_s)
 
     def _publish_engagement(self) -> None:
         """Tell the controller (topic ``engagement``) when the engagement state changed."""
@@ -299,6 +314,7 @@ class DeviceLoop:
         """Publish a real-time sample stamped ``now_ns`` and count the cycle."""
         self.gate.set_sample_stamp(now_ns / NS_PER_S)
         self.last_sample_ns = now_ns
+        self._guard_sample = sample
         self._publish_engagement()
         self._outputs.publish_sample(sample, now_ns)
         with self.stats_lock:
@@ -325,6 +341,7 @@ class DeviceLoop:
             gate.set_sample_stamp(t_s)  # from here on only an answer to t_ns counts
             self.last_sample_ns = t_ns
             outputs.publish_clock(t_ns)
+            self._guard_sample = sample
             self._publish_engagement()
             outputs.publish_sample(sample, t_ns)
             with self.stats_lock:
@@ -350,7 +367,7 @@ class DeviceLoop:
                 self._finish(f'{step} steps done')
                 return
             active = self.active
-            setpoints = gate.setpoints(t_ns / NS_PER_S) if active else zeros
+            setpoints = self._guarded(gate.setpoints(t_ns / NS_PER_S)) if active else zeros
             new_sample = self.exchange(setpoints, active)
             if new_sample is None:
                 continue  # re-publishes this step; the next answer retries

@@ -68,6 +68,7 @@ class DriverDiagnostics:
             values['command_latency_max_s'] = float(latency.values().max(initial=0.0))
             latency.clear()
         values.update(loop.gate.statistics())
+        values.update(loop.guard.statistics())
         values['current_clamps'] = values['commands_clamped']
         if loop.last_backend_error:
             values['last_backend_error'] = loop.last_backend_error

@@ -56,6 +56,9 @@ class DriverConfig:
     engagement_ramp_time: float
     fade_time: float
     max_current: float
+    max_tcp_force: float
+    max_tcp_torque: float
+    max_tcp_speed: float
     device_config: str
     sim_config: str
     user_script: str

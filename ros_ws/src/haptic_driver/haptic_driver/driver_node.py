@@ -195,9 +195,10 @@ class DriverNode(rclpy.lifecycle.Node):
             raise DriverConfigError(f'device_config file not found: {device_config!r}')
         device_max = device_max_current(device_config)
         if config.max_current > device_max:
-            self.get_logger().warning(
-                f'max_current {config.max_current} A exceeds the amplifier limit {device_max} A '
-                f'of {device_config}')
+            # the motor rating is a hard ceiling: no parameter may exceed it
+            raise DriverConfigError(
+                f'max_current {config.max_current} A exceeds the motor rating (amplifier '
+                f'max_current) {device_max} A of {device_config}')
         self.finished.clear()
         self.failed.clear()
         backend = self._backend_factory(config)

@@ -62,9 +62,32 @@ driver_node:
     type: double
     default_value: 8.0
     description: >-
-      set-points are clamped to +-this [A] (default: amplifier.max_current of device_config)
+      set-points are clamped to +-this [A] (default: amplifier.max_current of device_config, the
+      motor rating, which no value may exceed: configure fails)
     validation:
       bounds<>: [0.0, 50.0]
+  max_tcp_force:
+    type: double
+    default_value: 100.0
+    description: >-
+      N: the set-points are scaled down (whole vector) so that the force they make at the TCP
+      stays within this (haptic_driver.tcp_guard, independent of the controller)
+    validation:
+      bounds<>: [1.0, 1000.0]
+  max_tcp_torque:
+    type: double
+    default_value: 5.0
+    description: 'N m: the same for the torque at the TCP'
+    validation:
+      bounds<>: [0.01, 100.0]
+  max_tcp_speed:
+    type: double
+    default_value: 2.0
+    description: >-
+      m/s: above this TCP speed the set-points fall linearly to zero at 1.5 times it (a runaway
+      is not driven on)
+    validation:
+      bounds<>: [0.01, 20.0]
   device_config:
     type: string
     default_value: ''

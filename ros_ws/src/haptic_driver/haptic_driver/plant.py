@@ -302,6 +302,7 @@ class PlantParameters:
         out[:, kern.M_GAIN] = self.amplifier_gain
         out[:, kern.M_SUPPLY] = self.supply_voltage
         out[:, kern.M_PULLEY] = self.pulley_radius
+        out[:, kern.M_CURRENT_LIMIT] = self.max_current
         return out
 
     def leg_vector(self, leg: int) -> np.ndarray:

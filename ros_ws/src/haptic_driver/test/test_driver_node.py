@@ -77,7 +77,12 @@ class Harness:
             self.backends.append(b)
             return b
 
-        params = [Parameter(k, value=v) for k, v in (overrides or {}).items()]
+        # These tests check what is applied when: no engagement ramp unless a test sets one
+        # (test_safety and test_device_loop test the ramp), and the toy backends are no
+        # device, so the TCP guard (test_tcp_guard) stays out of the way.
+        overrides = {'engagement_ramp_time': 0.0, 'max_tcp_force': 1000.0,
+                     'max_tcp_torque': 100.0, 'max_tcp_speed': 20.0, **(overrides or {})}
+        params = [Parameter(k, value=v) for k, v in overrides.items()]
         self.node = DriverNode(context=self.ctx, parameter_overrides=params,
                                backend_factory=factory if backend else None)
         self.peer = rclpy.create_node('peer', context=self.ctx)
@@ -409,3 +414,11 @@ def test_malformed_and_reordered_commands_over_the_wire(harness_factory):
         np.allclose(sp, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
         for sp, _ in h.backend.last_calls(10**9)[sent_at:])
     )
+
+
+def test_max_current_above_the_motor_rating_is_refused(harness_factory):
+    """The device file's rating is a hard ceiling (issue 13: 50 A was accepted with a
+    warning): configure fails with one line naming both values."""
+    h = harness_factory({'max_current': 50.0}, autostart=False)
+    assert not h.node.start()
+    assert h.node.lifecycle_state != 'active'

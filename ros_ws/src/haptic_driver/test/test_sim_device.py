@@ -503,3 +503,22 @@ def test_sim_backend_exchange_with_update(device, plant):
         with pytest.raises(InvalidSetpointError, match='update after'):
             backend.exchange_with_update(hold, True, np.full(6, np.inf), 0.0004)
         assert np.all(backend.last_truth.true_currents_a == 0.0)  # that period ran disabled
+
+
+def test_amplifier_limits_the_applied_current_under_a_square_wave(device):
+    """A valid +-8 A square wave (the set-point range) once made 10.4 A flow: back-EMF of a
+    leg driven against the new command pushed the current past the set-point. The simulated
+    amplifier limits its output at amplifier.max_current (issue 13)."""
+    from haptic_driver.sim_device import SimulatedDevice
+    from haptic_model.user import HandParameters
+
+    sim = SimulatedDevice(device, hand=HandParameters())
+    limit = device.amplifier.max_current
+    peak = 0.0
+    for k in range(400):
+        sign = 1.0 if (k // 20) % 2 == 0 else -1.0
+        pattern = np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0]) * sign * limit
+        sample = sim.step(pattern)
+        peak = max(peak, float(np.abs(sample.true_currents_a).max()))
+    assert peak <= limit + 1e-9
+    assert peak > 0.9 * limit  # and the wave did reach the limit
