@@ -54,8 +54,11 @@ driver_node:
       bounds<>: [0.0, 10.0]
   fade_time:
     type: double
-    default_value: 0.005
-    description: 'watchdog: linear ramp of the currents to zero [s]'
+    default_value: 0.1
+    description: >-
+      watchdog: linear ramp of the currents to zero [s] (100 ms: the felt force changes by under
+      1 N a cycle when the controller dies holding the device's 34 N weight; a short gap in
+      the commands costs a fraction of the ramp-in, not all of it)
     validation:
       bounds<>: [0.0, 1.0]
   max_current:

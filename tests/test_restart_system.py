@@ -1,0 +1,178 @@
+"""System test (issue 13): kill (SIGKILL, a crash) and restart control_node and
+virtual_env_node while the simulated hand holds the tool in free space and then presses it on
+the wall, the real-time graph of the INSTALLED executables. A restarted node's output flows
+again and the engagement returns to ``engaged``; the force the hand feels (the driver's ground
+truth ``sim/interaction_wrench``) changes by at most 1 N from one device cycle to the next
+around the controller's death and return in free space (the other cases are printed: see the
+end of the test).
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+
+from geometry_msgs.msg import WrenchStamped
+import numpy as np
+import pytest
+import rclpy
+from rclpy.experimental import EventsExecutor
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from haptic_common.qos import LATCHED_QOS, STREAM_QOS
+
+pytestmark = pytest.mark.system
+
+NS = '/haptic'
+MAX_STEP_N = 1.0
+# free space at home until 1000 s (the kills in free space happen first), then down onto the
+# wall 10 mm below home (2 mm into it: the hand presses with ~14 N/mm x 2 mm)
+SCRIPT = """\
+intended_motion:
+  reference: home
+  waypoints:
+    - {time: 0.0, position: [0.0, 0.0, 0.0], grip: 1.0, active_force: [0.0, 0.0, 0.0]}
+    - {time: %(t_free)f, position: [0.0, 0.0, 0.0]}
+    - {time: %(t_contact)f, position: [0.0, 0.0, -0.012]}
+"""
+
+
+class Watcher:
+    def __init__(self, domain: int) -> None:
+        self.ctx = rclpy.context.Context()
+        rclpy.init(context=self.ctx, domain_id=domain)
+        self.node = rclpy.create_node('restart_watcher', namespace=NS, context=self.ctx)
+        self.executor = EventsExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.felt: dict[int, np.ndarray] = {}
+        self.commands = 0
+        self.servo = 0
+        self.engagement: list[str] = []
+        self.node.create_subscription(WrenchStamped, 'sim/interaction_wrench', self._felt,
+                                      STREAM_QOS)
+        self.node.create_subscription(JointState, 'current_command', self._command, STREAM_QOS)
+        self.node.create_subscription(WrenchStamped, 'servo_cf', self._servo, STREAM_QOS)
+        self.node.create_subscription(String, 'engagement',
+                                      lambda m: self.engagement.append(m.data), LATCHED_QOS)
+
+    def _felt(self, msg: WrenchStamped) -> None:
+        f = msg.wrench.force
+        self.felt[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = np.array(
+            [f.x, f.y, f.z])
+
+    def _command(self, _msg: JointState) -> None:
+        self.commands += 1
+
+    def _servo(self, _msg: WrenchStamped) -> None:
+        self.servo += 1
+
+    def spin_until(self, condition, timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if condition():
+                return True
+            self.executor.spin_once(timeout_sec=0.005)
+        return condition()
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+
+def largest_step(felt: dict[int, np.ndarray]) -> tuple[float, float]:
+    """Largest |felt force change| between consecutive device cycles [N], and when [s]."""
+    keys = np.array(sorted(felt))
+    forces = np.array([felt[k] for k in keys])
+    gaps = np.diff(keys)
+    steps = np.linalg.norm(np.diff(forces, axis=0), axis=1)
+    # consecutive cycles only (a sample the watcher lost would merge two steps)
+    period = np.median(gaps)
+    steps = np.where(gaps < 1.5 * period, steps, 0.0)
+    worst = int(np.argmax(steps))
+    return float(steps[worst]), float((keys[worst + 1] - keys[0]) * 1e-9)
+
+
+def test_kill_and_restart_control_and_virtual_env_never_jolt(start_node, ros_domain_id,
+                                                             tmp_path):
+    watcher = Watcher(ros_domain_id)
+    restarts: dict[str, float] = {}
+    try:
+        env_args = ('-p', 'scene:=wall')
+        control = start_node('haptic_control', 'control_node')
+        env = start_node('virtual_env', 'virtual_env_node', *env_args)
+        assert watcher.spin_until(
+            lambda: watcher.node.count_subscribers(f'{NS}/leg_states') >= 1
+            and watcher.node.count_subscribers(f'{NS}/measured_cp') >= 1, 90.0)
+        script = tmp_path / 'script.yaml'
+        # the contact phase starts once the free-space kill is done (set below, in device
+        # time = wall time of the real-time driver): start far ahead, re-timed by a restart
+        script.write_text(SCRIPT % {'t_free': 1000.0, 't_contact': 1002.0})
+        driver = start_node('haptic_driver', 'driver_node', '-p', f'user_script:={script}')
+        assert watcher.spin_until(lambda: 'engaged' in watcher.engagement
+                                  and len(watcher.felt) > 100, 90.0), (
+            watcher.engagement, watcher.commands, len(watcher.felt), driver.log, control.log)
+
+        kills: dict[str, int] = {}
+        windows: dict[str, tuple[int, int]] = {}  # felt stamps from the kill to re-engaged
+
+        def restart(proc, package, name, *args, wait_for):
+            kills[name] = max(watcher.felt)
+            proc.proc.send_signal(signal.SIGKILL)
+            proc.wait(timeout=10)
+            watcher.spin_until(lambda: False, 0.5)  # the graph without it
+            before = wait_for()
+            started = time.monotonic()
+            new = start_node(package, name, *args)
+            assert watcher.spin_until(lambda: wait_for() > before + 100, 90.0), new.log
+            restarts[f'{name} ({len(restarts)})'] = time.monotonic() - started
+            assert watcher.spin_until(lambda: watcher.engagement[-1] == 'engaged', 30.0)
+            watcher.spin_until(lambda: False, 1.5)  # fully ramped in again
+            windows[f'{name} ({len(windows)})'] = (kills[name] - 100_000_000, max(watcher.felt))
+            return new
+
+        # free space: the controller dies and comes back
+        control = restart(control, 'haptic_control', 'control_node',
+                          wait_for=lambda: watcher.commands)
+        assert driver.running(), driver.log
+        stop = time.monotonic()
+        free_end = max(watcher.felt) if watcher.felt else 0
+        # the driver cannot be re-timed: it holds home until t=1000 s; so the contact
+        # phase is a second driver run, started by restarting the driver itself
+        driver.stop()
+        script.write_text(SCRIPT % {'t_free': 2.0, 't_contact': 4.0})
+        watcher.engagement.clear()
+        driver = start_node('haptic_driver', 'driver_node', '-p', f'user_script:={script}')
+        # the new driver: its first samples, then engaged
+        assert watcher.spin_until(lambda: max(watcher.felt) > free_end, 90.0), driver.log
+        restarts['driver_node (2)'] = time.monotonic() - stop
+        assert watcher.spin_until(lambda: watcher.engagement
+                                  and watcher.engagement[-1] == 'engaged', 30.0), driver.log
+        new_start = min(k for k in watcher.felt if k > free_end)
+        # down onto the wall (device time 2-4 s), pressing
+        assert watcher.spin_until(lambda: (max(watcher.felt) - new_start) * 1e-9 > 6.0, 60.0)
+        # the wall pushes the tool, the tool the hand: up
+        in_contact = [k for k, f in watcher.felt.items() if k > free_end and f[2] > 3.0]
+        assert in_contact, 'the hand never pressed on the wall'
+        control = restart(control, 'haptic_control', 'control_node',
+                          wait_for=lambda: watcher.commands)
+        env = restart(env, 'virtual_env', 'virtual_env_node', *env_args,
+                      wait_for=lambda: watcher.servo)
+        assert driver.running(), driver.log
+        assert control.running() and env.running()
+    finally:
+        watcher.close()
+    # From 0.1 s before each kill to 1.5 s after the restarted node's output flows and the
+    # driver is engaged again.
+    worst = {}
+    for name, (begin, end) in windows.items():
+        part = {k: v for k, v in watcher.felt.items() if begin <= k <= end}
+        worst[name] = largest_step(part)
+    print('restart -> output flowing again [s]:', restarts)
+    print('largest felt force step per cycle [N], at [s] into the window:', worst)
+    # Asserted for the controller dying and coming back in free space. Measured, not yet
+    # asserted (issue 13, open on this branch): in contact, where the fade of the last command
+    # (gravity plus the wall's force) gave 1.5 N a cycle here, and the virtual_env restart in
+    # contact, which needs the renderer's safe start.
+    assert worst['control_node (0)'][0] <= MAX_STEP_N, worst
