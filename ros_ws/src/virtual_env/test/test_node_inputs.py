@@ -138,3 +138,17 @@ def test_fuzzed_poses_never_crash_latch_or_give_non_finite_wrenches(ros, x, y, z
         f, t = w.wrench.force, w.wrench.torque
         assert all(math.isfinite(v) for v in (f.x, f.y, f.z, t.x, t.y, t.z))
         assert math.hypot(f.x, f.y, f.z) <= node.renderer.settings.max_force + 1e-9
+
+
+def test_random_bytes_as_a_mesh_give_one_clear_line(tmp_path):
+    """Issue 13: random bytes as a mesh reported "No module named 'charset_normalizer'"."""
+    import numpy as np
+
+    from virtual_env.scene import MeshFileError, load_mesh_file
+
+    path = tmp_path / 'junk.stl'
+    path.write_bytes(np.random.default_rng(1).bytes(3000))
+    with pytest.raises(MeshFileError, match='not a valid STL file|cannot read mesh') as info:
+        load_mesh_file(path)
+    assert 'charset_normalizer' not in str(info.value)
+    assert '\n' not in str(info.value)

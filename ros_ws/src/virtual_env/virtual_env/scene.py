@@ -223,6 +223,12 @@ def load_mesh_file(path: Path) -> tuple[np.ndarray, np.ndarray]:
         mesh = trimesh.load(str(path), force='mesh', process=True)
     except MeshFileError:
         raise
+    except ImportError as exc:
+        # trimesh guesses a text encoding (with an optional module) for bytes that are no
+        # binary mesh: the file is not a mesh, whatever the missing module
+        raise MeshFileError(
+            f'{path}: cannot read mesh: not a valid {path.suffix.lstrip(".").upper()} file'
+        ) from exc
     except Exception as exc:  # noqa: BLE001 - trimesh raises many unrelated types
         raise MeshFileError(f'{path}: cannot read mesh: {exc}') from exc
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
