@@ -14,7 +14,7 @@ SOURCES := $(shell find ros_ws/src -type f -not -path '*/__pycache__/*' \
 RUN := source $(VENV)/bin/activate && source ros_ws/install/setup.bash && \
        export AMENT_PREFIX_PATH=$$AMENT_PREFIX_PATH:$(CURDIR)/$(VENV) &&
 
-.PHONY: demo test lint bench analysis identify robustness clean setup
+.PHONY: demo test lint bench soak analysis identify robustness clean setup
 
 setup: $(BUILD_STAMP)
 
@@ -53,6 +53,10 @@ lint: $(VENV_STAMP)
 
 bench: $(BUILD_STAMP)
 	$(RUN) python -m pytest benchmarks -o python_files='bench_*.py' --benchmark-enable -q
+
+# 10 min of the full real-time graph: RSS growth, watchdog trips, late answers, rejections
+soak: $(BUILD_STAMP)
+	$(RUN) python benchmarks/soak.py --seconds $(or $(SOAK_SECONDS),600)
 
 clean:
 	rm -rf ros_ws/build ros_ws/install ros_ws/log
