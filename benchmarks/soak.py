@@ -143,6 +143,9 @@ def main(argv: list[str] | None = None) -> int:
                                      'rss_growth_mb': growth,
                                      'rss_growth_mb_per_h': growth / hours,
                                      'counters_increase': increase}
+    result['rejected_by_reason'] = {name: vals.get('rejected_by_reason', '')
+                                    for name, vals in latest.items()
+                                    if 'rejected_by_reason' in vals}
     print(json.dumps(result, indent=2))
     out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -232,7 +232,8 @@ class ControlNode(Node):
             self.controller.stats.reject('engagement_unknown_state')
             return
         if state != self._engagement:
-            self.get_logger().info(f'driver engagement: {state}')
+            # debug: a loaded machine trips (and re-engages) the driver many times a minute
+            self.get_logger().debug(f'driver engagement: {state}')
         self._engagement = state
         self.controller.hold_integrator(not integrator_may_run(state))
 
