@@ -112,7 +112,7 @@ def peer(ros_domain_id):
 def test_realtime_rate_units_commands_and_watchdog(driver, peer):
     # A generous watchdog (50 ms) so that this in-test Python commander, which may lag on a
     # loaded machine, still commands most of the time; the mechanism is the same.
-    driver = driver('-p', 'diagnostics_period:=0.5',
+    driver = driver('-p', 'diagnostics_period:=0.5', '-p', 'engagement_ramp_time:=0.1',
                     '-p', 'command_timeout:=0.05', '-p', 'fade_time:=0.02')
     try:
         peer.answer = lambda msg: [0.5, -0.5, 0.5, -0.5, 0.5, -0.5]

@@ -36,6 +36,8 @@ STRATEGIES = ('open_loop', 'gravity_compensation', 'computed_torque', 'computed_
 # Lockstep cannot fall behind, only slow down (to ~80 device steps a second on a 2-core machine
 # loaded by other jobs): a run fails when its device time stops advancing, not when it is slow.
 STALL_TIMEOUT_S = 60.0
+SESSION_ENGAGEMENT_RAMP_S = 0.2
+"""s: engagement ramp of the experiment's driver (its scripts start moving at 0.3 s)."""
 DISCOVERY_TIMEOUT_S = 30.0
 
 
@@ -200,6 +202,9 @@ def run_strategy(config: SessionConfig, strategy: str, monitor: _Monitor, domain
             '--params-file', str(_overlay(logs / 'driver_run.yaml', 'driver_node', {
                 'mode': config.mode, 'user_script': str(config.user_script),
                 'duration': float(config.duration_s),
+                # the scripts start moving at 0.3 s: the force is ramped in before that
+                # (the driver's default, 1 s, is for a hand that has just grabbed the device)
+                'engagement_ramp_time': SESSION_ENGAGEMENT_RAMP_S,
                 'lockstep_wait_for_subscribers': 2})),  # control + recorder
         ])
         last_print = 0.0
