@@ -37,6 +37,19 @@ STRATEGIES = ('open_loop', 'gravity_compensation', 'computed_torque', 'computed_
 # loaded by other jobs): a run fails when its device time stops advancing, not when it is slow.
 STALL_TIMEOUT_S = 60.0
 SESSION_ENGAGEMENT_RAMP_S = 0.2
+# Lockstep: each step's messages must all get through (a best-effort sample lost on a loaded
+# machine would stall the step until the driver re-publishes it), so the session makes the
+# nodes' stream subscriptions reliable (QoSOverridingOptions, haptic_common.qos).
+RELIABLE_INPUTS = {
+    'virtual_env': ('/measured_cp', '/measured_cv'),
+    'control': ('/leg_states', '/servo_cf'),
+    'driver': ('/current_command',),
+}
+
+
+def _reliable(node: str) -> list[str]:
+    return [arg for topic in RELIABLE_INPUTS[node]
+            for arg in ('-p', f'qos_overrides.{topic}.subscription.reliability:=reliable')]
 """s: engagement ramp of the experiment's driver (its scripts start moving at 0.3 s)."""
 DISCOVERY_TIMEOUT_S = 30.0
 
@@ -185,12 +198,13 @@ def run_strategy(config: SessionConfig, strategy: str, monitor: _Monitor, domain
         ])
         graph.start('virtual_env', [
             str(executable('virtual_env', 'virtual_env_node')), '--ros-args', *sim_time,
-            '-p', f'scene:={config.scene}',
+            '-p', f'scene:={config.scene}', *_reliable('virtual_env'),
         ])
         graph.start('control', [
             str(executable('haptic_control', 'control_node')), '--ros-args',
             '--params-file', str(_overlay(logs / 'control_run.yaml', 'control_node', {
                 'strategy': strategy, 'sync_servo_cf': lockstep, 'use_sim_time': lockstep})),
+            *_reliable('control'),
         ])
         # The driver goes last, once its listeners are matched, so that the recorder sees every
         # step from the first one.
@@ -206,6 +220,7 @@ def run_strategy(config: SessionConfig, strategy: str, monitor: _Monitor, domain
                 # (the driver's default, 1 s, is for a hand that has just grabbed the device)
                 'engagement_ramp_time': SESSION_ENGAGEMENT_RAMP_S,
                 'lockstep_wait_for_subscribers': 2})),  # control + recorder
+            *_reliable('driver'),
         ])
         last_print = 0.0
         last_progress, progress_wall = -1.0, time.monotonic()
