@@ -152,3 +152,28 @@ def test_random_bytes_as_a_mesh_give_one_clear_line(tmp_path):
         load_mesh_file(path)
     assert 'charset_normalizer' not in str(info.value)
     assert '\n' not in str(info.value)
+
+
+def test_stream_subscriptions_are_best_effort_and_overridable():
+    """Issue 16: best effort hears reliable and best-effort publishers; a user may make one
+    reliable with QoSOverridingOptions, without changing the shared profile."""
+    from rclpy.parameter import Parameter
+    from rclpy.qos import ReliabilityPolicy
+
+    from haptic_common.domain import reserve_domain_id
+    from haptic_common.qos import STREAM_INPUT_QOS
+
+    domain = reserve_domain_id()
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, domain_id=domain.domain_id)
+    try:
+        node = VirtualEnvNode(context=ctx, parameter_overrides=[Parameter(
+            'qos_overrides./measured_cp.subscription.reliability', value='reliable')])
+        qos = {s.topic_name: s.qos_profile.reliability for s in node.subscriptions}
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
+        domain.release()
+    assert qos['/measured_cp'] == ReliabilityPolicy.RELIABLE
+    assert qos['/measured_cv'] == ReliabilityPolicy.BEST_EFFORT
+    assert STREAM_INPUT_QOS.reliability == ReliabilityPolicy.BEST_EFFORT
