@@ -19,7 +19,7 @@ WEB_STAMP := $(WEB)/dist/.built
 RUN := source $(VENV)/bin/activate && source ros_ws/install/setup.bash && \
        export AMENT_PREFIX_PATH=$$AMENT_PREFIX_PATH:$(CURDIR)/$(VENV) &&
 
-.PHONY: demo test lint bench bench-graph analysis identify robustness clean setup sim browser
+.PHONY: demo test lint bench bench-graph soak analysis identify robustness clean setup sim browser
 
 setup: $(BUILD_STAMP)
 
@@ -90,6 +90,10 @@ bench-graph: $(BUILD_STAMP)
 	  $(BENCH_GRAPH_ARGS); \
 	$(RUN) python benchmarks/bench_graph.py --seconds 20 --observer --tag observer \
 	  $(BENCH_GRAPH_ARGS)
+
+# 10 min of the full real-time graph: RSS growth, watchdog trips, late answers, rejections
+soak: $(BUILD_STAMP)
+	$(RUN) python benchmarks/soak.py --seconds $(or $(SOAK_SECONDS),600)
 
 clean:
 	rm -rf ros_ws/build ros_ws/install ros_ws/log $(WEB)/node_modules $(WEB)/dist

@@ -29,6 +29,8 @@ SCENE_MARKERS = 'scene_markers'
 CONTACT_MARKERS = 'contact_markers'
 REMOVAL_EVENTS = 'removal_events'  # drill scenes: removed voxels (PointCloud2)
 TOOTH_MESH = 'tooth_mesh'  # drill scenes: re-meshed chunks of the carved tooth
+ENGAGEMENT = 'engagement'
+"""std_msgs/String, driver -> control: the engagement state (haptic_common.engagement)."""
 CLOCK = '/clock'
 DIAGNOSTICS = '/diagnostics'
 

@@ -65,7 +65,8 @@ P_CONTACT_RETURN = 41  # s, inertia compensation returns over this time after a 
 P_COULOMB_DEAD = 42  # m/s, leg speed below which no Coulomb feed-forward acts
 P_FRICTION_PLAY = 43  # m, leg travel over which the contact Coulomb feed-forward reverses
 P_CONTACT_FRICTION = 44  # 1: in contact the Coulomb feed-forward takes the play operator's sign
-P_COUNT = 45
+P_HOLD_INTEGRATOR = 45  # 1: the integrator holds (the driver does not apply the commands)
+P_COUNT = 46
 
 # Rows of the per-leg calibration block ``cal`` (C_COUNT, 6) of control_cycle: the device's
 # identified actuator constants (haptic_model.calibration), friction and back-EMF already
@@ -507,6 +508,8 @@ def control_cycle(
     for i in range(6):
         if wpi <= 0.0:
             integ[i] = 0.0
+            continue
+        if p[P_HOLD_INTEGRATOR] > 0.0:
             continue
         err = errs[i]
         if cscale < 1.0 and err * i_cmd[i] > 0.0:

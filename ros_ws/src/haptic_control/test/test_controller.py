@@ -574,3 +574,20 @@ def test_contact_coulomb_keeps_the_direction_the_legs_last_moved(device):
         np.testing.assert_allclose(forces_after(seq, True), mid + 0.8 * share * half,
                                    atol=3e-3)
     np.testing.assert_allclose(forces_after(down + still, False), mid, atol=3e-3)
+
+
+def test_integrator_holds_while_the_driver_does_not_apply(device, posed):
+    """The measured currents stay zero (the driver applies nothing: disengaged or tripped):
+    with the integrator held it keeps its value instead of winding up to its limit (the jolt
+    of issue 13), and it integrates again once released."""
+    _pose, legs = posed
+    ctrl = make(device, strategy='computed_torque_pi')
+    ctrl.hold_integrator(True)
+    assert ctrl.integrator_held
+    t = run_static(ctrl, legs, 300)
+    np.testing.assert_array_equal(ctrl.integrator, np.zeros(6))
+    held = ctrl.current_command.copy()
+    ctrl.hold_integrator(False)
+    run_static(ctrl, legs, 300, t0=t)
+    assert np.abs(ctrl.integrator).max() > 0.1  # winds up against the zero currents now
+    assert np.abs(ctrl.current_command).max() > np.abs(held).max()

@@ -26,11 +26,13 @@ import numpy as np
 
 from haptic_common.contract import LEG_NAMES
 from haptic_common.realtime import set_thread_name, set_timer_slack, try_fifo_priority
+from haptic_model import DeviceModel
 from haptic_model.stats import SampleWindow
 
 from .backend import N_LEGS, BackendError, BoardTimeoutError, DeviceBackend, LegSample
 from .driver_config import NS_PER_S, DriverConfig
 from .safety import CommandGate
+from .tcp_guard import TcpGuard
 from .timing import LoopPacer, PeriodMonitor
 
 FINISH_ACK_TIMEOUT_S = 5.0  # at max_steps/duration: wait this long for subscribers to catch up
@@ -58,6 +60,9 @@ class LoopOutputs(Protocol):
 
     def flush(self, timeout_s: float) -> list[str]:
         """Wait until subscribers acknowledged everything; the topics that did not."""
+
+    def publish_engagement(self, state: str) -> None:
+        """The engagement state (haptic_common.engagement), on every change."""
 
 
 def zero_counters() -> dict[str, int]:
@@ -92,7 +97,16 @@ class DeviceLoop:
         """Set when the loop died of an unexpected error."""
         self.failure = ''
         self.gate = CommandGate(LEG_NAMES, config.command_timeout, config.fade_time,
-                                config.max_current, exact_stamp=config.lockstep)
+                                config.max_current, exact_stamp=config.lockstep,
+                                clock_skew_s=config.clock_skew_tolerance,
+                                ramp_time_s=config.engagement_ramp_time)
+        self._engagement_published = ''
+        self.guard = TcpGuard(DeviceModel.from_yaml(config.device_config_path),
+                              config.max_tcp_force, config.max_tcp_torque, config.max_tcp_speed)
+        self._guard_sample: LegSample | None = None  # the newest sample: legs and rates
+        # load the guard's compiled kernel now, not in the loop's first cycle
+        home = self.guard._device.home_legs
+        self.guard.limit(np.full(N_LEGS, 1e-3), home, np.zeros(N_LEGS))
         self.monitor = PeriodMonitor(config.period_s)
         self.pacer: LoopPacer | None = None
         self.active = False
@@ -239,7 +253,7 @@ class DeviceLoop:
                 pending = None
                 sample = self._simulate_period(now_ns / NS_PER_S, woke - lateness, active)
             else:
-                setpoints = gate.setpoints(now_ns / NS_PER_S) if active else zeros
+                setpoints = self._guarded(gate.setpoints(now_ns / NS_PER_S)) if active else zeros
                 begin = time.monotonic()
                 sample = self.exchange(setpoints, active)
                 self.loop_time['exchange_s'] += time.monotonic() - begin
@@ -270,7 +284,7 @@ class DeviceLoop:
         simulation used to run then, and delayed it). A later answer applies from the next
         period on (counted in ``late_answers``)."""
         gate = self.gate
-        held = gate.setpoints(stamp_s) if active else self._zeros
+        held = self._guarded(gate.setpoints(stamp_s)) if active else self._zeros
         if not active:
             return self.exchange(held, False)
         # start no later than lets a slow simulated period (mean + 3 mean deviations) end by
@@ -293,7 +307,7 @@ class DeviceLoop:
         if received is None:
             self.counters['late_answers'] += 1
         else:
-            update = (gate.setpoints(received), received - stamp_s)
+            update = (self._guarded(gate.setpoints(received)), received - stamp_s)
         begin = time.monotonic()
         sample = self.exchange(held, True, update)
         end = time.monotonic()
@@ -304,10 +318,28 @@ class DeviceLoop:
         self._sim_wall_dev_s += 0.05 * (abs(error) - self._sim_wall_dev_s)
         return sample
 
+    def _guarded(self, setpoints: np.ndarray) -> np.ndarray:
+        """The gate's set-points through the TCP guard (at the newest sample's pose)."""
+        sample = self._guard_sample
+        if sample is None or not setpoints.any():
+            return setpoints
+        return self.guard.limit(setpoints, sample.positions_m, sample.velocities_m_s)
+
+    def _publish_engagement(self) -> None:
+        """Tell the controller (topic ``engagement``) when the engagement state changed."""
+        state = self.gate.engagement
+        if state != self._engagement_published:
+            self._engagement_published = state
+            publish = getattr(self._outputs, 'publish_engagement', None)
+            if publish is not None:
+                publish(state)
+
     def _emit_sample(self, sample: LegSample, now_ns: int) -> None:
         """Publish a real-time sample stamped ``now_ns`` and count the cycle."""
         self.gate.set_sample_stamp(now_ns / NS_PER_S)
         self.last_sample_ns = now_ns
+        self._guard_sample = sample
+        self._publish_engagement()
         begin = time.monotonic()
         self._outputs.publish_sample(sample, now_ns)
         self.loop_time['publish_s'] += time.monotonic() - begin
@@ -335,6 +367,8 @@ class DeviceLoop:
             gate.set_sample_stamp(t_s)  # from here on only an answer to t_ns counts
             self.last_sample_ns = t_ns
             outputs.publish_clock(t_ns)
+            self._guard_sample = sample
+            self._publish_engagement()
             outputs.publish_sample(sample, t_ns)
             with self.stats_lock:
                 monitor.tick(time.monotonic())
@@ -359,7 +393,7 @@ class DeviceLoop:
                 self._finish(f'{step} steps done')
                 return
             active = self.active
-            setpoints = gate.setpoints(t_ns / NS_PER_S) if active else zeros
+            setpoints = self._guarded(gate.setpoints(t_ns / NS_PER_S)) if active else zeros
             new_sample = self.exchange(setpoints, active)
             if new_sample is None:
                 continue  # re-publishes this step; the next answer retries

@@ -8,10 +8,15 @@ Topics (see docs/interfaces.md):
 
 * publishes ``leg_states`` (sensor_msgs/JointState, leg_1..leg_6): position [m], velocity
   [m/s], effort = measured motor current [A], one stamp = sample time, every device cycle;
-* subscribes ``current_command`` (sensor_msgs/JointState): effort = current set-points [A],
-  header.stamp = stamp of the ``leg_states`` it answers;
+* subscribes ``current_command`` (sensor_msgs/JointState, best effort: hears reliable and
+  best-effort publishers): effort = current set-points [A], header.stamp = stamp of the
+  ``leg_states`` it answers (or the client's clock, real time; docs/interfaces.md);
 * publishes ``sim/interaction_wrench`` (WrenchStamped) and ``sim/true_pose`` (PoseStamped),
   ground truth of the simulated device, every cycle (sim backend only);
+* publishes ``engagement`` (std_msgs/String, latched) on every change of the engagement state
+  (:mod:`haptic_common.engagement`: the set-points are ramped in over
+  ``engagement_ramp_time`` after a start or a trip; the controller holds its integrator
+  unless ``engaged``);
 * publishes ``/clock`` (rosgraph_msgs/Clock) in lockstep mode;
 * publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) every ``diagnostics_period``.
 
@@ -30,8 +35,9 @@ after its answer arrived, or 1 s) the node sets :attr:`DriverNode.finished` and 
 exits with status 0.
 
 Safety (module :mod:`haptic_driver.safety`): commands are validated (length, names, finite,
-stamp not stale or from the future) and clamped to ``max_current``; a watchdog fades the
-currents linearly to zero over ``fade_time`` when no valid command arrived for
+stamp not stale or from the future: the stamp of the sample it answers, or in real time the
+client's own clock within ``clock_skew_tolerance``) and clamped to ``max_current``; a
+watchdog fades the currents linearly to zero over ``fade_time`` when no valid command arrived for
 ``command_timeout``, so zero is reached ``command_timeout + fade_time`` after the last valid
 command's sample at the latest.
 
@@ -59,6 +65,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
+from std_msgs.msg import String as StringMsg
 
 from haptic_common import contract
 from haptic_common.cdr import JS_OK, JointStateReader, RawTemplate
@@ -66,7 +73,13 @@ from haptic_common.contract import LEG_NAMES
 from haptic_common.node import make_executor, run_node, spin_until
 from haptic_common.parameter_spec import InvalidParameterError, config_from
 from haptic_common.parameters import ParameterBinding
-from haptic_common.qos import INPUT_QOS, STREAM_QOS
+from haptic_common.qos import (
+    INPUT_QOS,
+    LATCHED_QOS,
+    STREAM_INPUT_OVERRIDES,
+    STREAM_QOS,
+    stream_input_qos,
+)
 from haptic_common.realtime import CpuListError, try_cpu_affinity, try_fifo_priority
 
 from .backend import BackendError, LegSample
@@ -183,9 +196,10 @@ class DriverNode(rclpy.lifecycle.Node):
             raise DriverConfigError(f'device_config file not found: {device_config!r}')
         device_max = device_max_current(device_config)
         if config.max_current > device_max:
-            self.get_logger().warning(
-                f'max_current {config.max_current} A exceeds the amplifier limit {device_max} A '
-                f'of {device_config}')
+            # the motor rating is a hard ceiling: no parameter may exceed it
+            raise DriverConfigError(
+                f'max_current {config.max_current} A exceeds the motor rating (amplifier '
+                f'max_current) {device_max} A of {device_config}')
         self.finished.clear()
         self.failed.clear()
         backend = self._backend_factory(config)
@@ -224,10 +238,13 @@ class DriverNode(rclpy.lifecycle.Node):
             from .hand_input import HandTargetInput
 
             self._hand_input = HandTargetInput(self, follower, config.frame_id)
+        # latched: a controller that (re)starts learns the state at once
+        self._pubs['engagement'] = self.create_publisher(StringMsg, contract.ENGAGEMENT,
+                                                         LATCHED_QOS)
         # raw: the command is read in place (haptic_common.cdr), no rclpy message conversion
         self._command_sub = self.create_subscription(
-            JointState, contract.CURRENT_COMMAND, self._on_command, INPUT_QOS, raw=True
-        )
+            JointState, contract.CURRENT_COMMAND, self._on_command, stream_input_qos(), raw=True,
+            qos_overriding_options=STREAM_INPUT_OVERRIDES)
         loop.start()
         self.get_logger().info(
             f'configured: backend={config.backend} mode={config.mode} '
@@ -307,6 +324,9 @@ class DriverNode(rclpy.lifecycle.Node):
         loop.submit_command(names, efforts, (sec * NS_PER_S + nanosec) / NS_PER_S, received_s)
 
     # -- the loop's outputs (device loop thread) --------------------------------------------
+
+    def publish_engagement(self, state: str) -> None:
+        self._pubs['engagement'].publish(StringMsg(data=state))
 
     def publish_clock(self, t_ns: int) -> None:
         self._pubs['clock'].publish(ClockMsg(clock=_stamp(t_ns)))

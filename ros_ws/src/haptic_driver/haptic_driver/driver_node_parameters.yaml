@@ -34,19 +34,63 @@ driver_node:
       newest sample are rejected
     validation:
       bounds<>: [0.0005, 1.0]
+  clock_skew_tolerance:
+    type: double
+    default_value: 0.002
+    description: >-
+      realtime: a command stamped by the client's own clock is accepted up to this much later
+      than the local clock at its arrival [s] (clock offset between machines); lockstep matches
+      stamps exactly
+    validation:
+      bounds<>: [0.0, 0.1]
+  engagement_ramp_time:
+    type: double
+    default_value: 1.0
+    description: >-
+      the applied set-points are ramped in from zero over this [s] after a start, a restart of
+      any node or a watchdog trip (haptic_common.engagement; 1 s: the device's 34 N weight at
+      34 N/s); 0 = applied at once
+    validation:
+      bounds<>: [0.0, 10.0]
   fade_time:
     type: double
-    default_value: 0.005
-    description: 'watchdog: linear ramp of the currents to zero [s]'
+    default_value: 0.1
+    description: >-
+      watchdog: linear ramp of the currents to zero [s] (100 ms: the felt force changes by under
+      1 N a cycle when the controller dies holding the device's 34 N weight; a short gap in
+      the commands costs a fraction of the ramp-in, not all of it)
     validation:
       bounds<>: [0.0, 1.0]
   max_current:
     type: double
     default_value: 8.0
     description: >-
-      set-points are clamped to +-this [A] (default: amplifier.max_current of device_config)
+      set-points are clamped to +-this [A] (default: amplifier.max_current of device_config, the
+      motor rating, which no value may exceed: configure fails)
     validation:
       bounds<>: [0.0, 50.0]
+  max_tcp_force:
+    type: double
+    default_value: 100.0
+    description: >-
+      N: the set-points are scaled down (whole vector) so that the force they make at the TCP
+      stays within this (haptic_driver.tcp_guard, independent of the controller)
+    validation:
+      bounds<>: [1.0, 1000.0]
+  max_tcp_torque:
+    type: double
+    default_value: 5.0
+    description: 'N m: the same for the torque at the TCP'
+    validation:
+      bounds<>: [0.01, 100.0]
+  max_tcp_speed:
+    type: double
+    default_value: 2.0
+    description: >-
+      m/s: above this TCP speed the set-points fall linearly to zero at 1.5 times it (a runaway
+      is not driven on)
+    validation:
+      bounds<>: [0.01, 20.0]
   device_config:
     type: string
     default_value: ''

@@ -31,8 +31,22 @@ from haptic_common import contract
 from haptic_common.marker_cdr import DELETE, MarkerData, marker_array_cdr
 from haptic_common.node import run_node
 from haptic_common.parameters import ParameterBinding
-from haptic_common.qos import INPUT_QOS, LATCHED_QOS, STREAM_QOS
+from haptic_common.qos import (
+    INPUT_QOS,
+    LATCHED_QOS,
+    STREAM_INPUT_OVERRIDES,
+    STREAM_QOS,
+    stream_input_qos,
+)
 from haptic_common.rotations import matrix_from_quaternion, quaternion_from_matrix
+from haptic_common.validation import (
+    STAMP_TOLERANCE_S,
+    Rejections,
+    quaternion_problem,
+    stamp_problem,
+    stamp_seconds,
+    values_problem,
+)
 
 from .drilling import RPM, CuttingModel, removal_cloud_data
 from .node_parameters import VIRTUAL_ENV_NODE_PARAMETERS
@@ -49,6 +63,11 @@ from .scene import (
 from .score import TISSUE_COLORS, drilling_score
 from .surface_mesh import BackgroundMesher, SurfaceMesher
 from .tissue import VolumeError, VolumeObject
+
+MAX_DISTANCE_M = 1.0
+"""A TCP position further than this from the base is no measurement of the device."""
+MAX_SPEED_M_S = 10.0
+"""A TCP speed above this (per axis) is no measurement of a hand-held tool."""
 
 TOOL_PARAMS = ('burr_radius', 'shaft_radius', 'shaft_length')
 SETTING_PARAMS = ('max_force', 'max_torque', 'passivity', 'max_passivity_damping')
@@ -82,8 +101,11 @@ class VirtualEnvNode(Node):
         self.pub_contacts = self.create_publisher(MarkerArray, contract.CONTACT_MARKERS,
                                                   INPUT_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, INPUT_QOS)
-        self.create_subscription(PoseStamped, contract.MEASURED_CP, self._on_pose, INPUT_QOS)
-        self.create_subscription(TwistStamped, contract.MEASURED_CV, self._on_twist, INPUT_QOS)
+        # Best effort (haptic_common.qos): reliable and best-effort publishers are both heard.
+        self.create_subscription(PoseStamped, contract.MEASURED_CP, self._on_pose,
+                                 stream_input_qos(), qos_overriding_options=STREAM_INPUT_OVERRIDES)
+        self.create_subscription(TwistStamped, contract.MEASURED_CV, self._on_twist,
+                                 stream_input_qos(), qos_overriding_options=STREAM_INPUT_OVERRIDES)
         self._velocity = np.zeros(3)
         self._twist_time = -math.inf
         self._last_pos = None
@@ -94,6 +116,7 @@ class VirtualEnvNode(Node):
         self._msg.header.frame_id = self.frame_id
         self.cycles = 0
         self.rejected = 0
+        self.rejections = Rejections()
         self._reset_window()
         # a front end's 'reset proxy' (frontend_bridge): forget a proxy that got stuck
         self.create_service(Trigger, '~/reset_proxy', self._on_reset_proxy)
@@ -170,24 +193,51 @@ class VirtualEnvNode(Node):
         return response
 
     # ------------------------------------------------------------------ hot path
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _reject(self, topic: str, reason: str) -> None:
+        self.rejected += 1
+        self.rejections.reject(topic, reason)
+
     def _on_twist(self, msg: TwistStamped) -> None:
+        # Checked before any state changes (haptic_common.validation).
+        frame = msg.header.frame_id
         v = msg.twist.linear
-        if math.isfinite(v.x) and math.isfinite(v.y) and math.isfinite(v.z):
-            self._velocity[0], self._velocity[1], self._velocity[2] = v.x, v.y, v.z
-            self._twist_time = time.monotonic()
-        else:
-            self.rejected += 1
+        reason = 'wrong_frame' if frame and frame != self.frame_id else None
+        if reason is None:
+            stamp = msg.header.stamp
+            reason = stamp_problem(stamp.sec, stamp.nanosec, self._now(), STAMP_TOLERANCE_S)
+        if reason is None:
+            reason = values_problem((v.x, v.y, v.z), MAX_SPEED_M_S)
+        if reason is not None:
+            self._reject('measured_cv', reason)
+            return
+        self._velocity[0], self._velocity[1], self._velocity[2] = v.x, v.y, v.z
+        self._twist_time = time.monotonic()
+
+    def _pose_problem(self, msg: PoseStamped) -> str | None:
+        frame = msg.header.frame_id
+        if frame and frame != self.frame_id:
+            return 'wrong_frame'
+        stamp = msg.header.stamp
+        reason = stamp_problem(stamp.sec, stamp.nanosec, self._now(), STAMP_TOLERANCE_S)
+        if reason is not None:
+            return reason
+        if self._last_stamp is not None and stamp_seconds(stamp.sec, stamp.nanosec) < (
+                self._last_stamp):
+            return 'out_of_order'
+        p, q = msg.pose.position, msg.pose.orientation
+        return (values_problem((p.x, p.y, p.z), MAX_DISTANCE_M)
+                or quaternion_problem(q.x, q.y, q.z, q.w))
 
     def _on_pose(self, msg: PoseStamped) -> None:
+        reason = self._pose_problem(msg)
+        if reason is not None:
+            self._reject('measured_cp', reason)
+            return
         p = msg.pose.position
         q = msg.pose.orientation
-        vals = (p.x, p.y, p.z, q.x, q.y, q.z, q.w)
-        if (
-            not all(math.isfinite(v) for v in vals)
-            or q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w < 1e-12
-        ):
-            self.rejected += 1
-            return
         t0 = time.perf_counter()
         pos = self._position
         pos[0], pos[1], pos[2] = p.x, p.y, p.z
@@ -207,7 +257,7 @@ class VirtualEnvNode(Node):
         r = self.renderer
         w = r.render(pos, rot, vel, dt)
         if w is None:
-            self.rejected += 1
+            self._reject('measured_cp', 'not_rendered')
             return
         m = self._msg
         m.header.stamp = msg.header.stamp
@@ -244,7 +294,7 @@ class VirtualEnvNode(Node):
             st.message = 'tool started inside an object: no force until it is free'
         elif self.rejected:
             st.level = DiagnosticStatus.WARN
-            st.message = f'{self.rejected} non-finite inputs rejected'
+            st.message = f'{self.rejected} inputs rejected'
         else:
             st.level = DiagnosticStatus.OK
             st.message = 'in contact' if r.in_contact else 'free'
@@ -259,6 +309,7 @@ class VirtualEnvNode(Node):
             'penetration_depth_m': f'{r.penetration_depth:.6g}',
             'penetration_depth_max_in_window_m': f'{self._win_depth:.6g}',
             'rejected_inputs': str(self.rejected),
+            'rejected_by_reason': self.rejections.summary(),
             'passivity_damping': f'{r.passivity_damping:.3g}',
         }
         st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
