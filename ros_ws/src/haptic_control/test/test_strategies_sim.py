@@ -96,7 +96,10 @@ def test_pi_makes_the_wanted_current_flow(device):
                                pose[:3, :3] @ device.tcp_offset)
     errors = {}
     for strategy in ('computed_torque', 'computed_torque_pi'):
-        _felt, _c, measured = closed_loop(device, strategy, fe, duration=1.0)
+        # 5 N is contact: without the contact Coulomb term (its direction memory at rest) the
+        # wanted current is Fe + G alone
+        _felt, _c, measured = closed_loop(device, strategy, fe, duration=1.0,
+                                          contact_friction_memory=False)
         assert np.all(np.isfinite(measured))
         errors[strategy] = np.abs(measured[500:].mean(axis=0) - target)[:3].max()
     assert errors['computed_torque'] > 0.1
@@ -108,7 +111,7 @@ def test_pi_makes_the_wanted_current_flow(device):
     calibrated = DeviceCalibration.from_yaml(
         package_file('haptic_control', 'config', 'calibration.yaml'))
     _felt, _c, measured = closed_loop(device, 'computed_torque', fe, duration=1.0,
-                                      calibration=calibrated)
+                                      calibration=calibrated, contact_friction_memory=False)
     # At rest its friction feed-forward is the middle of each leg's stiction band.
     mid, _half = calibrated.coulomb_levels()
     target = target + shift_wrench(wrench_from_leg_forces(device, pose, mid),
