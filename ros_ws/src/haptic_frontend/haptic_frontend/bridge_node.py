@@ -4,7 +4,9 @@
 ``foxglove.sdk.v1``, the Foxglove SDK's server: the project's page, the Foxglove app and
 Lichtblick connect the same way) and the page on ``http://127.0.0.1:8080/``.
 
-Channels (docs/interfaces.md): ``/scene``, ``/tool``, ``/contacts`` (foxglove.SceneUpdate),
+Channels (docs/interfaces.md): ``/scene``, ``/tool``, ``/contacts``, ``/tooth_mesh``
+(foxglove.SceneUpdate; the carved tooth's changed chunks from ``tooth_mesh``, coalesced to at
+most one update per display frame, every chunk to a client that subscribes),
 ``/measured_cp`` (foxglove.PoseInFrame), ``/servo_cf``, ``/measured_cf``,
 ``/sim/interaction_wrench`` (geometry_msgs/msg/WrenchStamped as JSON), sampled from the 1 kHz
 topics at ``display_rate_hz``, and ``/frontend/state`` (JSON, ``state_rate_hz``). Services:
@@ -65,9 +67,11 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
 from haptic_common import contract
+from haptic_common.marker_cdr import MarkerCdrError, read_marker_array
 from haptic_common.qos import LATCHED_QOS
 
 from . import entities, state
+from .tooth_chunks import ToothChunks
 from .requests import (
     PARSERS,
     REQUEST_SCHEMAS,
@@ -134,6 +138,10 @@ PARAMETERS: dict[str, tuple[Any, str, Any, bool]] = {
                         'a slow browser sees fresh data (~0.3 s of the display channels), '
                         'never a growing delay', [IntegerRange(from_value=16, to_value=100000,
                                                                step=1)], True),
+    'tooth_mesh_max_chunks': (4096, 'most display chunks of the carved tooth kept (and sent '
+                              'to a client that joins); further chunks are refused and '
+                              'counted', [IntegerRange(from_value=1, to_value=1000000, step=1)],
+                              True),
     'force_arrow_scale': (0.001, 'contact arrow length per newton of rendered force [m/N]',
                           _float_range(0.0, 0.1), False),
     'recording_dir': ('recordings', 'folder of the recordings started from a client', None,
@@ -238,6 +246,10 @@ class FrontendBridge(Node):
         self.create_subscription(MarkerArray, contract.SCENE_MARKERS, self._on_scene,
                                  LATCHED_QOS, raw=True)
         self.create_subscription(MarkerArray, contract.CONTACT_MARKERS, self._on_contacts, 1)
+        # volatile and reliable like virtual_env's publisher (depth 100: 10 Hz batches); raw,
+        # read by marker_cdr into arrays (rclpy's Point objects cost ~1 ms per 100 triangles)
+        self.create_subscription(MarkerArray, contract.TOOTH_MESH, self._on_tooth_mesh,
+                                 QoSProfile(depth=100), raw=True)
         self.create_subscription(DiagnosticArray, contract.DIAGNOSTICS, self._on_diagnostics,
                                  50)
         self.create_subscription(ParameterEvent, '/parameter_events', self._on_parameter_event,
@@ -254,6 +266,9 @@ class FrontendBridge(Node):
                              for k, n in self._nodes.items()}
         self._reset_proxy = self.create_client(Trigger, f'{self._nodes["virtual_env"]}/'
                                                'reset_proxy')
+        # tooth_mesh is volatile: after a start or a scene change the bridge asks for it all
+        self._resend_tooth = self.create_client(Trigger, f'{self._nodes["virtual_env"]}/'
+                                                'resend_tooth_mesh')
         self._drill_names = (p('drill_enabled_parameter'), p('burr_speed_parameter'))
 
         # what the graph is doing (ROS thread writes; the state timer reads)
@@ -266,6 +281,8 @@ class FrontendBridge(Node):
         self._scene_message = None
         self.scene_version = 0
         self._scene_resend = False
+        self.tooth = ToothChunks(int(p('tooth_mesh_max_chunks')))
+        self._tooth_resend = False  # a client subscribed /tooth_mesh: send every chunk
         self._contacts: MarkerArray | None = None
         self._contacts_new = False
         self._proxy: tuple[float, float, float] | None = None
@@ -337,6 +354,7 @@ class FrontendBridge(Node):
             '/scene': SceneUpdateChannel('/scene', context=ctx),
             '/tool': SceneUpdateChannel('/tool', context=ctx),
             '/contacts': SceneUpdateChannel('/contacts', context=ctx),
+            '/tooth_mesh': SceneUpdateChannel('/tooth_mesh', context=ctx),
             '/measured_cp': PoseInFrameChannel('/measured_cp', context=ctx),
             '/frontend/state': Channel('/frontend/state', context=ctx, schema=Schema(
                 name='haptic_frontend.State', encoding='jsonschema',
@@ -400,6 +418,8 @@ class FrontendBridge(Node):
             self._subscribers.setdefault(topic, set()).add(client_id)
             if topic == '/scene':
                 self._scene_resend = True  # sent by the display timer, once subscribed
+            elif topic == '/tooth_mesh':
+                self._tooth_resend = True
 
     def client_unsubscribed(self, client_id: int, topic: str) -> None:
         with self._lock:
@@ -704,8 +724,28 @@ class FrontendBridge(Node):
         self._scene_message = entities.scene_update(objects, self.scene_version,
                                                     time.time_ns(), self.frame_id)
         self._channels['/scene'].log(self._scene_message)
+        # a new scene (or tool) in virtual_env: its tooth, if any, follows from scratch; the
+        # chunks may have come before these markers, so ask for them again
+        self.tooth.clear()
+        self._request_tooth_mesh()
         self.get_logger().info(f'scene version {self.scene_version}: {len(objects)} objects '
                                f'({time.perf_counter() - began:.2f} s to convert)')
+
+    def _on_tooth_mesh(self, data: bytes) -> None:
+        """Keep the newest mesh of each chunk; the display timer sends the changes."""
+        refused = self.tooth.counters['refused']
+        try:
+            self.tooth.apply(read_marker_array(data))
+        except MarkerCdrError as exc:
+            self.tooth.counters['refused'] += 1
+            self.tooth.last_error = str(exc)
+        if self.tooth.counters['refused'] > refused:
+            self.get_logger().error(f'tooth_mesh: {self.tooth.last_error}',
+                                    throttle_duration_sec=5.0)
+
+    def _request_tooth_mesh(self) -> None:
+        if self._resend_tooth.service_is_ready():
+            self._resend_tooth.call_async(Trigger.Request())  # no tooth: a refusal, fine
 
     def _on_contacts(self, msg: MarkerArray) -> None:
         self._contacts = msg
@@ -754,6 +794,8 @@ class FrontendBridge(Node):
             if self._probed[node]:
                 continue
             self._probed[node] = True
+            if node == 'virtual_env':
+                self._request_tooth_mesh()  # started after virtual_env, or it restarted
             for names in wanted[node]:
                 request = GetParameters.Request(names=names)
                 client.call_async(request).add_done_callback(
@@ -782,6 +824,12 @@ class FrontendBridge(Node):
         if resend and self._scene_message is not None:
             self._channels['/scene'].log(self._scene_message)
         now_ns = time.time_ns()
+        with self._lock:
+            tooth_resend, self._tooth_resend = self._tooth_resend, False
+        tooth = (self.tooth.snapshot(now_ns, self.frame_id) if tooth_resend
+                 else self.tooth.take_update(now_ns, self.frame_id))
+        if tooth is not None:
+            self._channels['/tooth_mesh'].log(tooth, log_time=now_ns)
         for topic, (msg_type, channel) in SAMPLED.items():
             data = self._take_newest(topic)
             if data is None:
@@ -851,6 +899,8 @@ class FrontendBridge(Node):
             'tool': {k: r[k] for k in TOOL_DEFAULTS},
             'drill': {'available': r['drill_available'], 'enabled': r['drill_enabled'],
                       'burr_speed_rpm': r['burr_speed_rpm']},
+            'tooth_mesh': {'chunks': len(self.tooth), 'triangles': self.tooth.triangles,
+                           **self.tooth.counters, 'last_error': self.tooth.last_error},
             'recording': recording,
             'hand': {'position': target, 'orientation': orientation, 'grip': grip},
             'home': {'position': list(self._home[0]), 'orientation': list(self._home[1])},

@@ -16,6 +16,7 @@ const $ = (id) => document.getElementById(id);
 const view = {
   connected: false, sceneVersion: 0, sceneMeshes: 0, toolPosition: null, poses: 0,
   displayHz: 0, latencyMs: null, lastState: null, messages: [], target: null,
+  toothChunks: 0, toothTriangles: 0, toothUpdates: 0,
 };
 window.hapticView = view;
 // for tests and screenshots: a base-frame point -> CSS pixel of the viewport; a scene
@@ -28,9 +29,10 @@ view.project = (x, y, z) => {
 // a fresh frame as a PNG data URL (rendered and read in one task: no preserved buffer)
 view.snapshot = () => { renderer.render(scene, camera); return renderer.domElement.toDataURL('image/png'); };
 view.box = (name) => {
-  const mesh = sceneGroup.children.find((m) => m.name.includes(name));
-  if (!mesh) return null;
-  const b = new THREE.Box3().setFromObject(mesh);
+  const meshes = [...sceneGroup.children, ...toothGroup.children].filter((m) => m.name.includes(name));
+  if (!meshes.length) return null;
+  const b = new THREE.Box3();
+  for (const m of meshes) b.expandByObject(m);
   return { min: b.min.toArray(), max: b.max.toArray() };
 };
 
@@ -90,9 +92,17 @@ function primitiveMeshes(entity) {
     const pos = new Float32Array(t.points.length * 3);
     t.points.forEach((p, i) => { pos[3 * i] = p.x; pos[3 * i + 1] = p.y; pos[3 * i + 2] = p.z; });
     g.setAttribute('position', new THREE.BufferAttribute(pos, 3));
+    const perVertex = t.colors && t.colors.length === t.points.length;
+    if (perVertex) {  // e.g. the tooth chunks: a colour per tissue
+      const rgb = new Float32Array(t.colors.length * 3);
+      t.colors.forEach((c, i) => { rgb[3 * i] = c.r; rgb[3 * i + 1] = c.g; rgb[3 * i + 2] = c.b; });
+      g.setAttribute('color', new THREE.BufferAttribute(rgb, 3));
+    }
     if (t.indices.length) g.setIndex(t.indices);
     g.computeVertexNormals();
-    const m = new THREE.Mesh(g, material(t.color));
+    const mat = perVertex ? material({ r: 1, g: 1, b: 1, a: 1 }) : material(t.color);
+    if (perVertex) mat.vertexColors = true;
+    const m = new THREE.Mesh(g, mat);
     setPose(m, t.pose); out.push(m);
   }
   return out;
@@ -115,6 +125,33 @@ function onScene(update) {
   }
   view.sceneVersion = version;
   view.sceneMeshes = sceneGroup.children.length;
+}
+
+// the carved tooth: one entity per display chunk, replaced in place (/tooth_mesh)
+const toothGroup = new THREE.Group();
+scene.add(toothGroup);
+const toothChunks = new Map();  // entity id -> { meshes, triangles }
+function dropChunk(id) {
+  const old = toothChunks.get(id);
+  if (!old) return;
+  for (const m of old.meshes) { toothGroup.remove(m); m.geometry.dispose(); m.material.dispose(); }
+  toothChunks.delete(id);
+}
+function onToothMesh(update) {
+  for (const d of update.deletions) {
+    if (d.type === 1) { for (const id of [...toothChunks.keys()]) dropChunk(id); }  // ALL
+    else dropChunk(d.id);
+  }
+  for (const entity of update.entities) {
+    dropChunk(entity.id);
+    const meshes = primitiveMeshes(entity);
+    for (const m of meshes) { m.name = entity.id; toothGroup.add(m); }
+    const triangles = entity.triangles.reduce((n, t) => n + (t.indices.length || t.points.length) / 3, 0);
+    toothChunks.set(entity.id, { meshes, triangles });
+  }
+  view.toothUpdates++;
+  view.toothChunks = toothChunks.size;
+  view.toothTriangles = [...toothChunks.values()].reduce((n, c) => n + c.triangles, 0);
 }
 
 // tool: burr, shaft (foxglove cylinders are along z, three's along y), proxy
@@ -208,7 +245,7 @@ function redrawPlot() {
 setInterval(redrawPlot, 100);
 
 // -- the connection ----------------------------------------------------------------------
-const TOPICS = ['/scene', '/tool', '/contacts', '/measured_cp', '/servo_cf', '/measured_cf',
+const TOPICS = ['/scene', '/tool', '/contacts', '/tooth_mesh', '/measured_cp', '/servo_cf', '/measured_cf',
   '/sim/interaction_wrench', '/frontend/state'];
 const config = await fetch('config.json').then((r) => r.json()).catch(() => ({ ws_port: 8765 }));
 const conn = new Connection(`ws://${location.hostname}:${config.ws_port}`, TOPICS, [
@@ -226,6 +263,7 @@ conn.onStatus((text, level) => {
 conn.on('/scene', onScene);
 conn.on('/tool', onTool);
 conn.on('/contacts', onContacts);
+conn.on('/tooth_mesh', onToothMesh);
 for (const topic of Object.keys(series)) conn.on(topic, onWrench(topic));
 
 let poseTimes = [];
@@ -383,7 +421,7 @@ window.addEventListener('keydown', (event) => {
 let dirty = true;
 let lastRender = 0;
 const MIN_RENDER_MS = 33;  // <= 30 frames/s
-for (const topic of ['/scene', '/tool', '/contacts']) conn.on(topic, () => { dirty = true; });
+for (const topic of ['/scene', '/tool', '/contacts', '/tooth_mesh']) conn.on(topic, () => { dirty = true; });
 orbit.addEventListener('change', () => { dirty = true; });
 window.addEventListener('resize', () => { dirty = true; });
 
