@@ -71,7 +71,6 @@ from haptic_common.marker_cdr import MarkerCdrError, read_marker_array
 from haptic_common.qos import LATCHED_QOS
 
 from . import entities, state
-from .tooth_chunks import ToothChunks
 from .requests import (
     PARSERS,
     REQUEST_SCHEMAS,
@@ -87,6 +86,7 @@ from .requests import (
     parse_hand_target,
     response,
 )
+from .tooth_chunks import ToothChunks
 from .web import WebServer
 
 SAMPLED = {  # ROS topic -> (message type, Foxglove channel topic)

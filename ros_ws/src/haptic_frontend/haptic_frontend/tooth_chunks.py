@@ -37,8 +37,9 @@ from foxglove.messages import (
     TriangleListPrimitive,
     Vector3,
 )
-from haptic_common.marker_cdr import ADD, DELETE, DELETEALL, TRIANGLE_LIST, MarkerData
 import numpy as np
+
+from haptic_common.marker_cdr import ADD, DELETE, DELETEALL, TRIANGLE_LIST, MarkerData
 
 from .entities import timestamp
 
