@@ -40,7 +40,8 @@ CHROMIUM_FLAGS = ['--use-angle=swiftshader', '--enable-unsafe-swiftshader', '--h
                   '--disable-sync', '--disable-default-apps']
 SUBPROTOCOL = 'foxglove.sdk.v1'
 CHANNELS = {'/scene': 'foxglove.SceneUpdate', '/tool': 'foxglove.SceneUpdate',
-            '/contacts': 'foxglove.SceneUpdate', '/measured_cp': 'foxglove.PoseInFrame',
+            '/contacts': 'foxglove.SceneUpdate', '/tooth_mesh': 'foxglove.SceneUpdate',
+            '/measured_cp': 'foxglove.PoseInFrame',
             '/servo_cf': 'geometry_msgs/msg/WrenchStamped',
             '/measured_cf': 'geometry_msgs/msg/WrenchStamped',
             '/sim/interaction_wrench': 'geometry_msgs/msg/WrenchStamped',
@@ -166,7 +167,8 @@ class FoxgloveClient:
             remaining = deadline - time.monotonic()
             assert remaining > 0, f'{service}: no answer in {timeout} s'
             msg = await self.receive(remaining)
-            if isinstance(msg, tuple) and msg[0] == 'data' and msg[1] == '/scene':
+            if isinstance(msg, tuple) and msg[0] == 'data' and msg[1] in ('/scene',
+                                                                          '/tooth_mesh'):
                 self._kept.append(msg[1:])  # a scene change arrives before the answer
             if isinstance(msg, tuple) and msg[0] == 'service' and msg[1] == call_id:
                 return True, json.loads(msg[2])
@@ -400,6 +402,113 @@ def test_hand_target_moves_the_tool(sim):
 
 
 @pytest.mark.skipif(not os.path.exists(CHROMIUM), reason='no chromium (make browser)')
+class ToothView:
+    """What a client holds of /tooth_mesh: triangles per chunk entity, updated in place."""
+
+    def __init__(self) -> None:
+        self.chunks: dict[str, int] = {}
+        self.updates: list[tuple[float, int, int]] = []  # (time, entities, deletions)
+        self.cleared = 0
+
+    def apply(self, update) -> None:
+        for d in update.deletions:
+            if d.type == 1:  # ALL
+                self.chunks.clear()
+                self.cleared += 1
+            else:
+                self.chunks.pop(d.id, None)
+        for e in update.entities:
+            assert e.id.startswith('tooth/') and e.frame_id == 'base', e.id
+            t = e.triangles[0]
+            assert len(t.colors) == len(t.points) and len(t.indices) % 3 == 0
+            self.chunks[e.id] = len(t.indices) // 3
+        self.updates.append((time.monotonic(), len(update.entities), len(update.deletions)))
+
+    async def pump(self, client, seconds: float, until=None) -> bool:
+        """Apply /tooth_mesh messages for up to ``seconds`` or until ``until()``."""
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            if until is not None and until():
+                return True
+            while client._kept:
+                topic, payload = client._kept.pop(0)
+                if topic == '/tooth_mesh':
+                    self.apply(client.decode(topic, payload))
+            try:
+                msg = await client.receive(min(0.5, max(0.01, deadline - time.monotonic())))
+            except TimeoutError:
+                continue
+            if isinstance(msg, tuple) and msg[0] == 'data' and msg[1] == '/tooth_mesh':
+                self.apply(client.decode('/tooth_mesh', msg[2]))
+        return until is not None and until()
+
+
+def test_tooth_mesh_follows_the_drill(sim):
+    """drill_tooth: the client gets the tooth's chunks (every chunk on subscribing), then only
+    the chunks the drill changed, their triangle counts changing, at most at display rate;
+    a scene change deletes them."""
+    config, _, peer = sim
+
+    async def body():
+        client = await FoxgloveClient.connect(config.port)
+        ok, answer = await client.call('select_scene', {'scene': 'drill_tooth'})
+        assert ok, answer
+        ok, answer = await client.call('drill', {'enabled': True, 'burr_speed_rpm': 150000})
+        assert ok, answer
+        await client.subscribe('/frontend/state')
+        home = (await _state(client))['home']['position']
+        await client.subscribe('/tooth_mesh')  # from here on every message goes to the view
+        tooth = ToothView()
+        # the whole tooth: a snapshot on subscribing, the rest as virtual_env meshes it
+        # (4 chunks per 0.1 s); done when nothing came for 2 s
+        assert await tooth.pump(client, 90.0, lambda: tooth.chunks and
+                                time.monotonic() - tooth.updates[-1][0] > 2.0), \
+            'no tooth chunks on /tooth_mesh'
+        assert tooth.cleared >= 1  # the snapshot replaces whatever the client held
+        baseline = dict(tooth.chunks)
+        assert len(baseline) >= 10 and sum(baseline.values()) > 5000, baseline
+        first_cut = len(tooth.updates)
+
+        # the hand pushes the running burr into the occlusal surface
+        await client.advertise(9, 'sim/hand_target', 'geometry_msgs/msg/PoseStamped')
+
+        def changed() -> list[str]:
+            return [k for k, n in tooth.chunks.items() if baseline.get(k) != n]
+
+        began = time.monotonic()
+        for depth_mm in (5.0, 6.0, 7.0):
+            await client.publish(9, {'header': {'frame_id': 'base'}, 'pose': {'position': {
+                'x': home[0], 'y': home[1], 'z': home[2] - 1e-3 * depth_mm}}})
+            if await tooth.pump(client, 15.0, lambda: len(changed()) >= 2):
+                break
+        assert changed(), 'the drill removed nothing visible on /tooth_mesh'
+        await tooth.pump(client, 1.0)
+        elapsed = time.monotonic() - began + 1.0
+        cut_updates = tooth.updates[first_cut:]
+        # dirty regions only: each update carries a few chunks, never the whole tooth
+        assert cut_updates and max(n for _, n, _ in cut_updates) < len(baseline) / 2
+        assert len(cut_updates) <= 65 * elapsed  # at most at display rate (60 Hz)
+        assert sum(tooth.chunks.values()) != sum(baseline.values())
+
+        await client.publish(9, {'header': {'frame_id': 'base'}, 'pose': {'position': dict(
+            zip('xyz', home, strict=True))}})
+        ok, answer = await client.call('drill', {'enabled': False})
+        assert ok, answer
+        # a scene without a voxel tooth: every chunk entity goes
+        cleared = tooth.cleared
+        ok, answer = await client.call('select_scene', {'scene': 'tooth'})
+        assert ok, answer
+        assert await tooth.pump(client, 20.0, lambda: tooth.cleared > cleared
+                                and not tooth.chunks)
+        assert peer.parameter('virtual_env_node', 'scene') == 'tooth'
+        state = await _state(client)
+        assert state['tooth_mesh']['refused'] == 0 and state['tooth_mesh']['sent'] > 0, \
+            state['tooth_mesh']
+        await client.ws.close()
+
+    run(body())
+
+
 def test_browser_view(sim, tmp_path):
     from playwright.sync_api import sync_playwright
 
