@@ -587,6 +587,30 @@ def test_browser_view(sim, tmp_path):
         page.wait_for_function(f'() => window.hapticView.sceneVersion > {version}',
                                timeout=60000)
         assert peer.parameter('virtual_env_node', 'scene') == 'wall'
+
+        # the carved tooth (drill_tooth, /tooth_mesh chunks) is drawn: the pixels inside its
+        # chunks' projected box change when the chunks are hidden
+        page.select_option('#scene', 'drill_tooth')
+        page.wait_for_function('() => window.hapticView.toothChunks > 50', timeout=90000)
+        box = page.evaluate("() => window.hapticView.box('tooth/')")
+        lo, hi = box['min'], box['max']
+        points = [(lo[0] + f * (hi[0] - lo[0]), lo[1] + g * (hi[1] - lo[1]),
+                   lo[2] + h * (hi[2] - lo[2])) for f in (0.3, 0.5, 0.7) for g in (0.3, 0.7)
+                  for h in (0.5, 0.9)]
+        pixels = [((x - origin[0]) * scale, (y - origin[1]) * scale) for x, y in page.evaluate(
+            '(ps) => ps.map(p => window.hapticView.project(...p))', points)]
+
+        def grab(show: bool) -> list:
+            shot = page.evaluate(f'() => {{ window.hapticView.showTooth({str(show).lower()}); '
+                                 'return window.hapticView.snapshot(); }')
+            im = Image.open(io.BytesIO(base64.b64decode(shot.split(',', 1)[1]))).convert('RGB')
+            return [im.getpixel((int(x), int(y))) for x, y in pixels]
+
+        with_tooth, without = grab(True), grab(False)
+        page.evaluate('() => window.hapticView.showTooth(true)')
+        moved = [sum(abs(a - b) for a, b in zip(c, d, strict=True)) > 30
+                 for c, d in zip(with_tooth, without, strict=True)]
+        assert sum(moved) >= 8, (with_tooth, without, pixels)
         browser.close()
     hosts = {r.split('/')[2].rsplit(':', 1)[0] for r in requests}
     assert hosts == {'127.0.0.1'}, sorted(set(requests))

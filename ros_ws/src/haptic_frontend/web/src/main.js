@@ -27,6 +27,8 @@ view.project = (x, y, z) => {
   return [rect.left + ((v.x + 1) / 2) * rect.width, rect.top + ((1 - v.y) / 2) * rect.height];
 };
 // a fresh frame as a PNG data URL (rendered and read in one task: no preserved buffer)
+// for tests: hide the tooth chunks to see what is behind them
+view.showTooth = (on) => { toothGroup.visible = on; };
 view.snapshot = () => { renderer.render(scene, camera); return renderer.domElement.toDataURL('image/png'); };
 view.box = (name) => {
   const meshes = [...sceneGroup.children, ...toothGroup.children].filter((m) => m.name.includes(name));
