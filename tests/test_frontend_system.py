@@ -591,12 +591,13 @@ def test_browser_view(sim, tmp_path):
         # the carved tooth (drill_tooth, /tooth_mesh chunks) is drawn: the pixels inside its
         # chunks' projected box change when the chunks are hidden
         page.select_option('#scene', 'drill_tooth')
-        page.wait_for_function('() => window.hapticView.toothChunks > 50', timeout=90000)
+        page.uncheck('#drag')
+        # the whole tooth (~150 chunks, 4 per 0.1 s from virtual_env)
+        page.wait_for_function('() => window.hapticView.toothChunks > 120', timeout=90000)
         box = page.evaluate("() => window.hapticView.box('tooth/')")
         lo, hi = box['min'], box['max']
-        points = [(lo[0] + f * (hi[0] - lo[0]), lo[1] + g * (hi[1] - lo[1]),
-                   lo[2] + h * (hi[2] - lo[2])) for f in (0.3, 0.5, 0.7) for g in (0.3, 0.7)
-                  for h in (0.5, 0.9)]
+        points = [(lo[0] + f * (hi[0] - lo[0]), 0.5 * (lo[1] + hi[1]), lo[2] + g * (hi[2] - lo[2]))
+                  for f in (0.2, 0.35, 0.65, 0.8) for g in (0.3, 0.6)]
         pixels = [((x - origin[0]) * scale, (y - origin[1]) * scale) for x, y in page.evaluate(
             '(ps) => ps.map(p => window.hapticView.project(...p))', points)]
 
@@ -610,7 +611,7 @@ def test_browser_view(sim, tmp_path):
         page.evaluate('() => window.hapticView.showTooth(true)')
         moved = [sum(abs(a - b) for a, b in zip(c, d, strict=True)) > 30
                  for c, d in zip(with_tooth, without, strict=True)]
-        assert sum(moved) >= 8, (with_tooth, without, pixels)
+        assert sum(moved) >= 6, (with_tooth, without, pixels)
         browser.close()
     hosts = {r.split('/')[2].rsplit(':', 1)[0] for r in requests}
     assert hosts == {'127.0.0.1'}, sorted(set(requests))
