@@ -161,7 +161,9 @@ def test_force_pi_makes_the_wanted_wrench_flow(start_node, ros_domain_id, tmp_pa
     for strategy in ('computed_torque', 'computed_torque_pi'):
         _times, _felt, _commands, measured = run_graph(
             start_node, ros_domain_id, tmp_path, strategy, HOLD, steps, fe=fe,
-            control_args=('-p', 'calibration_file:=nominal'))
+            # 5 N is contact: without the contact Coulomb memory the wanted wrench is Fe + G
+            control_args=('-p', 'calibration_file:=nominal',
+                          '-p', 'contact_friction_memory:=false'))
         tail = measured[500:, :3]
         assert tail.shape[0] > 300
         errors[strategy] = float(np.abs(tail.mean(axis=0) - target).max())

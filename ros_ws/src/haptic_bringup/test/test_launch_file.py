@@ -29,7 +29,7 @@ def test_every_executable_the_launch_file_starts_is_an_entry_point():
     tree = ast.parse(LAUNCH.read_text())
     started = [(call.args[0].value, call.args[1].value) for call in ast.walk(tree)
                if isinstance(call, ast.Call) and getattr(call.func, 'id', '') == '_node']
-    assert len(started) == 4
+    assert len(started) == 5  # driver, control, virtual_env, frontend_bridge, recorder
     for package, executable in started:
         setup = (SRC / package / 'setup.py').read_text()
         assert f"'{executable} = " in setup or f'"{executable} = ' in setup, (package, executable)

@@ -324,7 +324,7 @@ control_node:
       bounds<>: [0, 99]
   cpu_affinity:
     type: string
-    default_value: 'last'
+    default_value: ''
     description: >-
       CPUs of the whole process, set at start with wall-clock time only ('1', '0,2-3' as taskset
       -c writes them; 'last' = the highest-numbered CPU it may use; '' = inherited, every CPU);

@@ -210,7 +210,7 @@ driver_node:
       bounds<>: [0, 99]
   cpu_affinity:
     type: string
-    default_value: 'last'
+    default_value: ''
     description: >-
       realtime: CPUs of the whole driver process, set at start ('1', '0,2-3' as taskset -c writes
       them; 'last' = the highest-numbered CPU it may use; '' = inherited, every CPU); give the

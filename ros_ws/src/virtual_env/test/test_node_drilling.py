@@ -55,6 +55,9 @@ def call(ex, client, request):
     return future.result()
 
 
+_STAMP_MS = [0]  # stamps keep increasing across calls: virtual_env refuses out-of-order poses
+
+
 def drill_down(node):
     """Poses 1 ms apart (the pose callback called directly): down from home to 0.2 mm above
     the fossa in 0.5 s, then on at 1 mm/s for 1 s."""
@@ -62,8 +65,10 @@ def drill_down(node):
     msg.pose.orientation.w = 1.0
     zs = np.concatenate([np.linspace(HOME_Z, HOME_Z - 3.3e-3, 500),
                          HOME_Z - 3.3e-3 - 1e-6 * np.arange(1, 1001)])  # fmt: skip
-    for i, z in enumerate(zs):
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(i * 1_000_000, 1_000_000_000)
+    for z in zs:
+        _STAMP_MS[0] += 1
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(_STAMP_MS[0] * 1_000_000,
+                                                                1_000_000_000)
         msg.pose.position.z = float(z)
         node._on_pose(msg)
 
