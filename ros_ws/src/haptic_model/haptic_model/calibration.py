@@ -31,6 +31,7 @@ import yaml
 
 from haptic_model.device import LEG_COUNT, DeviceModel
 from haptic_model.errors import ConfigError
+from haptic_model.yaml_files import read_yaml
 
 # YAML key -> attribute, in file order.
 _KEYS = {
@@ -125,12 +126,7 @@ class DeviceCalibration:
     @classmethod
     def from_yaml(cls, path: str | Path) -> DeviceCalibration:
         path = Path(path)
-        try:
-            data = yaml.safe_load(path.read_text())
-        except OSError as err:
-            raise ConfigError(f'{path}: cannot read calibration: {err}') from err
-        except yaml.YAMLError as err:
-            raise ConfigError(f'{path}: not valid YAML: {err}') from err
+        data = read_yaml(path, 'calibration')
         try:
             return cls.from_dict(data)
         except ConfigError as err:

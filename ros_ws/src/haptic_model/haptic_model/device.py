@@ -14,10 +14,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from haptic_common.contract import LEG_COUNT
 from haptic_model.errors import ConfigError
+from haptic_model.yaml_files import read_yaml
 
 
 def _frozen(array: Any, shape: tuple[int, ...]) -> np.ndarray:
@@ -123,12 +123,7 @@ class DeviceModel:
     def from_yaml(cls, path: str | Path) -> DeviceModel:
         """Load ``config/device.yaml`` (or a file of the same layout)."""
         path = Path(path)
-        try:
-            data = yaml.safe_load(path.read_text())
-        except OSError as err:
-            raise ConfigError(f'{path}: cannot read device description: {err}') from err
-        except yaml.YAMLError as err:
-            raise ConfigError(f'{path}: not valid YAML: {err}') from err
+        data = read_yaml(path, 'device description')
         try:
             return cls.from_dict(data)
         except ConfigError as err:
