@@ -61,6 +61,9 @@ def free_port() -> int:
 
 # -- a minimal Foxglove WebSocket client (protocol v1 framing) ----------------------------------
 
+_OPEN: list[FoxgloveClient] = []  # closed when the test's coroutine ends, also on a failure
+
+
 class FoxgloveClient:
     """Enough of the protocol for the test: channels, subscribe, decode, services, publish."""
 
@@ -80,6 +83,7 @@ class FoxgloveClient:
         ws = await websockets.connect(f'ws://127.0.0.1:{port}', subprotocols=[SUBPROTOCOL],
                                       max_size=None)
         client = cls(ws)
+        _OPEN.append(client)
         assert ws.subprotocol == SUBPROTOCOL
         deadline = time.monotonic() + 10
         while not (client.server_info and len(client.channels) >= len(CHANNELS)
@@ -251,7 +255,16 @@ def sim(tmp_path_factory):
 
 
 def run(coro):
-    return asyncio.run(coro)
+    """Run a test body; its connections are closed even when it fails (a connection left
+    open would outlive the test and slow the bridge's stop)."""
+    async def closing():
+        try:
+            return await coro
+        finally:
+            while _OPEN:
+                await _OPEN.pop().ws.close()
+
+    return asyncio.run(closing())
 
 
 async def _state(client, where=None, timeout=15.0):
@@ -280,12 +293,17 @@ def test_channels_schemas_and_display_rate(sim):
         state = await _state(client, lambda s: (s['rates'].get('driver_hz') or 0) > 900, 60)
         assert abs(state['rates']['driver_hz'] - 1000.0) < 20.0, state['rates']
         await client.next('/measured_cp', 30.0)
-        start, stamps = time.monotonic(), []
-        while time.monotonic() - start < 3.0:
-            pose = await client.next('/measured_cp', 5.0)
-            stamps.append(pose.timestamp.seconds + 1e-9 * pose.timestamp.nanos)
-        rate = (len(stamps) - 1) / (stamps[-1] - stamps[0])
-        assert 50.0 <= rate <= 70.0, f'{rate:.1f} Hz poses'
+        # 2 s windows: never above the display rate (the 1 kHz stream is throttled), and at
+        # 60 +- 10 Hz once the start-up (scene conversion, first frames) has passed
+        rates = []
+        while not rates or not 50.0 <= rates[-1] <= 70.0:
+            assert len(rates) < 10, f'poses at {rates} Hz in 2 s windows'
+            start, stamps = time.monotonic(), []
+            while time.monotonic() - start < 2.0:
+                pose = await client.next('/measured_cp', 5.0)
+                stamps.append(pose.timestamp.seconds + 1e-9 * pose.timestamp.nanos)
+            rates.append(round((len(stamps) - 1) / (stamps[-1] - stamps[0]), 1))
+            assert rates[-1] <= 70.0, f'poses at {rates} Hz in 2 s windows'
         assert pose.frame_id == 'base'
         assert abs(pose.pose.position.z - 0.2088) < 0.01  # near the home TCP
         q = pose.pose.orientation

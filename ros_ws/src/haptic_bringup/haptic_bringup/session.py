@@ -111,9 +111,12 @@ class _Graph:
         self._procs.append((name, proc))
         return proc
 
-    def check_alive(self) -> None:
+    def check_alive(self, *, exit_ok: bool = True) -> None:
+        """Raise SessionError if a node has failed; with ``exit_ok=False`` also if one has
+        ended at all (a graph that runs until Ctrl-C has no node that may finish)."""
         for name, proc in self._procs:
-            if proc.returncode not in (None, 0):
+            code = proc.returncode
+            if code is not None and not (exit_ok and code == 0):
                 raise SessionError(
                     f'{name} exited with code {proc.returncode}; see {self._log_dir / name}.log'
                 )

@@ -74,7 +74,7 @@ def wait_for_port(host: str, port: int, graph: _Graph, timeout: float = READY_TI
                   ) -> None:
     deadline = time.monotonic() + timeout
     while True:
-        graph.check_alive()
+        graph.check_alive(exit_ok=False)
         try:
             with socket.create_connection((host, port), timeout=0.5):
                 return
@@ -126,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         while True:
             time.sleep(0.5)
-            graph.check_alive()
+            graph.check_alive(exit_ok=False)
     except KeyboardInterrupt:
         print('\nstopping ...', flush=True)
     except SessionError as err:

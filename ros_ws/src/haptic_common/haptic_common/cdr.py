@@ -28,6 +28,7 @@ __all__ = [
     'RawTemplate',
     'joint_state_into',
     'parse_joint_state',
+    'parse_pose_stamped',
     'parse_wrench_stamped',
     'read_stamp',
 ]
@@ -168,6 +169,7 @@ def parse_joint_state(data: bytes) -> tuple[int, int, list[bytes], int, int, int
 
 
 _SIX = struct.Struct('<6d')
+_SEVEN = struct.Struct('<7d')
 
 
 def parse_wrench_stamped(data: bytes) -> tuple[int, int, bytes, tuple[float, ...]]:
@@ -179,6 +181,18 @@ def parse_wrench_stamped(data: bytes) -> tuple[int, int, bytes, tuple[float, ...
         values = _SIX.unpack_from(data, pos)
     except struct.error as err:
         raise CdrError(f'truncated WrenchStamped: {err}') from err
+    return sec, nanosec, frame, values
+
+
+def parse_pose_stamped(data: bytes) -> tuple[int, int, bytes, tuple[float, ...]]:
+    """geometry_msgs/PoseStamped: (sec, nanosec, frame_id, (px, py, pz, qx, qy, qz, qw))."""
+    sec, nanosec = read_stamp(data)
+    try:
+        frame, pos = _string(data, 12)
+        pos = _align(pos, 8)
+        values = _SEVEN.unpack_from(data, pos)
+    except struct.error as err:
+        raise CdrError(f'truncated PoseStamped: {err}') from err
     return sec, nanosec, frame, values
 
 

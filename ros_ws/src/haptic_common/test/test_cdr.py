@@ -15,6 +15,7 @@ from haptic_common.cdr import (  # noqa: E402
     CdrError,
     RawTemplate,
     parse_joint_state,
+    parse_pose_stamped,
     parse_wrench_stamped,
 )
 
@@ -72,6 +73,18 @@ def test_parse_wrench_stamped():
     assert frame == b'base' and values[2] == 3.0 and math.isnan(values[3])
 
 
+@pytest.mark.parametrize('frame', ['', 'base', 'a_longer_frame'])
+def test_parse_pose_stamped_matches_rclpy(frame):
+    msg = PoseStamped()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 17, 999_999_999
+    msg.header.frame_id = frame
+    p, q = msg.pose.position, msg.pose.orientation
+    p.x, p.y, p.z, q.x, q.y, q.z, q.w = 0.1, -0.2, 0.3, 0.0, 0.6, 0.0, 0.8
+    sec, nsec, got_frame, values = parse_pose_stamped(serialize_message(msg))
+    assert (sec, nsec, got_frame) == (17, 999_999_999, frame.encode())
+    assert values == (0.1, -0.2, 0.3, 0.0, 0.6, 0.0, 0.8)
+
+
 def test_truncated_messages_raise():
     msg = JointState()
     msg.position = [0.0] * 6
@@ -82,6 +95,8 @@ def test_truncated_messages_raise():
         parse_joint_state(b'\x00\x00\x00')
     with pytest.raises(CdrError):
         parse_wrench_stamped(serialize_message(WrenchStamped())[:20])
+    with pytest.raises(CdrError):
+        parse_pose_stamped(serialize_message(PoseStamped())[:-8])
 
 
 @pytest.mark.parametrize('frame', ['', 'base', 'abc'])

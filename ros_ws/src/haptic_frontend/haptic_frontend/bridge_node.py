@@ -28,6 +28,7 @@ from __future__ import annotations
 from collections.abc import Callable
 import concurrent.futures
 import datetime
+import gc
 import ipaddress
 import json
 import math
@@ -67,6 +68,7 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
 from haptic_common import contract
+from haptic_common.cdr import CdrError, parse_pose_stamped, parse_wrench_stamped
 from haptic_common.marker_cdr import MarkerCdrError, read_marker_array
 from haptic_common.qos import LATCHED_QOS
 
@@ -288,7 +290,7 @@ class FrontendBridge(Node):
         self._proxy: tuple[float, float, float] | None = None
         self.counters = {'poses_sent': 0, 'hand_targets_forwarded': 0, 'hand_targets_rejected':
                          0, 'hand_grips_forwarded': 0, 'client_messages_rejected': 0,
-                         'service_calls': 0, 'service_failures': 0}
+                         'samples_rejected': 0, 'service_calls': 0, 'service_failures': 0}
         self._last_error = ''
         self._rate_window = (time.monotonic(), 0)
         self.rates: dict[str, float] = {}
@@ -834,12 +836,20 @@ class FrontendBridge(Node):
             data = self._take_newest(topic)
             if data is None:
                 continue
-            msg = deserialize_message(data, msg_type)
-            stamp_ns = msg.header.stamp.sec * _NS + msg.header.stamp.nanosec
+            # the fields straight from the CDR bytes: rclpy's conversion to message objects
+            # was the largest cost of a display tick (4 messages, 60 Hz)
+            try:
+                sec, nanosec, frame, values = (parse_pose_stamped(data)
+                                               if msg_type is PoseStamped
+                                               else parse_wrench_stamped(data))
+            except CdrError as exc:
+                self.counters['samples_rejected'] += 1
+                self._last_error = f'{topic}: {exc}'
+                continue
+            stamp_ns = sec * _NS + nanosec
             self._last_stamp[topic] = stamp_ns
             if msg_type is PoseStamped:
-                p, q = msg.pose.position, msg.pose.orientation
-                position, orientation = (p.x, p.y, p.z), (q.x, q.y, q.z, q.w)
+                position, orientation = values[:3], values[3:]
                 self._channels[channel].log(
                     entities.pose_in_frame(position, orientation, stamp_ns, self.frame_id),
                     log_time=now_ns)
@@ -850,12 +860,11 @@ class FrontendBridge(Node):
                 self.counters['poses_sent'] += 1
                 self._pose_latency_s = now_ns / _NS - stamp_ns / _NS
             else:
-                f, t = msg.wrench.force, msg.wrench.torque
                 self._channels[channel].log(entities.wrench_json(
-                    stamp_ns, msg.header.frame_id, (f.x, f.y, f.z, t.x, t.y, t.z)),
-                    log_time=now_ns)
-                if topic == 'servo_cf':
-                    self._servo_force = math.sqrt(f.x * f.x + f.y * f.y + f.z * f.z)
+                    stamp_ns, frame.decode(errors='replace'), values), log_time=now_ns)
+                if topic == contract.SERVO_CF:
+                    f = values
+                    self._servo_force = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
         if self._contacts_new and self._contacts is not None:
             self._contacts_new = False
             points, normals, depths = [], [], []
@@ -957,6 +966,9 @@ def main(args: list[str] | None = None) -> int:
     node = None
     try:
         node = FrontendBridge()
+        # The modules and the model stay for the whole run: out of the collector's way, so a
+        # full collection (which stalls the display timer) walks only what the run allocates
+        gc.freeze()
         _renice(int(node.param('nice')))
         # SingleThreadedExecutor: the bridge spins nothing at 1 kHz, and rclpy's
         # EventsExecutor answered service calls of fresh clients only after seconds here
@@ -978,6 +990,9 @@ def main(args: list[str] | None = None) -> int:
             node.close()
             node.destroy_node()
         rclpy.try_shutdown()
+        # Everything is closed: the interpreter's last full collection would only free memory
+        # the process gives back anyway, and on a loaded machine it took seconds of the stop
+        gc.freeze()
     return 0
 
 

@@ -56,8 +56,9 @@ class WebServer:
         self._server = http.server.ThreadingHTTPServer(
             (host, port), partial(handler, directory=str(root)))
         self._server.daemon_threads = True
+        # shutdown() waits for the loop to look at its flag: 0.5 s by default, on every stop
         self._thread = threading.Thread(target=self._server.serve_forever, name='http',
-                                        daemon=True)
+                                        kwargs={'poll_interval': 0.05}, daemon=True)
 
     @property
     def port(self) -> int:
