@@ -3,17 +3,24 @@
 ``main`` of a node only wires: :func:`run_node` initialises rclpy, builds the node, spins it on
 an executor and always destroys the node and shuts rclpy down, whatever ends the run
 (Ctrl-C, ``rclpy.shutdown`` from elsewhere, an error). It returns the process exit status.
+
+Ctrl-C (SIGINT) and SIGTERM only *request* the stop: the spin loop ends after the callback that
+is running, then the node is destroyed and rclpy shut down, in that order. rclpy's own handler
+shuts the context down at once instead, under a running callback, whose next publish then fails
+("publisher's context is invalid", a FATAL line and a traceback from the executor).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 import signal
+import threading
 from typing import Any
 
 import rclpy
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 EXECUTORS = ('events', 'single_threaded')
 """Executors a node may be spun on (``make_executor``)."""
@@ -32,6 +39,20 @@ def make_executor(kind: str = 'events', context: rclpy.context.Context | None = 
     raise ValueError(f"unknown executor '{kind}' (expected one of {', '.join(EXECUTORS)})")
 
 
+_STOP = threading.Event()
+
+
+def request_stop(*_: Any) -> None:
+    """End the spin loops of this process after the running callback (the SIGINT and SIGTERM
+    handler of :func:`run_node`; also callable from code)."""
+    _STOP.set()
+
+
+def running(context: rclpy.context.Context | None = None) -> bool:
+    """The context is up and no stop was requested: the condition of every spin loop."""
+    return not _STOP.is_set() and (context.ok() if context is not None else rclpy.ok())
+
+
 def spin_until(executor: Executor, done: Callable[[], bool] | None = None, *,
                timeout_sec: float = 0.05, context: rclpy.context.Context | None = None,
                after_each: Callable[[], Any] | None = None) -> None:
@@ -40,8 +61,7 @@ def spin_until(executor: Executor, done: Callable[[], bool] | None = None, *,
     (``EventsExecutor.spin()`` never runs callbacks in the Jazzy wheels, so every node spins
     this way.) ``after_each`` runs after every ``spin_once``.
     """
-    ok = (context.ok if context is not None else rclpy.ok)
-    while ok() and (done is None or not done()):
+    while running(context) and (done is None or not done()):
         executor.spin_once(timeout_sec=timeout_sec)
         if after_each is not None:
             after_each()
@@ -70,7 +90,10 @@ def run_node(
     error while the context is up is logged and gives 1 (once the context is down, an error
     of a callback cut short by the shutdown is not a failure).
     """
-    rclpy.init(args=args)
+    _STOP.clear()
+    handlers = _stop_on_signals()
+    rclpy.init(args=args,
+               signal_handler_options=SignalHandlerOptions.NO if handlers else None)
     node: Node | None = None
     spinner: Executor | None = None
     try:
@@ -105,6 +128,18 @@ def run_node(
         finally:
             if previous is not None:
                 signal.signal(signal.SIGINT, previous)
+            for signum, handler in handlers.items():
+                signal.signal(signum, handler)
+
+
+def _stop_on_signals() -> dict[int, Any]:
+    """SIGINT and SIGTERM request the stop; the handlers they replaced ({} when not the main
+    thread: a test running a node in a thread keeps rclpy's handling)."""
+    try:
+        return {signum: signal.signal(signum, request_stop)
+                for signum in (signal.SIGINT, signal.SIGTERM)}
+    except ValueError:
+        return {}
 
 
 

@@ -1,5 +1,10 @@
 """run_node: the exit status of each way a node's run ends, node destroyed and rclpy shut down."""
 
+import os
+import signal
+import subprocess
+import sys
+
 import pytest
 import rclpy
 from rclpy.node import Node
@@ -74,3 +79,55 @@ def test_default_spin_ends_with_the_context():
 def test_unknown_executor_is_named():
     with pytest.raises(ValueError, match="unknown executor 'warp'"):
         make_executor('warp')
+
+
+_PUBLISHING_NODE = """
+import sys, time
+import rclpy
+from rclpy.node import Node
+from std_msgs.msg import Float64
+from haptic_common.node import run_node
+
+class Busy(Node):
+    def __init__(self):
+        super().__init__('busy_probe')
+        self.pub = self.create_publisher(Float64, 'busy_probe', 10)
+        self.create_timer(0.001, self.tick)
+        self.ticks = 0
+
+    def tick(self):
+        self.ticks += 1
+        if self.ticks == 50:
+            print('spinning', flush=True)
+        time.sleep(0.002)  # a callback that is often running when the signal comes
+        self.pub.publish(Float64(data=float(self.ticks)))
+
+    def destroy_node(self):
+        print(f'destroyed after {self.ticks} ticks, context ok {self.context.ok()}', flush=True)
+        super().destroy_node()
+
+sys.exit(run_node(Busy, args=[], executor=sys.argv[1]))
+"""
+
+
+@pytest.mark.parametrize('executor', ['events', 'single_threaded'])
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_ends_the_run_between_callbacks(executor, signum, tmp_path):
+    """Ctrl-C under a publishing callback: exit 0, no error line, the node destroyed while
+    its context was still up (rclpy's own handler shut the context down first, and the
+    callback's publish failed with a FATAL line and a traceback)."""
+    script = tmp_path / 'busy.py'
+    script.write_text(_PUBLISHING_NODE)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(100 + os.getpid() % 100))
+    proc = subprocess.Popen([sys.executable, str(script), executor], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, env=env)
+    try:
+        assert proc.stdout.readline().strip() == 'spinning'
+        proc.send_signal(signum)
+        out, _ = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, out
+    assert 'context ok True' in out, out
+    for bad in ('FATAL', 'Traceback', 'ERROR', 'context is invalid'):
+        assert bad not in out, out

@@ -35,7 +35,7 @@ from haptic_common.cdr import (
 from haptic_common.contract import BASE_FRAME, LEG_NAMES
 from haptic_common.engagement import STATES as ENGAGEMENT_STATES
 from haptic_common.engagement import integrator_may_run
-from haptic_common.node import make_executor, run_node
+from haptic_common.node import make_executor, run_node, running
 from haptic_common.parameter_spec import config_from
 from haptic_common.parameters import ParameterBinding
 from haptic_common.qos import (
@@ -401,7 +401,7 @@ def spin(node: ControlNode, executor: Any, until=None) -> None:
     """spin_once until ``until()``; a cycle waiting for its servo_cf (``sync_servo_cf``) is
     released by :meth:`ControlNode.poll` after every spin."""
     context = node.context
-    while context.ok() and (until is None or not until()):
+    while running(context) and (until is None or not until()):
         executor.spin_once(timeout_sec=0.001 if node.waiting else 0.05)
         node.poll()
 
