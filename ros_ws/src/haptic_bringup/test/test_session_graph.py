@@ -27,7 +27,9 @@ def graph(tmp_path):
 
 def test_a_clean_exit_is_fine_for_a_session_but_not_for_a_running_graph(graph):
     graph.start('done', [sys.executable, '-c', 'pass'])
-    graph.start('runs', [sys.executable, '-c', 'import time; time.sleep(60)'])
+    # SIGINT as a node takes it, also when the tests run from a background shell (SIG_IGN)
+    graph.start('runs', [sys.executable, '-c', 'import signal, time; signal.signal('
+                         'signal.SIGINT, signal.default_int_handler); time.sleep(60)'])
     deadline = time.monotonic() + 20.0
     while graph._procs[0][1].running():
         assert time.monotonic() < deadline

@@ -11,8 +11,10 @@ from haptic_common.processes import ExecutableNotFoundError, NodeProcess, execut
 LOOP = """
 import os, signal, sys, time
 print('domain', os.environ['ROS_DOMAIN_ID'], flush=True)
-if sys.argv[1] == 'ignore':
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+# as a node does it (run_node installs its handlers), also when the tests run from a
+# background shell, which starts children with SIGINT ignored
+signal.signal(signal.SIGINT, signal.SIG_IGN if sys.argv[1] == 'ignore'
+              else signal.default_int_handler)
 while True:
     time.sleep(0.01)
 """
