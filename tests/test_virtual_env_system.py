@@ -45,10 +45,13 @@ def test_installed_node_renders_wall(virtual_env, client):
     proc = virtual_env('-p', 'scene:=wall')
     try:
         got = []
-        node.create_subscription(WrenchStamped, 'servo_cf', got.append, 50)
+        sub = node.create_subscription(WrenchStamped, 'servo_cf', got.append, 50)
         pub = node.create_publisher(PoseStamped, 'measured_cp', 50)
         twist = node.create_publisher(TwistStamped, 'measured_cv', 50)
-        assert spin_until(ex, lambda: pub.get_subscription_count() > 0, 60.0), 'node not up'
+        # matched both ways: a first answer sent before its publisher matched is lost
+        assert spin_until(ex, lambda: pub.get_subscription_count() > 0
+                          and twist.get_subscription_count() > 0
+                          and sub.get_publisher_count() > 0, 60.0), 'node not up'
         zs = [HOME_Z - 0.0005 * k for k in range(21)] + [WALL_Z + BURR - 0.001] * 5
         sent = 0
         for i, z in enumerate(zs):
