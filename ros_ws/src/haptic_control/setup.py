@@ -25,7 +25,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'control_node = haptic_control.control_node:main',
+            'control_node = haptic_control.entry_points:control_node',
         ],
     },
 )

@@ -25,7 +25,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'driver_node = haptic_driver.driver_node:main',
+            'driver_node = haptic_driver.entry_points:driver_node',
         ],
     },
 )

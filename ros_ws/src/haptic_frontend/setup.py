@@ -22,7 +22,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'frontend_bridge = haptic_frontend.bridge_node:main',
+            'frontend_bridge = haptic_frontend.entry_points:frontend_bridge',
         ],
     },
 )

@@ -22,7 +22,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'recorder_node = haptic_tools.recorder_node:main',
+            'recorder_node = haptic_tools.entry_points:recorder_node',
         ],
     },
 )

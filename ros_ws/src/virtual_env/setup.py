@@ -27,7 +27,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'virtual_env_node = virtual_env.virtual_env_node:main',
+            'virtual_env_node = virtual_env.entry_points:virtual_env_node',
         ],
     },
 )

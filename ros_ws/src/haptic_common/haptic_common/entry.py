@@ -1,0 +1,38 @@
+"""Start a node's ``main`` from its console script, quietly when Ctrl-C comes during start-up.
+
+A node's module imports numba, MuJoCo, trimesh or FCL: seconds before ``main`` runs (tens of
+seconds on a loaded machine), during which Python's default SIGINT handler would end the
+process with a KeyboardInterrupt traceback. The console scripts therefore point at a small
+function of each package (``<package>/entry_points.py``) that imports the node's module here,
+where Ctrl-C (or SIGTERM) during the import ends the process with status 0 and one line. Once
+``main`` runs, :func:`haptic_common.node.run_node` handles the signals.
+"""
+
+from __future__ import annotations
+
+import importlib
+import signal
+import sys
+from typing import Any
+
+
+def _on_sigterm(*_: Any) -> None:
+    raise KeyboardInterrupt  # what SIGINT raises: one way out of the import for both
+
+
+def run(target: str) -> int:
+    """Import ``'package.module:function'`` and return what the function returns."""
+    module_name, _, function = target.partition(':')
+    try:
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    except ValueError:  # not the main thread
+        previous = None
+    try:
+        module = importlib.import_module(module_name)
+    except KeyboardInterrupt:
+        print(f'{module_name}: stopped while starting', file=sys.stderr, flush=True)
+        return 0
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+    return getattr(module, function)()

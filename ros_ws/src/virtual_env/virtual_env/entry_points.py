@@ -1,0 +1,8 @@
+"""Console scripts of virtual_env (setup.py): the node's module is imported inside
+:func:`haptic_common.entry.run`, so Ctrl-C while it is still importing ends quietly."""
+
+from haptic_common.entry import run
+
+
+def virtual_env_node() -> int:
+    return run('virtual_env.virtual_env_node:main')
