@@ -9,10 +9,11 @@ writes them with rosbags into the bag. The bytes stored are the ones rmw deliver
 
 Accounting per topic: received, written, DDS `message_lost` events, and for the topics in
 `gap_topics` (default leg_states: one message per sample) gaps in header stamps — samples
-missing upstream or lost in transport. On shutdown (SIGINT/SIGTERM via rclpy's signal
-handlers, rclpy.(try_)shutdown of the node's context, or destroy_node) the queue is drained,
-the bag is closed (metadata.yaml complete) and the summary is logged and written to
-`<output>/recording_summary.yaml` and into metadata.yaml custom_data (`recorder_summary`).
+missing upstream or lost in transport. On shutdown (SIGINT/SIGTERM, which end the spin loop
+of haptic_common.node.run_node, rclpy.(try_)shutdown of the node's context, or destroy_node)
+the queue is drained, the bag is closed (metadata.yaml complete) and the summary is logged and
+written to `<output>/recording_summary.yaml` and into metadata.yaml custom_data
+(`recorder_summary`).
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 import yaml
 
-from haptic_common.node import run_node
+from haptic_common.node import run_node, running
 from haptic_common.parameter_spec import NodeParameters
 from haptic_common.parameters import ParameterBinding
 from haptic_common.qos import recorder_qos
@@ -324,7 +325,7 @@ def spin_draining(node: RecorderNode, executor, idle_wait_s: float = 0.05) -> No
     0.5 ms poll woke the process 2000 times a second for nothing (issue 17).
     """
     context = node.context
-    while context.ok():
+    while running(context):
         if node.drain() == 0:
             executor.spin_once(timeout_sec=idle_wait_s)
 
