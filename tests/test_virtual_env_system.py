@@ -64,7 +64,8 @@ def test_installed_node_renders_wall(virtual_env, client):
             twist.publish(TwistStamped())
             pub.publish(msg)
             sent += 1
-            assert spin_until(ex, lambda n=sent: len(got) >= n, 10.0)
+            assert spin_until(ex, lambda n=sent: len(got) >= n, 10.0), \
+                f'{len(got)} answers to {sent} poses; node log:\n{proc.log[-3000:]}'
         assert len(got) == len(zs)
         last = got[-1]
         assert last.header.frame_id == 'base'
