@@ -172,28 +172,26 @@ _SIX = struct.Struct('<6d')
 _SEVEN = struct.Struct('<7d')
 
 
-def parse_wrench_stamped(data: bytes) -> tuple[int, int, bytes, tuple[float, ...]]:
-    """geometry_msgs/WrenchStamped: (sec, nanosec, frame_id, (fx, fy, fz, tx, ty, tz))."""
+def _stamped_doubles(data: bytes, doubles: struct.Struct, what: str
+                     ) -> tuple[int, int, bytes, tuple[float, ...]]:
+    """A Header then only float64 fields (the geometry *Stamped messages)."""
     sec, nanosec = read_stamp(data)
     try:
         frame, pos = _string(data, 12)
-        pos = _align(pos, 8)
-        values = _SIX.unpack_from(data, pos)
+        values = doubles.unpack_from(data, _align(pos, 8))
     except struct.error as err:
-        raise CdrError(f'truncated WrenchStamped: {err}') from err
+        raise CdrError(f'truncated {what}: {err}') from err
     return sec, nanosec, frame, values
+
+
+def parse_wrench_stamped(data: bytes) -> tuple[int, int, bytes, tuple[float, ...]]:
+    """geometry_msgs/WrenchStamped: (sec, nanosec, frame_id, (fx, fy, fz, tx, ty, tz))."""
+    return _stamped_doubles(data, _SIX, 'WrenchStamped')
 
 
 def parse_pose_stamped(data: bytes) -> tuple[int, int, bytes, tuple[float, ...]]:
     """geometry_msgs/PoseStamped: (sec, nanosec, frame_id, (px, py, pz, qx, qy, qz, qw))."""
-    sec, nanosec = read_stamp(data)
-    try:
-        frame, pos = _string(data, 12)
-        pos = _align(pos, 8)
-        values = _SEVEN.unpack_from(data, pos)
-    except struct.error as err:
-        raise CdrError(f'truncated PoseStamped: {err}') from err
-    return sec, nanosec, frame, values
+    return _stamped_doubles(data, _SEVEN, 'PoseStamped')
 
 
 # -- compiled fast path for leg_states (the kernel is in _cdr_kernels) ------------------------
