@@ -70,18 +70,22 @@ control_node:
       bounds<>: [0.0, 8.0]
   inertia_compensation:
     type: double
-    default_value: 0.8
+    default_value: 0.85
     description: >-
       scale of the inertia term M X_dd of eq. (15) along the TCP's translations. Full (1.0) is
-      not stable with the light grip of hands.yaml at 1 kHz, nor with a released hand once the
-      model's mass is a few % high; 0.8 keeps >= 10 % margin with every hand (python -m
-      haptic_model.stability, README)
+      not stable with the light grip of hands.yaml at 1 kHz (largest stable scale 0.88 along
+      x and y at a period of command delay, 0.91 in lockstep; z 0.91 / 0.92); 0.85 keeps
+      3 % / 6 % of margin there and 13 % with a released hand, and brings the apparent mass
+      below 30 % of open loop's along x and y (python -m haptic_model.stability, README)
     validation:
       bounds<>: [0.0, 1.5]
   rotational_inertia_compensation:
     type: double
     default_value: 0.8
-    description: 'scale of M X_dd along the rotations about the TCP (the same argument)'
+    description: >-
+      scale of M X_dd along the rotations about the TCP: full (1.0) is not stable with the
+      firm grip at a period of delay (largest stable scale 0.91) nor with user.yaml's grip,
+      stiff but little damped in rotation (0.84 with rotational_virtual_damping 0.03, README)
     validation:
       bounds<>: [0.0, 1.5]
   friction_compensation:
@@ -142,10 +146,12 @@ control_node:
       bounds<>: [0.0, 500.0]
   rotational_virtual_damping:
     type: double
-    default_value: 0.01
+    default_value: 0.03
     description: >-
-      N m s/rad, damping of the TCP angular velocity: the rotations need little (their largest
-      stable scale changes by < 0.01 between 0 and 0.04, haptic_model.stability); it helps a
+      N m s/rad, damping of the TCP angular velocity: a grip stiff but little damped in
+      rotation (user.yaml: 2 N m/rad, 0.02 N m s/rad) leaves an 8 Hz rz mode that 0.8 of
+      rotational inertia compensation destabilises with 0.01 (largest stable scale 0.77);
+      0.03 raises it to 0.84 (python -m haptic_model.stability, README); it also helps a
       released device stop turning
     validation:
       bounds<>: [0.0, 10.0]

@@ -184,16 +184,45 @@ def test_grid_hand_keeps_the_template_proportions():
     assert grid_hand(light, 0.0, 0.0).released
 
 
+# Margin of the largest stable scale over the shipped one, per group of TCP directions and
+# command delay (README "Why not full compensation"): translations are limited by the light
+# grip (0.88 at a period of delay, 0.91 in lockstep, against the shipped 0.85), rotations by
+# the firm grip and user.yaml's grip (0.90 / 0.84 at a period of delay against 0.8).
+MARGIN = {('translation', 0.0): 1.06, ('translation', 1e-3): 1.03,
+          ('rotation', 0.0): 1.06, ('rotation', 1e-3): 1.04}
+
+
 def test_shipped_controller_is_stable_with_every_hand(device):
-    """What config/control.yaml ships, at the lockstep simulator's timing and a board's."""
+    """What control_node ships, at the lockstep simulator's timing and a board's, with the
+    hands of hands.yaml and the session's hand (user.yaml, the hand make demo simulates)."""
+    from haptic_model import default_config_path
+    from haptic_model.user import HandParameters
+
+    all_hands = dict(hands())
+    all_hands['session'] = LinearHand.from_parameters(
+        'session', HandParameters.from_yaml(default_config_path('user.yaml')))
     for delay in (0.0, 1e-3):
         loop = LoopModel(device, timing=LoopTiming(1e-3, delay))
         for strategy in ('computed_torque', 'computed_torque_pi'):
             law = shipped(strategy=strategy)
-            for hand in hands().values():
+            for hand in all_hands.values():
                 assert loop.analyse(hand, law).stable, (delay, strategy, hand.name)
-                # ... with a margin on the inertia scale (model mass error, README): >= 0.88.
-                assert loop.max_stable_scale(hand, law, steps=9) > 1.09 * law.inertia_scale[0]
+                for axes, first in (('translation', 0), ('rotation', 3)):
+                    limit = loop.max_stable_scale(hand, law, axes, steps=9)
+                    assert limit > MARGIN[axes, delay] * law.inertia_scale[first], (
+                        delay, strategy, hand.name, axes, limit)
+
+
+def test_no_direction_is_stable_at_full_compensation_with_every_hand(device):
+    """Why the default is not 1.0 (issue 11): each group of directions alone at full
+    compensation, the others as shipped, is unstable with some hand at a board's timing."""
+    loop = LoopModel(device, timing=LoopTiming(1e-3, 1e-3))
+    law = shipped(strategy='computed_torque_pi')
+    for first in (0, 1, 2, 3):  # x, y, z each alone; the rotations together
+        idx = range(first, first + 1) if first < 3 else range(3, 6)
+        scale = tuple(1.0 if i in idx else s for i, s in enumerate(law.inertia_scale))
+        full = replace(law, inertia_scale=scale)
+        assert not all(loop.is_stable(h, full) for h in hands().values()), first
 
 
 def test_wall_needs_the_contact_fade(device):
