@@ -21,7 +21,12 @@ only be the more stable of the two.
 * **Z-width** (computed_torque_pi in contact: inertia, viscous and back-EMF compensation off,
   hand released): a spring-damper along z at the home TCP rendered from the controller's own
   pose and twist one period late (as virtual_env answers measured_cp), the device kicked
-  down at 50 mm/s.
+  down at 50 mm/s. Two predictions: the linear analysis as the design uses it (no Coulomb
+  friction: the limit for an oscillation of any size), and the same with the plant's Coulomb
+  friction linearised by its describing function at the kick's leg speeds
+  (:func:`haptic_model.stability.coulomb_equivalent_damping`, less the fraction the
+  controller's contact Coulomb feed-forward cancels): the oscillation this test starts. Both
+  come from the plant's parameters and the test's kick, nothing from the simulated result.
 
 :class:`Validation` checks single points (the package's test runs the simulated device just
 inside and just outside each predicted limit); :func:`validate` bisects for the README table.
@@ -101,6 +106,7 @@ class Validation:
     law: Any  # haptic_model.stability.ControlLaw: computed_torque_pi as shipped
     controller: Any  # haptic_control.controller.ControllerConfig: the same law
     calibration: Any  # haptic_model.calibration.DeviceCalibration
+    coulomb: Any = None  # (6,) N, the plant's symmetric Coulomb friction per leg
     seed: int = 1
 
     @classmethod
@@ -139,8 +145,9 @@ class Validation:
         else:
             calibration = DeviceCalibration.nominal(device)
         loop = LoopModel(device, plant, LoopTiming(PERIOD_S, delay_s), calibration)
+        coulomb = PlantParameters.from_device(device, config).coulomb_symmetric
         return cls(plant_name, delay_periods, device, config, loop, law, controller,
-                   calibration)
+                   calibration, np.asarray(coulomb, dtype=float))
 
     # -- the analysis ---------------------------------------------------------------------
 
@@ -154,11 +161,34 @@ class Validation:
     def predicted_scale(self, hand) -> float:
         return self.loop.max_stable_scale(hand, self.law, steps=10)
 
-    def predicted_wall_stiffness(self, damping: float) -> float:
+    def predicted_wall_stiffness(self, damping: float, coulomb: bool = False) -> float:
+        """The analysis' largest stable wall stiffness [N/m]; ``coulomb``: with the plant's
+        Coulomb friction as its describing function at the kick's leg speeds
+        (:meth:`kick_loop`)."""
         from haptic_model.stability import LinearHand
 
-        return self.loop.max_wall_stiffness(LinearHand('released'), self.law.in_contact(),
-                                            damping, steps=12)
+        loop = self.kick_loop() if coulomb else self.loop
+        return loop.max_wall_stiffness(LinearHand('released'), self.law.in_contact(),
+                                       damping, steps=12)
+
+    def kick_loop(self):
+        """The analysis' loop with the plant's Coulomb friction linearised at the leg speeds
+        of the wall test's kick (KICK_TWIST: the oscillation starts at that speed), less the
+        fraction the controller cancels in contact (its play-operator Coulomb feed-forward,
+        ``friction_compensation`` of the calibrated level; none with the speed law, which
+        gives nothing at the small speeds of a push)."""
+        from haptic_model.kinematics import jacobian
+        from haptic_model.stability import LoopModel
+
+        if self.coulomb is None or not np.any(self.coulomb > 0.0):
+            return self.loop
+        dev = self.loop.plant.device
+        leg_speeds = np.abs(jacobian(dev, dev.home_pose) @ np.asarray(KICK_TWIST))
+        leg_speeds = np.maximum(leg_speeds, 1e-3)  # a leg the kick leaves still: ~1 mm/s
+        compensated = (self.controller.friction_compensation
+                       if self.controller.contact_friction_memory else 0.0)
+        plant = self.loop.plant.with_coulomb(self.coulomb, leg_speeds, min(compensated, 1.0))
+        return LoopModel(self.loop.model, plant, self.loop.timing, self.calibration)
 
     # -- the simulated device -------------------------------------------------------------
 
@@ -240,13 +270,16 @@ def validate(plant_name: str = 'nominal', delay_s: float = PERIOD_S, log=print) 
         log(f'scale limit, hand {k:g} N/m {d:g} N s/m: analysis {predicted:.2f}, '
             f'simulated {measured:.2f}')
     for damping in WALL_DAMPINGS:
-        predicted = v.predicted_wall_stiffness(damping)
+        linear = v.predicted_wall_stiffness(damping)
+        predicted = v.predicted_wall_stiffness(damping, coulomb=True)
         measured = 10.0 ** bisect(lambda log_k, b=damping: v.stable_on_wall(10.0**log_k, b),
                                   np.log10(2e3), np.log10(5e5))
         rows['zwidth'].append({'wall_damping_n_s_m': damping, 'predicted_n_m': predicted,
+                               'predicted_without_coulomb_n_m': linear,
                                'simulated_n_m': measured})
-        log(f'Z-width at B = {damping:g} N s/m: analysis {predicted * 1e-3:.1f} N/mm, '
-            f'simulated {measured * 1e-3:.1f} N/mm')
+        log(f'Z-width at B = {damping:g} N s/m: analysis {predicted * 1e-3:.1f} N/mm '
+            f'(without Coulomb friction {linear * 1e-3:.1f}), simulated {measured * 1e-3:.1f} '
+            'N/mm')
     return rows
 
 

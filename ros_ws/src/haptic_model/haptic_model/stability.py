@@ -186,6 +186,15 @@ class LinearPlant:
         return cls.from_device(device, force_constant=kf, back_emf_constant=back_emf,
                                amplifier_gain=gain, viscous=viscous)
 
+    def with_coulomb(self, coulomb: Any, leg_speed_amplitude: Any,
+                     compensated: float = 0.0) -> LinearPlant:
+        """This plant with per-leg Coulomb friction ``coulomb`` [N] linearised by its
+        describing function at the leg speed amplitude ``leg_speed_amplitude`` [m/s]
+        (:func:`coulomb_equivalent_damping`), ``compensated`` of it cancelled by the
+        controller's Coulomb feed-forward: added to the viscous friction."""
+        extra = coulomb_equivalent_damping(coulomb, leg_speed_amplitude, compensated)
+        return replace(self, viscous=self.viscous + extra)
+
     @property
     def electrical_damping(self) -> np.ndarray:
         """(6,) N s/m: the force the amplifier loses to back-EMF per unit leg speed."""
@@ -223,6 +232,26 @@ class LinearPlant:
 
 
 # -- the controller -------------------------------------------------------------------------
+
+def coulomb_equivalent_damping(coulomb: Any, speed_amplitude: Any,
+                               compensated: float = 0.0) -> np.ndarray:
+    """Viscous damping [N s/m] that dissipates per cycle what Coulomb friction ``coulomb`` [N]
+    does on a sinusoidal motion of speed amplitude ``speed_amplitude`` [m/s] (its describing
+    function, 4 F_c / (pi V)), less the fraction ``compensated`` the controller's Coulomb
+    feed-forward cancels. The linear analysis leaves Coulomb friction out (it errs on the
+    stable side: the describing function vanishes at large amplitudes); this term says how
+    much more a device renders stably when an oscillation of a given size is what counts,
+    e.g. the simulated device kicked at a known speed (haptic_bringup.stability_validation)."""
+    f = np.asarray(coulomb, dtype=float)
+    v = np.asarray(speed_amplitude, dtype=float)
+    if np.any(f < 0.0) or not np.all(np.isfinite(f)):
+        raise ValueError(f'coulomb must be finite and >= 0 N, got {coulomb!r}')
+    if np.any(v <= 0.0) or not np.all(np.isfinite(v)):
+        raise ValueError(f'speed_amplitude must be finite and > 0 m/s, got {speed_amplitude!r}')
+    if not 0.0 <= compensated <= 1.0:
+        raise ValueError(f'compensated must be in [0, 1], got {compensated!r}')
+    return 4.0 * (1.0 - compensated) * f / (math.pi * v)
+
 
 def shipped_parameters(override_file: str | Path | None = None) -> dict[str, Any]:
     """control_node's parameter values: the defaults of its spec (read as package data, the

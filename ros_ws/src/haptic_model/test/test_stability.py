@@ -244,3 +244,37 @@ def test_plant_from_the_nominal_calibration_is_the_nominal_plant(device):
     for name in ('force_constant', 'back_emf_constant', 'resistance', 'inductance',
                  'amplifier_gain', 'viscous'):
         np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=1e-12)
+
+
+def test_coulomb_describing_function_dissipates_what_coulomb_friction_does():
+    """Over one cycle of v = V sin(w t), Coulomb friction F_c dissipates 4 F_c V / w; the
+    equivalent damping b dissipates pi b V^2 / w: the same energy (integrated numerically)."""
+    from haptic_model.stability import coulomb_equivalent_damping
+
+    f_c, v_amp, w = 0.45, 0.05, 2.0 * math.pi * 30.0
+    t = np.linspace(0.0, 2.0 * math.pi / w, 200001)
+    v = v_amp * np.sin(w * t)
+    coulomb_work = np.trapezoid(f_c * np.sign(v) * v, t)
+    b = float(coulomb_equivalent_damping(f_c, v_amp))
+    assert np.trapezoid(b * v * v, t) == pytest.approx(coulomb_work, rel=1e-4)
+    # What a feed-forward cancels does not dissipate; per leg, vectorised.
+    np.testing.assert_allclose(coulomb_equivalent_damping([f_c, 2 * f_c], v_amp, 0.6),
+                               [0.4 * b, 0.8 * b])
+    with pytest.raises(ValueError, match='speed_amplitude'):
+        coulomb_equivalent_damping(f_c, 0.0)
+
+
+def test_coulomb_friction_widens_the_zwidth(device):
+    """The plant with Coulomb friction at a finite oscillation renders a stiffer wall, and the
+    larger the oscillation the closer to the linear (design) limit."""
+    loop = LoopModel(device, timing=LoopTiming(1e-3, 0.0))
+    law = shipped(strategy='computed_torque_pi').in_contact()
+    released = hands()['released']
+    coulomb = np.full(6, 0.45)
+    base = loop.max_wall_stiffness(released, law, 30.0, steps=8)
+    limits = []
+    for speed in (0.05, 0.5):
+        plant = loop.plant.with_coulomb(coulomb, speed, 0.6)
+        limits.append(LoopModel(device, plant, loop.timing).max_wall_stiffness(
+            released, law, 30.0, steps=8))
+    assert limits[0] > limits[1] > base
