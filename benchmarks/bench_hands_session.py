@@ -60,11 +60,14 @@ def run_session(strategy: str, hand: str, overrides: dict | None = None) -> dict
     hands = yaml.safe_load(package_file('haptic_model', 'config', 'hands.yaml').read_text())
     sim_config = SimConfig.from_yaml(package_file('haptic_driver', 'config', 'driver.yaml'))
     script = shipped_config('user_session.yaml')
-    released = hands['hands'][hand] is None
+    # 'session': the hand make demo simulates (haptic_model's user.yaml), else hands.yaml's.
+    entry = None if hand == 'session' else hands['hands'][hand]
+    released = hand != 'session' and entry is None
     duration = 3.0 if released else script_duration(script)
     run = robustness.Run(0, strategy, replace(sim_config, seed=5), str(script), 'wall',
                          duration, overrides,
-                         hand=robustness.hand_parameters(hands['hands'][hand]),
+                         hand=(robustness.USER_HAND if hand == 'session'
+                               else robustness.hand_parameters(entry)),
                          initial_twist=KICK if released else None)
     series = robustness.closed_loop(run)
     res = report.analyse_series(series, report.Params(), strategy, 'wall')
@@ -104,7 +107,8 @@ def table(rows: list[dict]) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--strategies', nargs='+', default=list(STRATEGIES))
-    parser.add_argument('--hands', nargs='+', default=list(HANDS))
+    parser.add_argument('--hands', nargs='+', default=list(HANDS),
+                        help="hands of hands.yaml, or 'session' (user.yaml, make demo's)")
     parser.add_argument('--scale', type=float, default=None,
                         help='inertia compensation in every direction (default: as shipped)')
     args = parser.parse_args(argv)

@@ -1,6 +1,6 @@
 """Apparent mass and felt force on fast free-space moves the repository does not ship (issue 11).
 
-    python benchmarks/bench_transparency.py [--seeds 3] [--hand firm]   # workspace sourced
+    python benchmarks/bench_transparency.py [--seeds 3] [--first-seed 1000] [--hand firm]
 
 A held-out motion generator (:func:`held_out_script`: random order of the six DoF, random
 sign, reach and start pose, 12-24 mm or 0.12-0.2 rad out and back at 0.3 s per move, the
@@ -126,13 +126,14 @@ def apparent_upper(metrics: dict) -> list[float | None]:
     return out
 
 
-def measure(seeds: int, hand: str = 'firm', strategies=STRATEGIES, overrides=None) -> dict:
+def measure(seeds: int, hand: str = 'firm', strategies=STRATEGIES, overrides=None,
+            first_seed: int = 1000) -> dict:
     out: dict[str, dict] = {}
     for strategy in strategies:
-        rows = [run_script(held_out_script(1000 + seed), strategy, hand, overrides)
+        rows = [run_script(held_out_script(first_seed + seed), strategy, hand, overrides)
                 for seed in range(seeds)]
         for seed, m in enumerate(rows):
-            print(f'  {strategy} script {1000 + seed}: apparent {apparent(m)}, upper '
+            print(f'  {strategy} script {first_seed + seed}: apparent {apparent(m)}, upper '
                   f'{apparent_upper(m)}, felt {m["free_space_felt_force_rms"]:.3f} N, nulls '
                   + '; '.join(f'{k}: {v}' for k, v in m['null_reasons'].items()
                               if k.startswith('apparent_mass') or
@@ -194,13 +195,15 @@ def table(results: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--seeds', type=int, default=3, help='held-out random scripts')
+    parser.add_argument('--first-seed', type=int, default=1000,
+                        help='seed of the first script (the next ones count up)')
     parser.add_argument('--hand', default='firm', help='hand of hands.yaml')
     parser.add_argument('--scale', type=float, default=None,
                         help='inertia compensation in every direction (default: as shipped)')
     args = parser.parse_args(argv)
     overrides = None if args.scale is None else {
         'inertia_compensation': args.scale, 'rotational_inertia_compensation': args.scale}
-    results = measure(args.seeds, args.hand, overrides=overrides)
+    results = measure(args.seeds, args.hand, overrides=overrides, first_seed=args.first_seed)
     print(f'Held-out fast free-space moves ({args.seeds} scripts, 0.3 +- 0.05 s per move), '
           f'{args.hand} hand, shipped plant, identified calibration; mean over the scripts '
           'where the DoF was identified, ratio to open loop per script then averaged:')
