@@ -827,6 +827,12 @@ def main(argv: list[str] | None = None) -> int:
     shipped = ControlLaw.from_parameters(params)
     calibration = DeviceCalibration.load(str(params.get('calibration_file', 'nominal')), device)
     hands = load_hands(args.hands)
+    if args.hands is None and 'session' not in hands:
+        # The hand make demo simulates (user.yaml): stiff but little damped in rotation.
+        from haptic_model.user import HandParameters
+
+        hands['session'] = LinearHand.from_parameters(
+            'session', HandParameters.from_yaml(default_config_path('user.yaml')))
     delays = (0.0, args.command_delay)
     # The plant is the device the calibration describes (identified actuators, nominal masses):
     # a calibration compensates what it measured, so analysing it on another device would show
