@@ -10,7 +10,9 @@ The whole loop, linearised at the home pose (6 DoF, coupled, no per-axis simplif
   falls short by the static gain and by back-EMF: the device's physical electrical damping);
   the hand is a mass-spring-damper at the TCP (translation and rotation) to a fixed intended
   pose. Coulomb friction is left out: it is a constant force while sliding (no effect on the
-  linearisation) and stiction at rest, which only adds dissipation.
+  linearisation) and stiction at rest, which only adds dissipation; for an oscillation of a
+  known size :meth:`LinearPlant.with_coulomb` adds its describing function (what the
+  validation against the simulated device uses).
 * **controller** (discrete, one sample period T): the leg estimator
   (:mod:`haptic_model.estimators`), the computed-torque feed-forward of eq. (15) -- simplified
   mass matrix times the estimated acceleration, scaled per TCP direction, friction and
