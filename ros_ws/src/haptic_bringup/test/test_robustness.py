@@ -40,7 +40,8 @@ def test_a_stable_and_an_unstable_controller(script):
     """gravity_compensation on the shipped plant is stable; inertia compensation at 1.5 in
     every direction (haptic_model.stability: above ~1 with any hand), also kept on in contact
     (the contact fade would switch it off on the wall and let the released tool rest there)
-    is not, on every count."""
+    and with the earlier rotational virtual damping (0.01 N m s/rad: the shipped 0.03 keeps this
+    unstable run bounded) is not, on every count."""
     from haptic_driver.sim_device import SimConfig
 
     base = SimConfig.from_yaml(rb._config('haptic_driver', 'driver.yaml'))
@@ -53,6 +54,7 @@ def test_a_stable_and_an_unstable_controller(script):
     bad = rb.evaluate(rb.Run(0, 'computed_torque', base, str(script), 'wall', 4.0,
                              {'inertia_compensation': 1.5,
                               'rotational_inertia_compensation': 1.5,
+                              'rotational_virtual_damping': 0.01,
                               'contact_force_threshold': 100.0,
                               'contact_torque_threshold': 10.0}))
     st = bad['stability']
