@@ -2,8 +2,10 @@
 
 :class:`DeviceLoop` owns the backend, the command gate (validation, clamps, watchdog), the
 timing and the counters. It publishes through a :class:`LoopOutputs` (the node's publishers;
-a test passes plain Python) and takes commands from :meth:`DeviceLoop.submit_command`, which
-the node calls from its executor thread. Two schedules (see the driver_node module docstring):
+a test passes plain Python) and takes commands through :meth:`DeviceLoop.submit_command`:
+called by this thread itself when the node gives a ``take_commands`` (the loop waits for its
+answers in ``take_commands``, :mod:`haptic_driver.command_intake`), or from any other thread
+(which then wakes the loop). Two schedules (see the driver_node module docstring):
 
 * real time: a dedicated thread paces the loop on absolute wall-clock deadlines
   (:class:`haptic_driver.timing.LoopPacer`), optionally SCHED_FIFO; stamps are the system
@@ -65,6 +67,11 @@ class LoopOutputs(Protocol):
         """The engagement state (haptic_common.engagement), on every change."""
 
 
+TakeCommands = Callable[[float], int]
+"""``take_commands(timeout_s)``: submit the queued commands (:meth:`DeviceLoop.submit_command`),
+or wait up to ``timeout_s`` for one (0: do not wait); returns how many were submitted."""
+
+
 def zero_counters() -> dict[str, int]:
     """The loop's counters at the start of a run."""
     return {'cycles': 0, 'backend_errors': 0, 'backend_timeouts': 0, 'republished': 0,
@@ -86,8 +93,10 @@ class DeviceLoop:
     def __init__(self, config: DriverConfig, backend: DeviceBackend, outputs: LoopOutputs,
                  logger: Logger, *, shutting_down: Callable[[], bool] = lambda: False,
                  finished: threading.Event | None = None,
-                 failed: threading.Event | None = None) -> None:
+                 failed: threading.Event | None = None,
+                 take_commands: TakeCommands | None = None) -> None:
         self.config = config
+        self._take_commands = take_commands
         self.backend = backend
         self._outputs = outputs
         self._log = logger
@@ -168,12 +177,29 @@ class DeviceLoop:
     def submit_command(self, names: Sequence[str], efforts: Sequence[float], stamp_s: float,
                        received_s: float) -> None:
         self.gate.submit(names, efforts, stamp_s, received_s)
-        self._answer.set()  # wake the loop; it checks the gate itself
+        if self._take_commands is None:
+            self._answer.set()  # wake the loop; it checks the gate itself
         if not self.config.lockstep:
             self.command_latency.add(received_s - stamp_s)
 
     def reject_malformed(self) -> None:
         self.gate.reject_malformed()
+
+    def _wait_command(self, timeout_s: float) -> bool:
+        """Wait up to ``timeout_s`` for a command (taken here, or submitted by another
+        thread); True when one came."""
+        take = self._take_commands
+        if take is not None:
+            return take(timeout_s) > 0
+        came = self._answer.wait(timeout_s)
+        self._answer.clear()
+        return came
+
+    def _take_queued(self) -> None:
+        """Submit the commands that came while this thread slept or simulated, before the next
+        sample is published: a late answer then counts for the sample it answers."""
+        if self._take_commands is not None:
+            self._take_commands(0.0)
 
     # -- the loop thread --------------------------------------------------------------------
 
@@ -246,6 +272,7 @@ class DeviceLoop:
             lateness = pacer.wait()
             woke = time.monotonic()
             now_ns = time.time_ns()
+            self._take_queued()
             active = self.active
             if deferred and pending is not None:
                 self._emit_sample(pending, now_ns)
@@ -300,8 +327,7 @@ class DeviceLoop:
             remaining = latest - time.monotonic()
             if remaining <= 0.0:
                 break
-            self._answer.wait(remaining)
-            self._answer.clear()
+            self._wait_command(remaining)
             received = gate.answer_received(stamp_s)
         update = None
         if received is None:
@@ -363,6 +389,7 @@ class DeviceLoop:
         while not self._stop.is_set() and outputs.sample_subscribers() < wanted:
             self._stop.wait(0.01)
         while not self._stop.is_set():
+            self._take_queued()  # what came during the exchange answers the previous step
             t_s = t_ns / NS_PER_S
             gate.set_sample_stamp(t_s)  # from here on only an answer to t_ns counts
             self.last_sample_ns = t_ns
@@ -378,8 +405,7 @@ class DeviceLoop:
             # The gate decides (under its lock) whether t_ns is answered; the event only
             # wakes this thread early.
             while not self._stop.is_set() and not gate.answered(t_s):
-                if self._answer.wait(republish_s):
-                    self._answer.clear()
+                if self._wait_command(republish_s):
                     continue
                 if last and time.monotonic() - published >= 1.0:
                     break

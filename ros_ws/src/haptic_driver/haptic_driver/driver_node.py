@@ -10,7 +10,9 @@ Topics (see docs/interfaces.md):
   [m/s], effort = measured motor current [A], one stamp = sample time, every device cycle;
 * subscribes ``current_command`` (sensor_msgs/JointState, best effort: hears reliable and
   best-effort publishers): effort = current set-points [A], header.stamp = stamp of the
-  ``leg_states`` it answers (or the client's clock, real time; docs/interfaces.md);
+  ``leg_states`` it answers (or the client's clock, real time; docs/interfaces.md); taken by
+  the device loop's thread itself, not by the executor (:mod:`.command_intake`, through a
+  helper node ``<name>_command_intake``);
 * publishes ``sim/interaction_wrench`` (WrenchStamped) and ``sim/true_pose`` (PoseStamped),
   ground truth of the simulated device, every cycle (sim backend only);
 * publishes ``engagement`` (std_msgs/String, latched) on every change of the engagement state
@@ -84,6 +86,7 @@ from haptic_common.realtime import CpuListError, try_cpu_affinity, try_fifo_prio
 
 from .backend import BackendError, LegSample
 from .backend_factory import BackendFactory, make_backend
+from .command_intake import CommandIntake
 from .device_loop import DeviceLoop
 from .diagnostics import ERROR, OK, WARN, DriverDiagnostics, format_value, status
 from .driver_config import (
@@ -139,7 +142,7 @@ class DriverNode(rclpy.lifecycle.Node):
         self._command_reader.read(serialize_message(
             JointState(name=list(LEG_NAMES), effort=[0.0] * len(LEG_NAMES))))
         self._pubs: dict[str, Any] = {}
-        self._command_sub = None
+        self._command_intake: CommandIntake | None = None
         self._hand_input = None  # sim/hand_target + sim/hand_grip (sim, hand_follows_target)
         self._diagnostics = DriverDiagnostics()
         self._diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS,
@@ -207,7 +210,8 @@ class DriverNode(rclpy.lifecycle.Node):
             backend.start()
             loop = DeviceLoop(config, backend, self, self.get_logger(),
                               shutting_down=lambda: not self.context.ok(),
-                              finished=self.finished, failed=self.failed)
+                              finished=self.finished, failed=self.failed,
+                              take_commands=self._take_commands)
         except BaseException:
             backend.close()
             raise
@@ -241,10 +245,10 @@ class DriverNode(rclpy.lifecycle.Node):
         # latched: a controller that (re)starts learns the state at once
         self._pubs['engagement'] = self.create_publisher(StringMsg, contract.ENGAGEMENT,
                                                          LATCHED_QOS)
-        # raw: the command is read in place (haptic_common.cdr), no rclpy message conversion
-        self._command_sub = self.create_subscription(
-            JointState, contract.CURRENT_COMMAND, self._on_command, stream_input_qos(), raw=True,
-            qos_overriding_options=STREAM_INPUT_OVERRIDES)
+        # taken by the loop thread itself (command_intake) and read in place (haptic_common.cdr):
+        # no executor callback, no rclpy message conversion
+        self._command_intake = CommandIntake(self, contract.CURRENT_COMMAND, stream_input_qos(),
+                                             STREAM_INPUT_OVERRIDES)
         loop.start()
         self.get_logger().info(
             f'configured: backend={config.backend} mode={config.mode} '
@@ -288,9 +292,9 @@ class DriverNode(rclpy.lifecycle.Node):
         for pub in self._pubs.values():
             self.destroy_publisher(pub)
         self._pubs = {}
-        if self._command_sub is not None:
-            self.destroy_subscription(self._command_sub)
-            self._command_sub = None
+        if self._command_intake is not None:
+            self._command_intake.destroy()
+            self._command_intake = None
         if self._hand_input is not None:
             self._hand_input.destroy()
             self._hand_input = None
@@ -300,13 +304,18 @@ class DriverNode(rclpy.lifecycle.Node):
         self._teardown()
         super().destroy_node()
 
-    # -- commands (executor thread) ---------------------------------------------------------
+    # -- commands (device loop thread) ------------------------------------------------------
 
-    def _on_command(self, data: bytes) -> None:
+    def _take_commands(self, timeout_s: float) -> int:
+        intake = self._command_intake
+        if intake is None:
+            return 0
+        return intake.wait(timeout_s, self._on_command)
+
+    def _on_command(self, data: bytes, received_s: float) -> None:
         loop = self._loop
         if loop is None:
             return
-        received_s = time.time()
         reader = self._command_reader
         if reader.read(data) == JS_OK:  # the six legs in order: read in place
             sec, nanosec = reader.stamp.tolist()
