@@ -143,6 +143,11 @@ class DriverNode(rclpy.lifecycle.Node):
             JointState(name=list(LEG_NAMES), effort=[0.0] * len(LEG_NAMES))))
         self._pubs: dict[str, Any] = {}
         self._command_intake: CommandIntake | None = None
+        # Commands are taken once the start-up transitions are done (start(): configure and
+        # activate), as an executor spun after start() would: otherwise a lockstep loop could
+        # step on answers before the activation and the run would depend on that race.
+        self._commands_open = threading.Event()
+        self._starting = False
         self._hand_input = None  # sim/hand_target + sim/hand_grip (sim, hand_follows_target)
         self._diagnostics = DriverDiagnostics()
         self._diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS,
@@ -180,17 +185,25 @@ class DriverNode(rclpy.lifecycle.Node):
 
     def start(self) -> bool:
         """configure + activate (what autostart does); False when either failed."""
-        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-            return False
-        return self.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        self._starting = True
+        try:
+            if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+                return False
+            return self.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        finally:
+            self._starting = False
+            self._commands_open.set()
 
     def on_configure(self, state: Any) -> TransitionCallbackReturn:
+        self._commands_open.clear()
         try:
             self._configure(self.config)
         except (DriverConfigError, BackendError, OSError, ValueError) as exc:
             self.get_logger().error(f'configure failed: {exc}')
             self._teardown()
             return TransitionCallbackReturn.FAILURE
+        if not self._starting:  # a configure on its own (lifecycle service): take commands now
+            self._commands_open.set()
         return TransitionCallbackReturn.SUCCESS
 
     def _configure(self, config: DriverConfig) -> None:
@@ -308,7 +321,7 @@ class DriverNode(rclpy.lifecycle.Node):
 
     def _take_commands(self, timeout_s: float) -> int:
         intake = self._command_intake
-        if intake is None:
+        if intake is None or not self._commands_open.wait(timeout_s):
             return 0
         return intake.wait(timeout_s, self._on_command)
 
