@@ -127,12 +127,14 @@ def test_tooth_cycle_free(benchmark, tooth):
 
 
 def test_node_pose_callback_tooth_contact(benchmark):
-    """Whole node cycle in-process: PoseStamped callback -> render -> publish servo_cf."""
+    """Whole node cycle in-process: raw PoseStamped callback -> render -> publish servo_cf."""
     from geometry_msgs.msg import PoseStamped
     import rclpy
     from rclpy.context import Context
     from rclpy.parameter import Parameter
+    from rclpy.serialization import serialize_message
 
+    from haptic_common.cdr import RawTemplate
     from virtual_env.virtual_env_node import VirtualEnvNode
 
     ctx = Context()
@@ -147,16 +149,20 @@ def test_node_pose_callback_tooth_contact(benchmark):
         z = HOME[2]
         while z > goal[2]:  # approach as the device would
             msg.pose.position.z = z
-            node._on_pose(msg)
+            node._on_pose(serialize_message(msg))
             z -= 2e-6
         msg.pose.position.z = float(goal[2])
         state = {'i': 0}
 
+        # what arrives: raw CDR (the node subscribes raw), filled as a publisher would
+        pose_raw = RawTemplate(msg, [f'pose.position.{a}' for a in 'xyz']
+                               + [f'pose.orientation.{a}' for a in 'xyzw'])
+
         def cycle():
             state['i'] += 1
-            msg.header.stamp.nanosec = (state['i'] % 1000) * 1000000
-            msg.pose.position.x = float(goal[0] + 2e-4 * np.sin(state['i'] * 0.00314))
-            node._on_pose(msg)
+            x = float(goal[0] + 2e-4 * np.sin(state['i'] * 0.00314))
+            node._on_pose(pose_raw.fill(0, (state['i'] % 1000) * 1000000,
+                                        (x, float(goal[1]), float(goal[2]), 0.0, 0.0, 0.0, 1.0)))
 
         benchmark.pedantic(cycle, rounds=3000, iterations=1, warmup_rounds=200)
         assert node.renderer.in_contact

@@ -28,6 +28,8 @@ __all__ = [
     'RawTemplate',
     'joint_state_into',
     'parse_joint_state',
+    'parse_pose_stamped',
+    'parse_twist_stamped',
     'parse_wrench_stamped',
     'read_stamp',
 ]
@@ -167,19 +169,36 @@ def parse_joint_state(data: bytes) -> tuple[int, int, list[bytes], int, int, int
     return sec, nanosec, names, p_off, n_pos, e_off, n_eff
 
 
-_SIX = struct.Struct('<6d')
+_DOUBLES = {n: struct.Struct(f'<{n}d') for n in (6, 7)}
 
 
-def parse_wrench_stamped(data: bytes) -> tuple[int, int, bytes, tuple[float, ...]]:
-    """geometry_msgs/WrenchStamped: (sec, nanosec, frame_id, (fx, fy, fz, tx, ty, tz))."""
+def _parse_stamped_doubles(data: bytes, count: int, what: str
+                           ) -> tuple[int, int, bytes, tuple[float, ...]]:
+    """A std_msgs/Header followed by ``count`` float64 fields and nothing else (the stamped
+    geometry messages): (sec, nanosec, frame_id, values)."""
     sec, nanosec = read_stamp(data)
     try:
         frame, pos = _string(data, 12)
         pos = _align(pos, 8)
-        values = _SIX.unpack_from(data, pos)
+        values = _DOUBLES[count].unpack_from(data, pos)
     except struct.error as err:
-        raise CdrError(f'truncated WrenchStamped: {err}') from err
+        raise CdrError(f'truncated {what}: {err}') from err
     return sec, nanosec, frame, values
+
+
+def parse_wrench_stamped(data: bytes) -> tuple[int, int, bytes, tuple[float, ...]]:
+    """geometry_msgs/WrenchStamped: (sec, nanosec, frame_id, (fx, fy, fz, tx, ty, tz))."""
+    return _parse_stamped_doubles(data, 6, 'WrenchStamped')
+
+
+def parse_twist_stamped(data: bytes) -> tuple[int, int, bytes, tuple[float, ...]]:
+    """geometry_msgs/TwistStamped: (sec, nanosec, frame_id, (vx, vy, vz, wx, wy, wz))."""
+    return _parse_stamped_doubles(data, 6, 'TwistStamped')
+
+
+def parse_pose_stamped(data: bytes) -> tuple[int, int, bytes, tuple[float, ...]]:
+    """geometry_msgs/PoseStamped: (sec, nanosec, frame_id, (x, y, z, qx, qy, qz, qw))."""
+    return _parse_stamped_doubles(data, 7, 'PoseStamped')
 
 
 # -- compiled fast path for leg_states (the kernel is in _cdr_kernels) ------------------------

@@ -7,7 +7,7 @@ import pytest
 
 pytest.importorskip('rclpy')
 
-from geometry_msgs.msg import PoseStamped, WrenchStamped  # noqa: E402
+from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped  # noqa: E402
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
@@ -15,6 +15,8 @@ from haptic_common.cdr import (  # noqa: E402
     CdrError,
     RawTemplate,
     parse_joint_state,
+    parse_pose_stamped,
+    parse_twist_stamped,
     parse_wrench_stamped,
 )
 
@@ -70,6 +72,27 @@ def test_parse_wrench_stamped():
     msg.wrench.torque.x = math.nan
     sec, nsec, frame, values = parse_wrench_stamped(serialize_message(msg))
     assert frame == b'base' and values[2] == 3.0 and math.isnan(values[3])
+
+
+@pytest.mark.parametrize('frame', ['', 'b', 'base', 'base_link_12345'])
+def test_parse_pose_and_twist_stamped_against_rclpy(frame):
+    # every frame_id length: the doubles' 8-byte alignment after the string varies with it
+    pose = PoseStamped()
+    pose.header.frame_id = frame
+    pose.header.stamp.sec, pose.header.stamp.nanosec = 17, 999_999_999
+    pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = 0.1, -0.2, 0.3
+    o = pose.pose.orientation
+    o.x, o.y, o.z, o.w = 0.5, -0.5, 0.25, math.inf
+    assert parse_pose_stamped(serialize_message(pose)) == (
+        17, 999_999_999, frame.encode(), (0.1, -0.2, 0.3, 0.5, -0.5, 0.25, math.inf))
+    twist = TwistStamped()
+    twist.header.frame_id = frame
+    twist.header.stamp.sec = -3
+    twist.twist.linear.y, twist.twist.angular.z = 2.5, -7.0
+    assert parse_twist_stamped(serialize_message(twist)) == (
+        -3, 0, frame.encode(), (0.0, 2.5, 0.0, 0.0, 0.0, -7.0))
+    with pytest.raises(CdrError):
+        parse_pose_stamped(serialize_message(twist))  # six doubles, not seven
 
 
 def test_truncated_messages_raise():

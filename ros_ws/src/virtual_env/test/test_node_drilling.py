@@ -10,6 +10,7 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import PointCloud2
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import MarkerArray
@@ -70,7 +71,7 @@ def drill_down(node):
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(_STAMP_MS[0] * 1_000_000,
                                                                 1_000_000_000)
         msg.pose.position.z = float(z)
-        node._on_pose(msg)
+        node._on_pose(serialize_message(msg))
 
 
 def test_drill_service_events_and_meshes(ros):

@@ -24,10 +24,12 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import PointCloud2, PointField
+from std_msgs.msg import Header
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
 from haptic_common import contract
+from haptic_common.cdr import CdrError, RawTemplate, parse_pose_stamped, parse_twist_stamped
 from haptic_common.marker_cdr import DELETE, MarkerData, marker_array_cdr
 from haptic_common.node import run_node
 from haptic_common.parameters import ParameterBinding
@@ -102,18 +104,24 @@ class VirtualEnvNode(Node):
                                                   INPUT_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, INPUT_QOS)
         # Best effort (haptic_common.qos): reliable and best-effort publishers are both heard.
+        # Raw: the 1 kHz inputs are read in place and servo_cf leaves from a byte template
+        # (haptic_common.cdr); rclpy's message conversions cost more than the rendering.
         self.create_subscription(PoseStamped, contract.MEASURED_CP, self._on_pose,
-                                 stream_input_qos(), qos_overriding_options=STREAM_INPUT_OVERRIDES)
+                                 stream_input_qos(), qos_overriding_options=STREAM_INPUT_OVERRIDES,
+                                 raw=True)
         self.create_subscription(TwistStamped, contract.MEASURED_CV, self._on_twist,
-                                 stream_input_qos(), qos_overriding_options=STREAM_INPUT_OVERRIDES)
+                                 stream_input_qos(), qos_overriding_options=STREAM_INPUT_OVERRIDES,
+                                 raw=True)
         self._velocity = np.zeros(3)
         self._twist_time = -math.inf
         self._last_pos = None
         self._last_stamp = None
         self._position = np.zeros(3)
         self._rotation = np.eye(3)
-        self._msg = WrenchStamped()
-        self._msg.header.frame_id = self.frame_id
+        self._frame_bytes = self.frame_id.encode()
+        self._wrench_raw = RawTemplate(
+            WrenchStamped(header=Header(frame_id=self.frame_id)),
+            [f'wrench.force.{a}' for a in 'xyz'] + [f'wrench.torque.{a}' for a in 'xyz'])
         self.cycles = 0
         self.rejected = 0
         self.rejections = Rejections()
@@ -200,49 +208,52 @@ class VirtualEnvNode(Node):
         self.rejected += 1
         self.rejections.reject(topic, reason)
 
-    def _on_twist(self, msg: TwistStamped) -> None:
-        # Checked before any state changes (haptic_common.validation).
-        frame = msg.header.frame_id
-        v = msg.twist.linear
-        reason = 'wrong_frame' if frame and frame != self.frame_id else None
+    def _on_twist(self, data: bytes) -> None:
+        """measured_cv (raw TwistStamped); checked before any state changes
+        (haptic_common.validation)."""
+        try:
+            sec, nanosec, frame, twist = parse_twist_stamped(data)
+        except CdrError:
+            self._reject('measured_cv', 'malformed')
+            return
+        reason = 'wrong_frame' if frame and frame != self._frame_bytes else None
         if reason is None:
-            stamp = msg.header.stamp
-            reason = stamp_problem(stamp.sec, stamp.nanosec, self._now(), STAMP_TOLERANCE_S)
+            reason = stamp_problem(sec, nanosec, self._now(), STAMP_TOLERANCE_S)
         if reason is None:
-            reason = values_problem((v.x, v.y, v.z), MAX_SPEED_M_S)
+            reason = values_problem(twist[:3], MAX_SPEED_M_S)
         if reason is not None:
             self._reject('measured_cv', reason)
             return
-        self._velocity[0], self._velocity[1], self._velocity[2] = v.x, v.y, v.z
+        self._velocity[0], self._velocity[1], self._velocity[2] = twist[0], twist[1], twist[2]
         self._twist_time = time.monotonic()
 
-    def _pose_problem(self, msg: PoseStamped) -> str | None:
-        frame = msg.header.frame_id
-        if frame and frame != self.frame_id:
+    def _pose_problem(self, sec: int, nanosec: int, frame: bytes,
+                      pose: tuple[float, ...]) -> str | None:
+        if frame and frame != self._frame_bytes:
             return 'wrong_frame'
-        stamp = msg.header.stamp
-        reason = stamp_problem(stamp.sec, stamp.nanosec, self._now(), STAMP_TOLERANCE_S)
+        reason = stamp_problem(sec, nanosec, self._now(), STAMP_TOLERANCE_S)
         if reason is not None:
             return reason
-        if self._last_stamp is not None and stamp_seconds(stamp.sec, stamp.nanosec) < (
-                self._last_stamp):
+        if self._last_stamp is not None and stamp_seconds(sec, nanosec) < self._last_stamp:
             return 'out_of_order'
-        p, q = msg.pose.position, msg.pose.orientation
-        return (values_problem((p.x, p.y, p.z), MAX_DISTANCE_M)
-                or quaternion_problem(q.x, q.y, q.z, q.w))
+        return values_problem(pose[:3], MAX_DISTANCE_M) or quaternion_problem(*pose[3:])
 
-    def _on_pose(self, msg: PoseStamped) -> None:
-        reason = self._pose_problem(msg)
+    def _on_pose(self, data: bytes) -> None:
+        """measured_cp (raw PoseStamped): render, answer on servo_cf with the same stamp."""
+        try:
+            sec, nanosec, frame, pose = parse_pose_stamped(data)
+        except CdrError:
+            self._reject('measured_cp', 'malformed')
+            return
+        reason = self._pose_problem(sec, nanosec, frame, pose)
         if reason is not None:
             self._reject('measured_cp', reason)
             return
-        p = msg.pose.position
-        q = msg.pose.orientation
         t0 = time.perf_counter()
         pos = self._position
-        pos[0], pos[1], pos[2] = p.x, p.y, p.z
-        rot = matrix_from_quaternion(q.x, q.y, q.z, q.w)
-        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        pos[0], pos[1], pos[2] = pose[0], pose[1], pose[2]
+        rot = matrix_from_quaternion(pose[3], pose[4], pose[5], pose[6])
+        stamp = sec + 1e-9 * nanosec
         dt = 0.001
         if self._last_stamp is not None and 0.0 < stamp - self._last_stamp < 0.1:
             dt = stamp - self._last_stamp
@@ -259,13 +270,7 @@ class VirtualEnvNode(Node):
         if w is None:
             self._reject('measured_cp', 'not_rendered')
             return
-        m = self._msg
-        m.header.stamp = msg.header.stamp
-        f = m.wrench.force
-        t = m.wrench.torque
-        f.x, f.y, f.z = float(w[0]), float(w[1]), float(w[2])
-        t.x, t.y, t.z = float(w[3]), float(w[4]), float(w[5])
-        self.pub_wrench.publish(m)
+        self.pub_wrench.publish(self._wrench_raw.fill(sec, nanosec, w.tolist()))
         dt_us = (time.perf_counter() - t0) * 1e6
         self.cycles += 1
         self._win_n += 1
