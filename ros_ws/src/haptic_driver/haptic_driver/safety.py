@@ -110,13 +110,16 @@ def validate_command(
     values = np.asarray(efforts, dtype=np.float64).ravel()
     if values.size != n_legs:
         return Validation(False, 'wrong_length', None)
-    if len(names) != 0:
+    # plain-float checks: numpy's per-call overhead on six values was most of this function
+    # (the driver validates every command, 1 kHz); ``names is leg_names``: the driver's
+    # compiled reader found the legs in order
+    if names is not leg_names and len(names) != 0:
         if len(names) != n_legs or set(names) != set(leg_names):
             return Validation(False, 'bad_names', None)
         if tuple(names) != tuple(leg_names):
             order = {name: i for i, name in enumerate(names)}
             values = values[[order[name] for name in leg_names]]
-    if not np.all(np.isfinite(values)):
+    if not all(map(math.isfinite, values.tolist())):
         return Validation(False, 'non_finite', None)
     if not math.isfinite(stamp_s) or sample_stamp_s is None:
         return Validation(False, 'future', None)
@@ -138,6 +141,10 @@ def validate_command(
 def clamp_currents(currents_a: np.ndarray, max_current_a: float) -> tuple[np.ndarray, int]:
     """Limit to +-max_current_a; return the limited copy and how many values were clamped."""
     values = np.asarray(currents_a, dtype=np.float64)
+    # a NaN never exceeds the limit (nor does it here: max() then stays at or below it, or
+    # returns NaN and the exact count below runs)
+    if max(map(abs, values.ravel().tolist()), default=0.0) <= max_current_a:
+        return values.copy(), 0
     over = np.abs(values) > max_current_a
     n = int(np.count_nonzero(over))
     if n == 0:

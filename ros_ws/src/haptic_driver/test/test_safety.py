@@ -345,3 +345,34 @@ def test_watchdog_after_a_complete_fade_starts_from_zero():
     again = _run(w, cmd, np.arange(0.3, 0.31, 0.001))
     assert again[0] <= 4.0 * 0.001 / RAMP + 1e-9
     assert w.engagement == 'engaging'
+
+
+@pytest.mark.parametrize('values', [
+    [0.5, -1.9, 2.0, -2.0, 0.0, 1.0],       # at the limit: nothing clamped
+    [math.nan, 3.0, 0.0, 0.0, 0.0, 0.0],    # NaN first, then one over
+    [1.0, math.nan, -3.0, 2.5, 0.0, 0.0],   # NaN between values over the limit
+    [1.0, math.nan, 0.0, 0.0, 0.0, 0.0],    # NaN and nothing over
+    [-7.0, 7.0, 2.0000001, 0.0, 0.0, 0.0],
+])
+def test_clamp_currents_counts_exactly_what_numpy_counts(values):
+    # the plain-float fast path must agree with the element-wise definition, NaN included
+    clamped, n = clamp_currents(np.array(values), 2.0)
+    reference = np.asarray(values)
+    assert n == int(np.count_nonzero(np.abs(reference) > 2.0))
+    np.testing.assert_array_equal(clamped, np.where(np.abs(reference) > 2.0,
+                                                    np.clip(reference, -2.0, 2.0), reference))
+
+
+def test_leg_names_as_an_equal_list_validate_like_the_legs_themselves():
+    # the reader's fast path passes the validator's own tuple; any equal sequence of names
+    # takes the checked path and gives the same result
+    legs = tuple(f'leg_{i + 1}' for i in range(6))
+    efforts = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6]
+    same = validate_command(legs, efforts, 1.0, 1.0, command_timeout_s=0.01, leg_names=legs)
+    listed = validate_command(list(legs), efforts, 1.0, 1.0, command_timeout_s=0.01,
+                              leg_names=legs)
+    assert same.accepted and listed.accepted
+    np.testing.assert_array_equal(same.currents_a, listed.currents_a)
+    bad = validate_command(legs, [0.0, math.inf, 0, 0, 0, 0], 1.0, 1.0,
+                           command_timeout_s=0.01, leg_names=legs)
+    assert bad.reason == 'non_finite'
