@@ -315,18 +315,32 @@ class RecorderNode(Node):
         super().destroy_node()
 
 
-def spin_draining(node: RecorderNode, executor, idle_wait_s: float = 0.05) -> None:
+def spin_draining(node: RecorderNode, executor, idle_wait_s: float = 0.05,
+                  batch_s: float = 0.002, serve_period_s: float = 0.02) -> None:
     """Spin until shutdown: drain the data subscriptions, let the executor run the rest.
 
     The executor still serves timers (topic discovery), parameter services and QoS events;
     when no data is waiting it blocks until a message (or a timer) is ready, at most
     ``idle_wait_s``: a message wakes it at once, so a long wait costs no latency, where a
-    0.5 ms poll woke the process 2000 times a second for nothing (issue 17).
+    0.5 ms poll woke the process 2000 times a second for nothing (issue 17). While data
+    streams in, each drain is followed by a ``batch_s`` sleep, so the next drain takes some
+    ``batch_s`` worth of every topic at once instead of waking the process (and one executor
+    wait, its dearest part) per message of ~8 topics at 1 kHz; the subscriptions keep
+    ``queue_depth`` (1 s) meanwhile. The executor is then served at least every
+    ``serve_period_s``.
     """
     context = node.context
+    next_serve = time.monotonic() + serve_period_s
     while context.ok():
         if node.drain() == 0:
             executor.spin_once(timeout_sec=idle_wait_s)
+            next_serve = time.monotonic() + serve_period_s
+            continue
+        now = time.monotonic()
+        if now >= next_serve:
+            executor.spin_once(timeout_sec=0.0)
+            next_serve = now + serve_period_s
+        time.sleep(batch_s)
 
 
 def main(args=None) -> int:
