@@ -29,6 +29,7 @@ __all__ = [
     'joint_state_into',
     'parse_joint_state',
     'parse_pose_stamped',
+    'parse_twist_stamped',
     'parse_wrench_stamped',
     'read_stamp',
 ]
@@ -168,17 +169,18 @@ def parse_joint_state(data: bytes) -> tuple[int, int, list[bytes], int, int, int
     return sec, nanosec, names, p_off, n_pos, e_off, n_eff
 
 
-_SIX = struct.Struct('<6d')
-_SEVEN = struct.Struct('<7d')
+_DOUBLES = {n: struct.Struct(f'<{n}d') for n in (6, 7)}
 
 
-def _stamped_doubles(data: bytes, doubles: struct.Struct, what: str
-                     ) -> tuple[int, int, bytes, tuple[float, ...]]:
-    """A Header then only float64 fields (the geometry *Stamped messages)."""
+def _parse_stamped_doubles(data: bytes, count: int, what: str
+                           ) -> tuple[int, int, bytes, tuple[float, ...]]:
+    """A std_msgs/Header followed by ``count`` float64 fields and nothing else (the stamped
+    geometry messages): (sec, nanosec, frame_id, values)."""
     sec, nanosec = read_stamp(data)
     try:
         frame, pos = _string(data, 12)
-        values = doubles.unpack_from(data, _align(pos, 8))
+        pos = _align(pos, 8)
+        values = _DOUBLES[count].unpack_from(data, pos)
     except struct.error as err:
         raise CdrError(f'truncated {what}: {err}') from err
     return sec, nanosec, frame, values
@@ -186,12 +188,17 @@ def _stamped_doubles(data: bytes, doubles: struct.Struct, what: str
 
 def parse_wrench_stamped(data: bytes) -> tuple[int, int, bytes, tuple[float, ...]]:
     """geometry_msgs/WrenchStamped: (sec, nanosec, frame_id, (fx, fy, fz, tx, ty, tz))."""
-    return _stamped_doubles(data, _SIX, 'WrenchStamped')
+    return _parse_stamped_doubles(data, 6, 'WrenchStamped')
+
+
+def parse_twist_stamped(data: bytes) -> tuple[int, int, bytes, tuple[float, ...]]:
+    """geometry_msgs/TwistStamped: (sec, nanosec, frame_id, (vx, vy, vz, wx, wy, wz))."""
+    return _parse_stamped_doubles(data, 6, 'TwistStamped')
 
 
 def parse_pose_stamped(data: bytes) -> tuple[int, int, bytes, tuple[float, ...]]:
-    """geometry_msgs/PoseStamped: (sec, nanosec, frame_id, (px, py, pz, qx, qy, qz, qw))."""
-    return _stamped_doubles(data, _SEVEN, 'PoseStamped')
+    """geometry_msgs/PoseStamped: (sec, nanosec, frame_id, (x, y, z, qx, qy, qz, qw))."""
+    return _parse_stamped_doubles(data, 7, 'PoseStamped')
 
 
 # -- compiled fast path for leg_states (the kernel is in _cdr_kernels) ------------------------

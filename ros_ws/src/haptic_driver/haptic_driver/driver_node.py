@@ -10,7 +10,9 @@ Topics (see docs/interfaces.md):
   [m/s], effort = measured motor current [A], one stamp = sample time, every device cycle;
 * subscribes ``current_command`` (sensor_msgs/JointState, best effort: hears reliable and
   best-effort publishers): effort = current set-points [A], header.stamp = stamp of the
-  ``leg_states`` it answers (or the client's clock, real time; docs/interfaces.md);
+  ``leg_states`` it answers (or the client's clock, real time; docs/interfaces.md); taken by
+  the device loop's thread itself, not by the executor (:mod:`.command_intake`, through a
+  helper node ``<name>_command_intake``);
 * publishes ``sim/interaction_wrench`` (WrenchStamped) and ``sim/true_pose`` (PoseStamped),
   ground truth of the simulated device, every cycle (sim backend only);
 * publishes ``engagement`` (std_msgs/String, latched) on every change of the engagement state
@@ -80,10 +82,17 @@ from haptic_common.qos import (
     STREAM_QOS,
     stream_input_qos,
 )
-from haptic_common.realtime import CpuListError, try_cpu_affinity, try_fifo_priority
+from haptic_common.realtime import (
+    RETRANSMISSION_THREADS,
+    CpuListError,
+    normal_scheduling,
+    try_cpu_affinity,
+    try_fifo_priority,
+)
 
 from .backend import BackendError, LegSample
 from .backend_factory import BackendFactory, make_backend
+from .command_intake import CommandIntake
 from .device_loop import DeviceLoop
 from .diagnostics import ERROR, OK, WARN, DriverDiagnostics, format_value, status
 from .driver_config import (
@@ -139,7 +148,15 @@ class DriverNode(rclpy.lifecycle.Node):
         self._command_reader.read(serialize_message(
             JointState(name=list(LEG_NAMES), effort=[0.0] * len(LEG_NAMES))))
         self._pubs: dict[str, Any] = {}
-        self._command_sub = None
+        self._command_intake: CommandIntake | None = None
+        # Commands are taken once the start-up transitions are done (start(): configure and
+        # activate), as an executor spun after start() would: otherwise a lockstep loop could
+        # step on answers before the activation and the run would depend on that race.
+        self._commands_open = threading.Event()
+        self._starting = False
+        self.fifo_process = False
+        """The process's threads run SCHED_FIFO (main, real time): the diagnostics timer then
+        keeps Fast DDS's re-send threads at normal scheduling (haptic_common.realtime)."""
         self._hand_input = None  # sim/hand_target + sim/hand_grip (sim, hand_follows_target)
         self._diagnostics = DriverDiagnostics()
         self._diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS,
@@ -177,17 +194,25 @@ class DriverNode(rclpy.lifecycle.Node):
 
     def start(self) -> bool:
         """configure + activate (what autostart does); False when either failed."""
-        if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-            return False
-        return self.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        self._starting = True
+        try:
+            if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+                return False
+            return self.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        finally:
+            self._starting = False
+            self._commands_open.set()
 
     def on_configure(self, state: Any) -> TransitionCallbackReturn:
+        self._commands_open.clear()
         try:
             self._configure(self.config)
         except (DriverConfigError, BackendError, OSError, ValueError) as exc:
             self.get_logger().error(f'configure failed: {exc}')
             self._teardown()
             return TransitionCallbackReturn.FAILURE
+        if not self._starting:  # a configure on its own (lifecycle service): take commands now
+            self._commands_open.set()
         return TransitionCallbackReturn.SUCCESS
 
     def _configure(self, config: DriverConfig) -> None:
@@ -207,7 +232,8 @@ class DriverNode(rclpy.lifecycle.Node):
             backend.start()
             loop = DeviceLoop(config, backend, self, self.get_logger(),
                               shutting_down=lambda: not self.context.ok(),
-                              finished=self.finished, failed=self.failed)
+                              finished=self.finished, failed=self.failed,
+                              take_commands=self._take_commands)
         except BaseException:
             backend.close()
             raise
@@ -241,10 +267,10 @@ class DriverNode(rclpy.lifecycle.Node):
         # latched: a controller that (re)starts learns the state at once
         self._pubs['engagement'] = self.create_publisher(StringMsg, contract.ENGAGEMENT,
                                                          LATCHED_QOS)
-        # raw: the command is read in place (haptic_common.cdr), no rclpy message conversion
-        self._command_sub = self.create_subscription(
-            JointState, contract.CURRENT_COMMAND, self._on_command, stream_input_qos(), raw=True,
-            qos_overriding_options=STREAM_INPUT_OVERRIDES)
+        # taken by the loop thread itself (command_intake) and read in place (haptic_common.cdr):
+        # no executor callback, no rclpy message conversion
+        self._command_intake = CommandIntake(self, contract.CURRENT_COMMAND, stream_input_qos(),
+                                             STREAM_INPUT_OVERRIDES)
         loop.start()
         self.get_logger().info(
             f'configured: backend={config.backend} mode={config.mode} '
@@ -288,9 +314,9 @@ class DriverNode(rclpy.lifecycle.Node):
         for pub in self._pubs.values():
             self.destroy_publisher(pub)
         self._pubs = {}
-        if self._command_sub is not None:
-            self.destroy_subscription(self._command_sub)
-            self._command_sub = None
+        if self._command_intake is not None:
+            self._command_intake.destroy()
+            self._command_intake = None
         if self._hand_input is not None:
             self._hand_input.destroy()
             self._hand_input = None
@@ -300,13 +326,18 @@ class DriverNode(rclpy.lifecycle.Node):
         self._teardown()
         super().destroy_node()
 
-    # -- commands (executor thread) ---------------------------------------------------------
+    # -- commands (device loop thread) ------------------------------------------------------
 
-    def _on_command(self, data: bytes) -> None:
+    def _take_commands(self, timeout_s: float) -> int:
+        intake = self._command_intake
+        if intake is None or not self._commands_open.wait(timeout_s):
+            return 0
+        return intake.wait(timeout_s, self._on_command)
+
+    def _on_command(self, data: bytes, received_s: float) -> None:
         loop = self._loop
         if loop is None:
             return
-        received_s = time.time()
         reader = self._command_reader
         if reader.read(data) == JS_OK:  # the six legs in order: read in place
             sec, nanosec = reader.stamp.tolist()
@@ -370,6 +401,8 @@ class DriverNode(rclpy.lifecycle.Node):
         return values
 
     def _publish_diagnostics(self) -> None:
+        if self.fifo_process:
+            normal_scheduling(RETRANSMISSION_THREADS)  # any started since (inheriting FIFO)
         config = self.config
         values = self.diagnostics_values()
         level, message = status(values, failure=self.failure, finished=self.finished.is_set(),
@@ -397,11 +430,14 @@ def _spin(node: DriverNode, executor: Any) -> int:
         except CpuListError as exc:
             node.get_logger().fatal(f'cpu_affinity: {exc}')
             return 2
-        try_fifo_priority(node.param('communication_priority'), node.get_logger(),
-                          whole_process=True, what='the communication threads')
+        node.fifo_process = try_fifo_priority(
+            node.param('communication_priority'), node.get_logger(), whole_process=True,
+            what='the communication threads')
     if node.param('autostart') and not node.start():
         node.get_logger().error('start-up failed (see above); exiting')
         return 1
+    if node.fifo_process:
+        normal_scheduling(RETRANSMISSION_THREADS)  # those the configure created, too
     spin_until(executor, lambda: node.finished.is_set() or node.failed.is_set(),
                context=node.context)
     return 1 if node.failed.is_set() else 0
