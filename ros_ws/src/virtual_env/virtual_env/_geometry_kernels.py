@@ -585,3 +585,87 @@ def solve_proxy(
     out[7] = fd - r
     out[8] = it
     out[9] = n
+
+
+# Directions of the inside test's rays: irrational-looking so that a ray rarely grazes an edge
+# or a vertex of a mesh built on a grid; three of them vote.
+_RAYS = np.array([
+    [0.5773502691896258, 0.5773502691896258, 0.5773502691896258],
+    [-0.26726124191242440, 0.5345224838248488, 0.8017837257372732],
+    [0.8164965809277261, -0.4082482904638631, -0.4082482904638631],
+])
+
+
+@njit(**JIT_OPTIONS, inline='always')
+def _ray_hits_box(px, py, pz, ix, iy, iz, lo, hi, i):
+    """Slab test of the ray p + t d (t >= 0, inverse direction i) against box ``i``."""
+    ta, tb = (lo[i, 0] - px) * ix, (hi[i, 0] - px) * ix
+    t0, t1 = max(0.0, min(ta, tb)), max(ta, tb)
+    ta, tb = (lo[i, 1] - py) * iy, (hi[i, 1] - py) * iy
+    t0, t1 = max(t0, min(ta, tb)), min(t1, max(ta, tb))
+    ta, tb = (lo[i, 2] - pz) * iz, (hi[i, 2] - pz) * iz
+    t0, t1 = max(t0, min(ta, tb)), min(t1, max(ta, tb))
+    return t0 <= t1
+
+
+@njit(**JIT_OPTIONS, inline='always')
+def _ray_crosses_triangle(px, py, pz, dx, dy, dz, t):
+    """Moller-Trumbore: does the ray p + s d (s > 0) cross triangle ``t`` (9 floats)?"""
+    e1x, e1y, e1z = t[3] - t[0], t[4] - t[1], t[5] - t[2]
+    e2x, e2y, e2z = t[6] - t[0], t[7] - t[1], t[8] - t[2]
+    hx, hy, hz = dy * e2z - dz * e2y, dz * e2x - dx * e2z, dx * e2y - dy * e2x
+    a = e1x * hx + e1y * hy + e1z * hz
+    if abs(a) < 1e-30:
+        return False  # parallel to the triangle's plane
+    f = 1.0 / a
+    sx, sy, sz = px - t[0], py - t[1], pz - t[2]
+    u = f * (sx * hx + sy * hy + sz * hz)
+    if u < 0.0 or u > 1.0:
+        return False
+    qx, qy, qz = sy * e1z - sz * e1y, sz * e1x - sx * e1z, sx * e1y - sy * e1x
+    v = f * (dx * qx + dy * qy + dz * qz)
+    if v < 0.0 or u + v > 1.0:
+        return False
+    return f * (e2x * qx + e2y * qy + e2z * qz) > 0.0
+
+
+@njit(**JIT_OPTIONS)
+def inside_mesh(px, py, pz, tris, blo, bhi, bchild, bstart, bcount, border, obj_tri, n_objects):
+    """Index of a (closed) mesh object that contains p, or -1.
+
+    :func:`nearest` gives a triangle's *unsigned* distance, which cannot tell a point deep in a
+    mesh from one in free space; this is the parity of the crossings of rays from p with each
+    object's triangles (through the AABB tree), the majority of three rays so that one ray
+    grazing an edge cannot flip it. Used at (re)acquisition only, not every cycle."""
+    if tris.shape[0] == 0:
+        return -1
+    votes = np.zeros(n_objects, np.int64)
+    crossings = np.zeros(n_objects, np.int64)
+    stack = np.empty(128, np.int64)
+    for r in range(_RAYS.shape[0]):
+        dx, dy, dz = _RAYS[r, 0], _RAYS[r, 1], _RAYS[r, 2]
+        ix, iy, iz = 1.0 / dx, 1.0 / dy, 1.0 / dz
+        crossings[:] = 0
+        stack[0] = 0
+        sp = 1
+        while sp > 0:
+            sp -= 1
+            node = stack[sp]
+            if not _ray_hits_box(px, py, pz, ix, iy, iz, blo, bhi, node):
+                continue
+            if bcount[node] > 0:
+                for j in range(bstart[node], bstart[node] + bcount[node]):
+                    t = border[j]
+                    if _ray_crosses_triangle(px, py, pz, dx, dy, dz, tris[t]):
+                        crossings[obj_tri[t]] += 1
+                continue
+            if sp < 126:
+                stack[sp] = bchild[node, 0]
+                stack[sp + 1] = bchild[node, 1]
+                sp += 2
+        for o in range(n_objects):
+            votes[o] += crossings[o] & 1
+    for o in range(n_objects):
+        if votes[o] >= 2:
+            return o
+    return -1

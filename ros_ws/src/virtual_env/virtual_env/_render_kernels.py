@@ -16,7 +16,7 @@ from numba import njit
 
 from haptic_common.jit import JIT_OPTIONS
 
-from ._geometry_kernels import nearest_in, solve_proxy
+from ._geometry_kernels import solve_proxy
 
 # state vector (float64) held by the Renderer between cycles
 S_PROXY = 0  # 3: proxy (burr centre) position, m
@@ -24,14 +24,16 @@ S_X_PREV = 3  # 3: TCP of the previous cycle, m
 S_F_PREV = 6  # 3: force output of the previous cycle, N
 S_ENERGY = 9  # J absorbed by the environment during the current contact
 S_INITIALISED = 10  # 1 once the proxy follows the TCP
-S_WAITING_FREE = 11  # 1 while the tool started inside an object
+S_SPARE = 11  # unused (the safe start's state lives in renderer.Renderer)
 S_HAVE_PREV = 12  # 1 when S_X_PREV / S_F_PREV hold the previous cycle
 S_BURR = 13  # 1 when the burr touched last cycle (warm-starts the solver's step)
 S_PASSIVITY_DAMPING = 14  # N s/m applied this cycle
 S_IN_CONTACT = 15
 S_PENETRATION = 16  # m, deepest contact this cycle
 S_N_CONTACTS = 17
-STATE_SIZE = 18
+S_ENGAGING = 18  # 1 while the output slews to the rendered wrench (renderer.py: safe start)
+S_T_PREV = 19  # 3: torque output of the previous cycle, N m
+STATE_SIZE = 22
 
 # parameters (float64)
 P_BURR_RADIUS = 0
@@ -45,7 +47,9 @@ P_PASSIVITY = 7  # 1 = passivity controller on
 P_MAX_PASSIVITY_DAMPING = 8
 P_MAX_FORCE = 9
 P_MAX_TORQUE = 10
-PARAMS_SIZE = 11
+P_ENGAGE_RATE = 11  # N/s, largest change of the output force while engaging
+P_ENGAGE_TORQUE_RATE = 12  # N m/s, the same for the torque
+PARAMS_SIZE = 13
 
 # solver output (float64): geometry.solve_proxy's 10 values, then the shaft centre
 O_SHAFT_CENTRE = 10
@@ -106,8 +110,9 @@ def begin_cycle(
 ):
     """Proxy and burr force for the TCP ``x`` (3,), ``rot`` (3, 3), velocity ``v`` (3,).
 
-    Returns REJECTED (a non-finite input; nothing changed), WAITING_FREE (started inside an
-    object: zero wrench) or RENDERED; then ``wrench[:3]`` holds the burr force,
+    Returns REJECTED (a non-finite input; nothing changed), WAITING_FREE (no proxy yet: the
+    renderer places it first, see ``Renderer._acquire``; zero wrench) or RENDERED; then
+    ``wrench[:3]`` holds the burr force,
     ``out[O_SHAFT_CENTRE:]`` the shaft centre and ``shaft_hits[i]`` is 1 for every object
     whose bounds the shaft overlaps (to be checked with FCL). Returns the number of hits + 2
     when RENDERED, so ``>= RENDERED``.
@@ -131,16 +136,8 @@ def begin_cycle(
     tol = prm[P_TOLERANCE]
     xx, xy, xz = x[0], x[1], x[2]
     if state[S_INITIALISED] == 0.0:
-        d = nearest_in(xx, xy, xz, geo, reach)[0]
-        if d - r < 0.0:
-            # started inside an object: no force until the burr is free (safe start)
-            state[S_WAITING_FREE] = 1.0
-            state[S_IN_CONTACT] = 0.0
-            state[S_HAVE_PREV] = 0.0
-            return WAITING_FREE
-        state[S_PROXY], state[S_PROXY + 1], state[S_PROXY + 2] = xx, xy, xz
-        state[S_INITIALISED] = 1.0
-        state[S_WAITING_FREE] = 0.0
+        state[S_IN_CONTACT] = 0.0
+        return WAITING_FREE
     step0 = s_max
     if state[S_BURR] != 0.0 and state[S_HAVE_PREV] != 0.0:
         ex = xx - state[S_X_PREV]
@@ -284,7 +281,36 @@ def finish_cycle(
         tx, ty, tz = tx * s, ty * s, tz * s
     if not (math.isfinite(fm) and math.isfinite(tm)):
         fx = fy = fz = tx = ty = tz = 0.0
+    if state[S_ENGAGING] != 0.0:
+        # safe start / hand-over: the output moves from the last one towards the rendered
+        # wrench by at most rate * dt (a vector slew: between two wrenches that push out of
+        # the surface, so does every one on the way); done once it has caught up
+        step = prm[P_ENGAGE_RATE] * max(dt, 0.0)
+        ex = fx - state[S_F_PREV]
+        ey = fy - state[S_F_PREV + 1]
+        ez = fz - state[S_F_PREV + 2]
+        L = math.sqrt(ex * ex + ey * ey + ez * ez)
+        caught = L <= step
+        if not caught:
+            s = step / L
+            fx = state[S_F_PREV] + s * ex
+            fy = state[S_F_PREV + 1] + s * ey
+            fz = state[S_F_PREV + 2] + s * ez
+        step = prm[P_ENGAGE_TORQUE_RATE] * max(dt, 0.0)
+        ex = tx - state[S_T_PREV]
+        ey = ty - state[S_T_PREV + 1]
+        ez = tz - state[S_T_PREV + 2]
+        L = math.sqrt(ex * ex + ey * ey + ez * ez)
+        if L > step:
+            caught = False
+            s = step / L
+            tx = state[S_T_PREV] + s * ex
+            ty = state[S_T_PREV + 1] + s * ey
+            tz = state[S_T_PREV + 2] + s * ez
+        if caught:
+            state[S_ENGAGING] = 0.0
     wrench[0], wrench[1], wrench[2], wrench[3], wrench[4], wrench[5] = fx, fy, fz, tx, ty, tz
     state[S_F_PREV], state[S_F_PREV + 1], state[S_F_PREV + 2] = fx, fy, fz
+    state[S_T_PREV], state[S_T_PREV + 1], state[S_T_PREV + 2] = tx, ty, tz
     state[S_X_PREV], state[S_X_PREV + 1], state[S_X_PREV + 2] = xx, xy, xz
     state[S_HAVE_PREV] = 1.0

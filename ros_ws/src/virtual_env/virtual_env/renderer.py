@@ -25,6 +25,15 @@ query, which stays in Python.
   ``Renderer.tooth`` (:class:`drilling.ToothState`), and a third kernel
   (:func:`._drill_kernels.drill_step`) cuts between the two. The shaft meets the voxels in
   :func:`._voxel_kernels.shaft_contact` instead of FCL.
+* Safe start (issue 13) - the first pose after a start, a reset or a new scene places the
+  proxy (``Renderer._acquire``): a free tool starts tracking; a tool found in shallow contact
+  (any depth in a half-space, box or sphere: their signed distance is exact and the nearest
+  face's normal is the way out; burr penetration <= ``reacquire_max_depth`` with the burr
+  centre outside a mesh or the voxel tooth) gets its proxy re-found on the surface along the
+  outward normal and the force slews in (``engage_force_rate``); any other tool is
+  ``released``: zero force, the proxy follows it until the burr and the shaft are outside every
+  object. A new renderer taking over from an old one (scene, tool or settings change) or a
+  reset slews from the last output, so the output never steps.
 """
 
 from __future__ import annotations
@@ -82,12 +91,30 @@ class RenderSettings:
     max_torque: float  # N m, magnitude clamp of the output torque
     passivity: bool  # time-domain passivity observer/controller on the linear port
     max_passivity_damping: float  # N s/m, cap of the adaptive damping
+    reacquire_max_depth: float  # m, deepest burr penetration re-acquired on a mesh or voxels
+    engage_force_rate: float  # N/s, output slew while engaging (torque: scaled, see below)
     max_iterations: int = 8  # proxy solver iterations per cycle
     tolerance: float = 1e-7  # m, contact and convergence tolerance of the proxy solver
 
 
 SHAFT_MESH_CONTACTS = 16  # contacts requested from FCL for cylinder vs mesh (deepest used)
 MAX_CONTACTS = 1 + 4 * 8  # burr + shaft contacts kept for markers
+
+# Start states (Renderer.start_state, /diagnostics 'start_state')
+WAITING = 'waiting'  # no pose since the start or a reset
+RELEASED = 'released'  # found inside an object: zero force until it has left every object
+ENGAGING = 'engaging'  # the output slews to the rendered wrench (re-acquired, or hand-over)
+TRACKING = 'tracking'  # normal rendering
+# Reasons of the start events (Renderer.start_events counts them, start_reason the last)
+REACQUIRED = 'reacquired_on_surface'
+DEEPER_THAN_REACQUIRE_DEPTH = 'deeper_than_reacquire_max_depth'
+CENTRE_INSIDE = 'burr_centre_inside_object'
+NO_FREE_SURFACE_POINT = 'no_free_proxy_on_surface'
+SHAFT_INSIDE = 'shaft_in_object'
+LEFT_OBJECT = 'left_object'
+HANDED_OVER = 'handed_over'
+# re-acquired at any depth: exact signed distance, the nearest face's normal is the way out
+_WALL_KINDS = (geometry.HALFSPACE, geometry.SPHERE, geometry.BOX)
 
 
 class Renderer:
@@ -124,6 +151,9 @@ class Renderer:
         self.contact_depths = np.zeros(MAX_CONTACTS)
         self.contact_objects = np.full(MAX_CONTACTS, -1, dtype=np.int64)
         self._shaft_res = np.zeros(8)
+        self._released = False
+        self.start_reason = ''
+        self.start_events: dict[str, int] = {}
         self.reset()
         self._warm_up()
 
@@ -145,6 +175,8 @@ class Renderer:
                               self.tooth.forbidden, np.zeros(dkern.DRILL_STATE_SIZE))  # fmt: skip
         self.reset()
         self.clearance(far)
+        self.start_events.clear()
+        self.start_reason = ''
 
     def _pack_params(self) -> np.ndarray:
         tool, st = self.tool, self.settings
@@ -160,6 +192,10 @@ class Renderer:
         prm[kern.P_MAX_PASSIVITY_DAMPING] = st.max_passivity_damping
         prm[kern.P_MAX_FORCE] = st.max_force
         prm[kern.P_MAX_TORQUE] = st.max_torque
+        prm[kern.P_ENGAGE_RATE] = st.engage_force_rate
+        # the torque slews in the same time as the force: rate scaled by the clamps' ratio
+        prm[kern.P_ENGAGE_TORQUE_RATE] = (st.engage_force_rate * st.max_torque
+                                          / max(st.max_force, 1e-9))
         return prm
 
     # ------------------------------------------------------------------ set-up
@@ -304,11 +340,49 @@ class Renderer:
         )
 
     # ------------------------------------------------------------------ state
-    def reset(self) -> None:
-        """Forget the proxy: the next pose re-initialises it (once the burr is free)."""
-        self._state[:] = 0.0
+    def reset(self, keep_output: bool = False) -> None:
+        """Forget the proxy: the next pose places it again (safe start). With
+        ``keep_output`` (a reset while a hand holds the device) the output slews from the
+        last one instead of starting from zero."""
+        st = self._state
+        f_prev = st[kern.S_F_PREV : kern.S_F_PREV + 3].copy()
+        t_prev = st[kern.S_T_PREV : kern.S_T_PREV + 3].copy()
+        st[:] = 0.0
         self._features[:] = -1
         self.wrench[:] = 0.0
+        self._released = False
+        if keep_output:
+            self._continue_from(f_prev, t_prev)
+
+    def hand_over_from(self, old: Renderer) -> None:
+        """Take over the output of ``old`` (a scene, tool or settings change): this renderer's
+        output slews from ``old``'s last wrench instead of stepping."""
+        st = old._state
+        self._continue_from(st[kern.S_F_PREV : kern.S_F_PREV + 3].copy(),
+                            st[kern.S_T_PREV : kern.S_T_PREV + 3].copy())
+        for reason, count in old.start_events.items():  # the node's counts go on
+            self.start_events[reason] = self.start_events.get(reason, 0) + count
+        if self._state[kern.S_ENGAGING]:
+            self._count(HANDED_OVER)
+
+    def _continue_from(self, force: np.ndarray, torque: np.ndarray) -> None:
+        st = self._state
+        st[kern.S_F_PREV : kern.S_F_PREV + 3] = force
+        st[kern.S_T_PREV : kern.S_T_PREV + 3] = torque
+        st[kern.S_ENGAGING] = 1.0 if (np.any(force) or np.any(torque)) else 0.0
+
+    def _count(self, reason: str) -> None:
+        self.start_reason = reason
+        self.start_events[reason] = self.start_events.get(reason, 0) + 1
+
+    @property
+    def start_state(self) -> str:
+        """WAITING, RELEASED, ENGAGING or TRACKING (module constants)."""
+        if self._released:
+            return RELEASED
+        if not self._state[kern.S_INITIALISED]:
+            return WAITING
+        return ENGAGING if self._state[kern.S_ENGAGING] else TRACKING
 
     @property
     def proxy(self) -> np.ndarray:
@@ -321,8 +395,8 @@ class Renderer:
 
     @property
     def waiting_free(self) -> bool:
-        """The tool started inside an object: no force until the burr is free."""
-        return bool(self._state[kern.S_WAITING_FREE])
+        """Released: the tool was found inside an object; no force until it has left it."""
+        return self._released
 
     @property
     def in_contact(self) -> bool:
@@ -368,6 +442,12 @@ class Renderer:
         v = np.asarray(velocity, dtype=np.float64).reshape(3)
         rot = np.ascontiguousarray(rotation, dtype=np.float64).reshape(3, 3)
         dt = float(dt)
+        if not self._state[kern.S_INITIALISED]:
+            if not (np.isfinite(x).all() and np.isfinite(v).all() and np.isfinite(rot).all()
+                    and math.isfinite(dt)):
+                return None
+            if not self._acquire(x, rot):
+                return self._released_cycle(x, v, dt)
         code = kern.begin_cycle(
             x,
             rot,
@@ -518,3 +598,99 @@ class Renderer:
         self.contact_depths[row] = d
         self.contact_objects[row] = len(self.scene.objects) + lab - 1
         return f, t, d
+
+    # ------------------------------------------------------------------ safe start
+    def _inside_mesh(self, p: np.ndarray) -> int:
+        return geometry.inside_mesh(float(p[0]), float(p[1]), float(p[2]), self._tris,
+                                    *self._bvh, self._obj_tri, len(self.scene.objects))
+
+    def _nearest(self, p: np.ndarray):
+        """(signed distance of the burr centre (unsigned to a mesh), outward normal, kind)."""
+        d, nx, ny, nz, _obj, kind, _idx = geometry.nearest(
+            float(p[0]), float(p[1]), float(p[2]), *self._geo)
+        return d, np.array([nx, ny, nz]), kind
+
+    def _shaft_touches(self, p: np.ndarray, rot: np.ndarray) -> bool:
+        """Does the shaft on a burr centre ``p`` touch any object? (FCL for the objects, the
+        voxel query for the tooth; a shaft wholly inside a mesh has its burr centre inside it,
+        which the caller refuses first.)"""
+        axis = rot[:, 2]
+        self._shaft.setRotation(rot)
+        self._shaft.setTranslation(p + self._shaft_mid * axis)
+        for _i, _kind, fobj in self._fcl_objects:
+            if fcl.collide(self._shaft, fobj, self._req_bool, fcl.CollisionResult()):
+                return True
+        ts, tool = self.tooth, self.tool
+        if ts is not None:
+            return vkern.shaft_contact(
+                float(p[0]), float(p[1]), float(p[2]), float(axis[0]), float(axis[1]),
+                float(axis[2]), tool.shaft_start, tool.shaft_length, tool.shaft_radius,
+                ts.labels, ts.radii, ts.brick_count, ts.brick_items, ts.vmeta,
+                self._shaft_res) > 0  # fmt: skip
+        return False
+
+    def _release(self, reason: str) -> bool:
+        self._released = True
+        self._count(reason)
+        return False
+
+    def _place_proxy(self, p: np.ndarray) -> None:
+        st = self._state
+        st[kern.S_PROXY : kern.S_PROXY + 3] = p
+        st[kern.S_INITIALISED] = 1.0
+        self._features[:] = -1
+
+    def _acquire(self, x: np.ndarray, rot: np.ndarray) -> bool:
+        """Place the proxy for the first pose (start, reset, new scene) or, while released,
+        check whether the tool has left every object. True: the proxy is placed (tracking, or
+        re-acquired on the surface and engaging); False: released, zero force."""
+        r = self.tool.burr_radius
+        tol = self.settings.tolerance
+        inside = self._inside_mesh(x)
+        d, n, kind = self._nearest(x)
+        if inside < 0 and d >= r:  # the burr is free
+            if self._shaft_touches(x, rot):
+                return False if self._released else self._release(SHAFT_INSIDE)
+            self._place_proxy(x)
+            if self._released:
+                self._released = False
+                self._count(LEFT_OBJECT)
+            return True
+        if self._released:
+            return False  # no force until the tool has left every object
+        if inside >= 0:
+            return self._release(CENTRE_INSIDE)
+        if kind not in _WALL_KINDS:
+            # a mesh's or the voxels' distance inside is unsigned or per voxel ball: the depth
+            # is only known while the burr centre is outside, and deep in a molar the nearest
+            # facet is often not the side the tool came in by
+            if d <= 0.0:
+                return self._release(CENTRE_INSIDE)
+            if r - d > self.settings.reacquire_max_depth:
+                return self._release(DEEPER_THAN_REACQUIRE_DEPTH)
+        # the free burr centre nearest the TCP: on the surface's offset along its outward normal
+        p = x + (r - d) * n
+        for _ in range(4):  # a second surface near the first (a fossa, the jaw) pushes it on
+            d, n, _kind = self._nearest(p)
+            if d >= r - tol:
+                break
+            p = p + (r - d + 0.5 * tol) * n
+        if d < r - 10.0 * tol or self._inside_mesh(p) >= 0:
+            return self._release(NO_FREE_SURFACE_POINT)
+        if self._shaft_touches(p, rot):
+            return self._release(SHAFT_INSIDE)
+        self._place_proxy(p)
+        self._state[kern.S_ENGAGING] = 1.0  # the force slews in from the last output
+        self._count(REACQUIRED)
+        return True
+
+    def _released_cycle(self, x: np.ndarray, v: np.ndarray, dt: float) -> np.ndarray:
+        """Zero rendered wrench (a handed-over output still slews down to it)."""
+        st = self._state
+        st[kern.S_N_CONTACTS] = 0.0
+        st[kern.S_PENETRATION] = 0.0
+        st[kern.S_BURR] = 0.0
+        self.wrench[:] = 0.0
+        kern.finish_cycle(x, v, dt, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0.0, st, self.wrench,
+                          self.contact_normals, self._params)  # fmt: skip
+        return self.wrench

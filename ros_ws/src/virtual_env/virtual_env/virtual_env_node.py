@@ -50,7 +50,7 @@ from haptic_common.validation import (
 
 from .drilling import RPM, CuttingModel, removal_cloud_data
 from .node_parameters import VIRTUAL_ENV_NODE_PARAMETERS
-from .renderer import Renderer, RenderSettings, Tool
+from .renderer import ENGAGING, RELEASED, Renderer, RenderSettings, Tool
 from .scene import (
     Box,
     HalfSpace,
@@ -70,7 +70,8 @@ MAX_SPEED_M_S = 10.0
 """A TCP speed above this (per axis) is no measurement of a hand-held tool."""
 
 TOOL_PARAMS = ('burr_radius', 'shaft_radius', 'shaft_length')
-SETTING_PARAMS = ('max_force', 'max_torque', 'passivity', 'max_passivity_damping')
+SETTING_PARAMS = ('max_force', 'max_torque', 'passivity', 'max_passivity_damping',
+                  'reacquire_max_depth', 'engage_force_rate')
 CUTTING_PARAMS = ('vibration_amplitude',)  # drilling: CuttingModel fields set at run time
 # parameters whose change builds a new renderer (the carved tooth is kept when the scene is)
 REBUILD_PARAMS = {'scene', *TOOL_PARAMS, *SETTING_PARAMS, *CUTTING_PARAMS}
@@ -139,6 +140,8 @@ class VirtualEnvNode(Node):
             max_torque=float(values['max_torque']),
             passivity=bool(values['passivity']),
             max_passivity_damping=float(values['max_passivity_damping']),
+            reacquire_max_depth=float(values['reacquire_max_depth']),
+            engage_force_rate=float(values['engage_force_rate']),
         )
         cutting = CuttingModel(vibration_amplitude=float(values['vibration_amplitude']))
         return Renderer(scene if scene is not None else resolve_scene(scene_name), tool, settings,
@@ -175,6 +178,7 @@ class VirtualEnvNode(Node):
             old = self.renderer
             if 'scene' not in changed and old.tooth is not None and renderer.tooth is not None:
                 renderer.tooth.adopt(old.tooth)  # same scene, new burr or settings: keep cavity
+            renderer.hand_over_from(old)  # the output slews from the old one: no step
             self.renderer = renderer
             self._new_mesher()
             self._publish_scene()
@@ -185,10 +189,11 @@ class VirtualEnvNode(Node):
 
     def _on_reset_proxy(self, request: Trigger.Request, response: Trigger.Response
                         ) -> Trigger.Response:
-        self.renderer.reset()
+        self.renderer.reset(keep_output=True)
         self._last_pos = None
         response.success = True
-        response.message = 'proxy forgotten; it restarts at the next pose once the burr is free'
+        response.message = ('proxy forgotten; the next pose places it again (safe start: '
+                            'on the surface, or released until the tool is free)')
         self.get_logger().info('proxy reset')
         return response
 
@@ -289,9 +294,14 @@ class VirtualEnvNode(Node):
         r = self.renderer
         st = DiagnosticStatus(name='virtual_env: renderer', hardware_id='virtual_env')
         mean = self._win_sum / self._win_n if self._win_n else 0.0
-        if r.waiting_free:
+        start = r.start_state
+        if start == RELEASED:
             st.level = DiagnosticStatus.WARN
-            st.message = 'tool started inside an object: no force until it is free'
+            st.message = (f'tool found inside an object ({r.start_reason}): no force until it '
+                          'has left it')
+        elif start == ENGAGING:
+            st.level = DiagnosticStatus.OK
+            st.message = f'force ramping in ({r.start_reason or "engaging"})'
         elif self.rejected:
             st.level = DiagnosticStatus.WARN
             st.message = f'{self.rejected} inputs rejected'
@@ -311,6 +321,10 @@ class VirtualEnvNode(Node):
             'rejected_inputs': str(self.rejected),
             'rejected_by_reason': self.rejections.summary(),
             'passivity_damping': f'{r.passivity_damping:.3g}',
+            'start_state': start,
+            'start_reason': r.start_reason or 'none',
+            'start_events': ', '.join(f'{k}: {v}' for k, v in sorted(r.start_events.items()))
+            or 'none',
         }
         st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         msg = DiagnosticArray(status=[st] + self._drilling_status())
@@ -436,7 +450,7 @@ class VirtualEnvNode(Node):
             response.success, response.message = False, problem
             return response
         self.renderer.tooth.reset()
-        self.renderer.reset()
+        self.renderer.reset(keep_output=True)
         self._after_tooth_replaced()
         response.success, response.message = True, 'tooth restored to its original volume'
         return response
@@ -464,7 +478,7 @@ class VirtualEnvNode(Node):
         if problem:
             self.get_logger().error(f'load_tooth refused, tooth kept: {problem}')
         else:
-            self.renderer.reset()
+            self.renderer.reset(keep_output=True)
             self._after_tooth_replaced()
         response.success = problem is None
         response.message = problem or f'tooth state loaded from {path}'

@@ -59,6 +59,27 @@ virtual_env_node:
     description: 'Cap of the passivity controller damping [N s/m].'
     validation:
       bounds<>: [0.0, 5000.0]
+  # ---- safe start (issue 13; README, virtual environment: safe start)
+  reacquire_max_depth:
+    type: double
+    default_value: 0.0005
+    description: >-
+      Deepest burr penetration [m] at which a tool found in contact with a mesh or the voxel
+      tooth (at a start, a reset or a scene change) gets its proxy re-found on the surface
+      and the force ramped in; deeper, or with the burr centre inside, it is released (no
+      force until it has left every object). Half-spaces, boxes and spheres re-acquire at any
+      depth.
+    validation:
+      bounds<>: [0.0, 0.005]
+  engage_force_rate:
+    type: double
+    default_value: 50.0
+    description: >-
+      Largest change of the output force while engaging [N/s] (a re-acquired contact ramps in,
+      a scene or tool change fades the old force out): 0.05 N per 1 kHz cycle. The torque
+      slews in the same time (rate x max_torque / max_force).
+    validation:
+      bounds<>: [1.0, 1000.0]
   twist_timeout:
     type: double
     default_value: 0.05
