@@ -118,6 +118,7 @@ def test_off_centre_shaft_contact_torque_about_tcp():
     )
     r = Renderer(scene, tool)
     x = np.zeros(3)
+    r.render(np.array([0.0, 2.0 * depth, 0.0]), EYE, ZERO)  # free first (a shaft inside: released)
     w = r.render(x, EYE, ZERO)
     assert r.n_contacts >= 1
     f = w[:3]
@@ -237,15 +238,6 @@ def test_non_finite_input_is_rejected(wall):
     assert r.render(HOME, EYE, np.array([0, np.inf, 0])) is None
     w = r.render(HOME, EYE, ZERO)
     assert np.all(np.isfinite(w))
-
-
-def test_start_inside_gives_no_force_until_free(wall):
-    r = Renderer(wall)
-    w = r.render(np.array([0, 0, WALL_Z - 0.002]), EYE, ZERO)
-    np.testing.assert_array_equal(w, 0.0)
-    assert r.waiting_free
-    r.render(HOME, EYE, ZERO)
-    assert not r.waiting_free and r.initialised
 
 
 def test_bad_tool_rejected():

@@ -31,9 +31,11 @@ S_PASSIVITY_DAMPING = 14  # N s/m applied this cycle
 S_IN_CONTACT = 15
 S_PENETRATION = 16  # m, deepest contact this cycle
 S_N_CONTACTS = 17
-S_ENGAGING = 18  # 1 while the output slews to the rendered wrench (renderer.py: safe start)
+S_ENGAGING = 18  # 1 while the force is ramped in (renderer.py: safe start)
 S_T_PREV = 19  # 3: torque output of the previous cycle, N m
-STATE_SIZE = 22
+S_ENGAGE_CAP = 22  # 2: force (N) and torque (N m) limits of the ramp, growing at the rate
+S_GHOST = 24  # 6: what is left of a handed-over output (force, torque), fading at the rate
+STATE_SIZE = 30
 
 # parameters (float64)
 P_BURR_RADIUS = 0
@@ -282,32 +284,41 @@ def finish_cycle(
     if not (math.isfinite(fm) and math.isfinite(tm)):
         fx = fy = fz = tx = ty = tz = 0.0
     if state[S_ENGAGING] != 0.0:
-        # safe start / hand-over: the output moves from the last one towards the rendered
-        # wrench by at most rate * dt (a vector slew: between two wrenches that push out of
-        # the surface, so does every one on the way); done once it has caught up
-        step = prm[P_ENGAGE_RATE] * max(dt, 0.0)
-        ex = fx - state[S_F_PREV]
-        ey = fy - state[S_F_PREV + 1]
-        ez = fz - state[S_F_PREV + 2]
-        L = math.sqrt(ex * ex + ey * ey + ez * ez)
-        caught = L <= step
-        if not caught:
-            s = step / L
-            fx = state[S_F_PREV] + s * ex
-            fy = state[S_F_PREV + 1] + s * ey
-            fz = state[S_F_PREV + 2] + s * ez
-        step = prm[P_ENGAGE_TORQUE_RATE] * max(dt, 0.0)
-        ex = tx - state[S_T_PREV]
-        ey = ty - state[S_T_PREV + 1]
-        ez = tz - state[S_T_PREV + 2]
-        L = math.sqrt(ex * ex + ey * ey + ez * ez)
-        if L > step:
-            caught = False
-            s = step / L
-            tx = state[S_T_PREV] + s * ex
-            ty = state[S_T_PREV + 1] + s * ey
-            tz = state[S_T_PREV + 2] + s * ez
-        if caught:
+        # safe start / hand-over: the rendered wrench is capped by a limit that grows at the
+        # engage rate from 0 (it follows any drop at once: lifting off leaves no force behind),
+        # plus what a hand-over left of the old output, fading at the same rate. Done once the
+        # cap holds the rendered wrench and nothing of the old output is left.
+        fcap = state[S_ENGAGE_CAP] + prm[P_ENGAGE_RATE] * max(dt, 0.0)
+        tcap = state[S_ENGAGE_CAP + 1] + prm[P_ENGAGE_TORQUE_RATE] * max(dt, 0.0)
+        state[S_ENGAGE_CAP], state[S_ENGAGE_CAP + 1] = fcap, tcap
+        done = True
+        fm = math.sqrt(fx * fx + fy * fy + fz * fz)
+        if fm > fcap:
+            done = False
+            s = fcap / fm
+            fx, fy, fz = fx * s, fy * s, fz * s
+        tm = math.sqrt(tx * tx + ty * ty + tz * tz)
+        if tm > tcap:
+            done = False
+            s = tcap / tm
+            tx, ty, tz = tx * s, ty * s, tz * s
+        gx, gy, gz = state[S_GHOST], state[S_GHOST + 1], state[S_GHOST + 2]
+        gm = math.sqrt(gx * gx + gy * gy + gz * gz)
+        if gm > 0.0:
+            s = max(gm - prm[P_ENGAGE_RATE] * max(dt, 0.0), 0.0) / gm
+            gx, gy, gz = gx * s, gy * s, gz * s
+            state[S_GHOST], state[S_GHOST + 1], state[S_GHOST + 2] = gx, gy, gz
+            fx, fy, fz = fx + gx, fy + gy, fz + gz
+            done = done and s == 0.0
+        gx, gy, gz = state[S_GHOST + 3], state[S_GHOST + 4], state[S_GHOST + 5]
+        gm = math.sqrt(gx * gx + gy * gy + gz * gz)
+        if gm > 0.0:
+            s = max(gm - prm[P_ENGAGE_TORQUE_RATE] * max(dt, 0.0), 0.0) / gm
+            gx, gy, gz = gx * s, gy * s, gz * s
+            state[S_GHOST + 3], state[S_GHOST + 4], state[S_GHOST + 5] = gx, gy, gz
+            tx, ty, tz = tx + gx, ty + gy, tz + gz
+            done = done and s == 0.0
+        if done:
             state[S_ENGAGING] = 0.0
     wrench[0], wrench[1], wrench[2], wrench[3], wrench[4], wrench[5] = fx, fy, fz, tx, ty, tz
     state[S_F_PREV], state[S_F_PREV + 1], state[S_F_PREV + 2] = fx, fy, fz

@@ -30,10 +30,11 @@ query, which stays in Python.
   (any depth in a half-space, box or sphere: their signed distance is exact and the nearest
   face's normal is the way out; burr penetration <= ``reacquire_max_depth`` with the burr
   centre outside a mesh or the voxel tooth) gets its proxy re-found on the surface along the
-  outward normal and the force slews in (``engage_force_rate``); any other tool is
-  ``released``: zero force, the proxy follows it until the burr and the shaft are outside every
-  object. A new renderer taking over from an old one (scene, tool or settings change) or a
-  reset slews from the last output, so the output never steps.
+  outward normal and its force ramps in (a magnitude limit growing at ``engage_force_rate``
+  from 0, which any drop passes at once); any other tool is ``released``: zero force, the proxy
+  follows it until the burr and the shaft are outside every object. A new renderer taking over
+  from an old one (scene, tool or settings change) or a reset adds the old output, fading at
+  the same rate, so the output never steps.
 """
 
 from __future__ import annotations
@@ -92,7 +93,7 @@ class RenderSettings:
     passivity: bool  # time-domain passivity observer/controller on the linear port
     max_passivity_damping: float  # N s/m, cap of the adaptive damping
     reacquire_max_depth: float  # m, deepest burr penetration re-acquired on a mesh or voxels
-    engage_force_rate: float  # N/s, output slew while engaging (torque: scaled, see below)
+    engage_force_rate: float  # N/s, force ramp while engaging (torque: scaled, see below)
     max_iterations: int = 8  # proxy solver iterations per cycle
     tolerance: float = 1e-7  # m, contact and convergence tolerance of the proxy solver
 
@@ -103,7 +104,7 @@ MAX_CONTACTS = 1 + 4 * 8  # burr + shaft contacts kept for markers
 # Start states (Renderer.start_state, /diagnostics 'start_state')
 WAITING = 'waiting'  # no pose since the start or a reset
 RELEASED = 'released'  # found inside an object: zero force until it has left every object
-ENGAGING = 'engaging'  # the output slews to the rendered wrench (re-acquired, or hand-over)
+ENGAGING = 'engaging'  # the force ramps in (re-acquired), an old output fades (hand-over)
 TRACKING = 'tracking'  # normal rendering
 # Reasons of the start events (Renderer.start_events counts them, start_reason the last)
 REACQUIRED = 'reacquired_on_surface'
@@ -193,7 +194,7 @@ class Renderer:
         prm[kern.P_MAX_FORCE] = st.max_force
         prm[kern.P_MAX_TORQUE] = st.max_torque
         prm[kern.P_ENGAGE_RATE] = st.engage_force_rate
-        # the torque slews in the same time as the force: rate scaled by the clamps' ratio
+        # the torque ramps in the same time as the force: rate scaled by the clamps' ratio
         prm[kern.P_ENGAGE_TORQUE_RATE] = (st.engage_force_rate * st.max_torque
                                           / max(st.max_force, 1e-9))
         return prm
@@ -342,8 +343,8 @@ class Renderer:
     # ------------------------------------------------------------------ state
     def reset(self, keep_output: bool = False) -> None:
         """Forget the proxy: the next pose places it again (safe start). With
-        ``keep_output`` (a reset while a hand holds the device) the output slews from the
-        last one instead of starting from zero."""
+        ``keep_output`` (a reset while a hand holds the device) the last output fades out at
+        the engage rate instead of stepping to zero."""
         st = self._state
         f_prev = st[kern.S_F_PREV : kern.S_F_PREV + 3].copy()
         t_prev = st[kern.S_T_PREV : kern.S_T_PREV + 3].copy()
@@ -356,7 +357,7 @@ class Renderer:
 
     def hand_over_from(self, old: Renderer) -> None:
         """Take over the output of ``old`` (a scene, tool or settings change): this renderer's
-        output slews from ``old``'s last wrench instead of stepping."""
+        last wrench of ``old`` fades out at the engage rate instead of stepping to zero."""
         st = old._state
         self._continue_from(st[kern.S_F_PREV : kern.S_F_PREV + 3].copy(),
                             st[kern.S_T_PREV : kern.S_T_PREV + 3].copy())
@@ -366,9 +367,11 @@ class Renderer:
             self._count(HANDED_OVER)
 
     def _continue_from(self, force: np.ndarray, torque: np.ndarray) -> None:
+        """The old output fades out at the engage rate while this renderer's ramps in."""
         st = self._state
-        st[kern.S_F_PREV : kern.S_F_PREV + 3] = force
-        st[kern.S_T_PREV : kern.S_T_PREV + 3] = torque
+        st[kern.S_GHOST : kern.S_GHOST + 3] = force
+        st[kern.S_GHOST + 3 : kern.S_GHOST + 6] = torque
+        st[kern.S_ENGAGE_CAP : kern.S_ENGAGE_CAP + 2] = 0.0
         st[kern.S_ENGAGING] = 1.0 if (np.any(force) or np.any(torque)) else 0.0
 
     def _count(self, reason: str) -> None:
@@ -680,12 +683,13 @@ class Renderer:
         if self._shaft_touches(p, rot):
             return self._release(SHAFT_INSIDE)
         self._place_proxy(p)
-        self._state[kern.S_ENGAGING] = 1.0  # the force slews in from the last output
+        self._state[kern.S_ENGAGE_CAP : kern.S_ENGAGE_CAP + 2] = 0.0
+        self._state[kern.S_ENGAGING] = 1.0  # the force ramps in from zero
         self._count(REACQUIRED)
         return True
 
     def _released_cycle(self, x: np.ndarray, v: np.ndarray, dt: float) -> np.ndarray:
-        """Zero rendered wrench (a handed-over output still slews down to it)."""
+        """Zero rendered wrench (what is left of a handed-over output still fades)."""
         st = self._state
         st[kern.S_N_CONTACTS] = 0.0
         st[kern.S_PENETRATION] = 0.0

@@ -178,7 +178,7 @@ class VirtualEnvNode(Node):
             old = self.renderer
             if 'scene' not in changed and old.tooth is not None and renderer.tooth is not None:
                 renderer.tooth.adopt(old.tooth)  # same scene, new burr or settings: keep cavity
-            renderer.hand_over_from(old)  # the output slews from the old one: no step
+            renderer.hand_over_from(old)  # the old output fades out: no step
             self.renderer = renderer
             self._new_mesher()
             self._publish_scene()

@@ -75,9 +75,10 @@ virtual_env_node:
     type: double
     default_value: 50.0
     description: >-
-      Largest change of the output force while engaging [N/s] (a re-acquired contact ramps in,
-      a scene or tool change fades the old force out): 0.05 N per 1 kHz cycle. The torque
-      slews in the same time (rate x max_torque / max_force).
+      Ramp of the force while engaging [N/s]: a re-acquired contact's force is limited to
+      rate x time (0.05 N more per 1 kHz cycle), the output of a replaced scene, tool or
+      setting fades out at this rate. The torque ramps in the same time (rate x max_torque /
+      max_force).
     validation:
       bounds<>: [1.0, 1000.0]
   twist_timeout:
