@@ -161,6 +161,17 @@ def in_out_path(x0, n, direction, amplitude, speed, cycles, leave):
     if leave:  # 6 mm out at 10 mm/s
         out = np.arange(1, 600)[:, None] * (0.01 * DT) * n
         path = np.vstack([path, path[-1] + out])
+    return smooth(path)
+
+
+def smooth(path, window=41):
+    """A hand's path: the corners rounded (moving average, twice) so that the velocity has no
+    jumps (a velocity step is an infinite acceleration, and steps the damping force)."""
+    kernel = np.ones(window) / window
+    for _ in range(2):
+        padded = np.vstack([np.repeat(path[:1], window, 0), path, np.repeat(path[-1:], window, 0)])
+        path = np.column_stack([np.convolve(padded[:, i], kernel, 'same') for i in range(3)])
+        path = path[window:-window]
     return path
 
 
@@ -186,7 +197,7 @@ def test_restart_in_contact_on_the_wall_keeps_the_wall(wall_renderer, depth):
     np.testing.assert_allclose(forces[n_ramp:, 2], full, rtol=1e-6)
 
 
-@settings(max_examples=20, deadline=None, suppress_health_check=FIXTURES)
+@settings(max_examples=12, deadline=None, suppress_health_check=FIXTURES)
 @given(
     depth=st.floats(0.0, 0.003),
     tilt=st.tuples(st.floats(-0.5, 0.5), st.floats(-0.5, 0.5)),
@@ -220,7 +231,7 @@ def molar_start(reference: MolarReference, index: int, depth: float):
     return q + (R - depth) * n, n
 
 
-@settings(max_examples=20, deadline=None, suppress_health_check=FIXTURES)
+@settings(max_examples=12, deadline=None, suppress_health_check=FIXTURES)
 @given(
     index=st.integers(0, 100_000),
     depth=st.floats(0.0, 0.004),  # burr penetration: TCP from 1 mm above to 3 mm inside

@@ -35,7 +35,8 @@ S_ENGAGING = 18  # 1 while the force is ramped in (renderer.py: safe start)
 S_T_PREV = 19  # 3: torque output of the previous cycle, N m
 S_ENGAGE_CAP = 22  # 2: force (N) and torque (N m) limits of the ramp, growing at the rate
 S_GHOST = 24  # 6: what is left of a handed-over output (force, torque), fading at the rate
-STATE_SIZE = 30
+S_SPRING_ENERGY = 30  # J, 1/2 k depth^2 of the burr's spring this cycle
+STATE_SIZE = 31
 
 # parameters (float64)
 P_BURR_RADIUS = 0
@@ -168,6 +169,7 @@ def begin_cycle(
     # hold it a fraction of a micrometre off a convex edge after a large catch-up move)
     burr = obj >= 0 and (out[7] <= 2.0 * tol or out[9] > 0) and depth > 1e-9
     state[S_BURR] = 1.0 if burr else 0.0
+    state[S_SPRING_ENERGY] = 0.0
     if burr:
         # spring-damper between proxy and TCP, damping along the proxy's contact normal
         nx, ny, nz = out[3], out[4], out[5]
@@ -187,6 +189,7 @@ def begin_cycle(
         contact_objects[0] = obj
         state[S_N_CONTACTS] = 1.0
         state[S_PENETRATION] = depth
+        state[S_SPRING_ENERGY] = 0.5 * k * depth * depth
     # shaft: centre on the proxy along tool z, bounds of the segment +- radius
     ax, ay, az = rot[0, 2], rot[1, 2], rot[2, 2]
     m = prm[P_SHAFT_MID]
@@ -257,6 +260,11 @@ def finish_cycle(
             + state[S_F_PREV + 2] * (xz - state[S_X_PREV + 2])
         )
     state[S_PASSIVITY_DAMPING] = 0.0
+    if state[S_ENGAGING] != 0.0 and state[S_ENERGY] < state[S_SPRING_ENERGY]:
+        # engaging (safe start): the contact was found, not built up under observation, and
+        # its force is held below the spring's; the observer is credited with what the spring
+        # holds, so its release as the tool lifts off is not read as generated energy
+        state[S_ENERGY] = state[S_SPRING_ENERGY]
     if nc == 0:
         state[S_ENERGY] = 0.0
     elif prm[P_PASSIVITY] != 0.0:

@@ -608,10 +608,11 @@ class Renderer:
                                     *self._bvh, self._obj_tri, len(self.scene.objects))
 
     def _nearest(self, p: np.ndarray):
-        """(signed distance of the burr centre (unsigned to a mesh), outward normal, kind)."""
-        d, nx, ny, nz, _obj, kind, _idx = geometry.nearest(
+        """(signed distance of the burr centre (unsigned to a mesh), outward normal, kind,
+        object or tissue index)."""
+        d, nx, ny, nz, obj, kind, _idx = geometry.nearest(
             float(p[0]), float(p[1]), float(p[2]), *self._geo)
-        return d, np.array([nx, ny, nz]), kind
+        return d, np.array([nx, ny, nz]), kind, obj
 
     def _shaft_touches(self, p: np.ndarray, rot: np.ndarray) -> bool:
         """Does the shaft on a burr centre ``p`` touch any object? (FCL for the objects, the
@@ -650,7 +651,7 @@ class Renderer:
         r = self.tool.burr_radius
         tol = self.settings.tolerance
         inside = self._inside_mesh(x)
-        d, n, kind = self._nearest(x)
+        d, n, kind, _obj = self._nearest(x)
         if inside < 0 and d >= r:  # the burr is free
             if self._shaft_touches(x, rot):
                 return False if self._released else self._release(SHAFT_INSIDE)
@@ -674,7 +675,7 @@ class Renderer:
         # the free burr centre nearest the TCP: on the surface's offset along its outward normal
         p = x + (r - d) * n
         for _ in range(4):  # a second surface near the first (a fossa, the jaw) pushes it on
-            d, n, _kind = self._nearest(p)
+            d, n, _kind, _obj = self._nearest(p)
             if d >= r - tol:
                 break
             p = p + (r - d + 0.5 * tol) * n
@@ -683,8 +684,10 @@ class Renderer:
         if self._shaft_touches(p, rot):
             return self._release(SHAFT_INSIDE)
         self._place_proxy(p)
-        self._state[kern.S_ENGAGE_CAP : kern.S_ENGAGE_CAP + 2] = 0.0
-        self._state[kern.S_ENGAGING] = 1.0  # the force ramps in from zero
+        st = self._state
+        st[kern.S_ENGAGE_CAP : kern.S_ENGAGE_CAP + 2] = 0.0
+        st[kern.S_ENGAGING] = 1.0  # the force ramps in from zero (and the passivity observer
+        # is credited with the found spring's energy, _render_kernels.finish_cycle)
         self._count(REACQUIRED)
         return True
 
