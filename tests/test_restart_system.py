@@ -155,3 +155,82 @@ def test_kill_and_restart_control_and_virtual_env_never_jolt(start_node, ros_dom
     # command (gravity plus the wall's force) gave up to 1.5 N a cycle when the controller
     # died, and a virtual_env restart needs the renderer's safe start.
     assert all(step <= MAX_STEP_N for step, _at in worst.values()), worst
+
+
+class ContactWatcher(Watcher):
+    """Also keeps servo_cf's force (by arrival) and virtual_env's renderer diagnostics."""
+
+    def __init__(self, domain: int) -> None:
+        super().__init__(domain)
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        self.servo_z: list[tuple[float, float]] = []  # (arrival, monotonic s; force z, N)
+        self.renderer_status: list[dict[str, str]] = []
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._diag, 10)
+
+    def _servo(self, msg: WrenchStamped) -> None:
+        super()._servo(msg)
+        self.servo_z.append((time.monotonic(), msg.wrench.force.z))
+
+    def _diag(self, msg) -> None:
+        for st in msg.status:
+            if st.name == 'virtual_env: renderer':
+                self.renderer_status.append({kv.key: kv.value for kv in st.values})
+
+
+def test_restart_virtual_env_while_pushing_on_the_wall_keeps_the_wall(start_node,
+                                                                      ros_domain_id, tmp_path):
+    """Issue 13: the simulated hand presses on the wall (2 mm into it), virtual_env is killed
+    (SIGKILL) and restarted. The restarted renderer finds the tool in the wall, re-finds the
+    proxy on the surface and ramps the force in: servo_cf starts near zero, never steps by
+    more than 1 N, reaches the wall's force again and keeps it (no loss of the wall, the hand
+    never lifts off); the force felt at the hand steps <= 1 N a cycle from the restart on."""
+    watcher = ContactWatcher(ros_domain_id)
+    env_args = ('-p', 'scene:=wall')
+    try:
+        control = start_node('haptic_control', 'control_node')
+        env = start_node('virtual_env', 'virtual_env_node', *env_args)
+        assert watcher.spin_until(
+            lambda: watcher.node.count_subscribers(f'{NS}/leg_states') >= 1
+            and watcher.node.count_subscribers(f'{NS}/measured_cp') >= 1, 90.0)
+        script = tmp_path / 'script.yaml'
+        script.write_text(SCRIPT % {'t_free': 1.0, 't_contact': 3.0})  # then pushing
+        driver = start_node('haptic_driver', 'driver_node', '-p', f'user_script:={script}')
+        # in contact and settled: the wall's force steady for 1 s
+        assert watcher.spin_until(lambda: watcher.servo_z and watcher.servo_z[-1][1] > 5.0,
+                                  90.0), (driver.log, control.log, env.log)
+        watcher.spin_until(lambda: False, 1.5)
+        before = float(np.median([f for _, f in watcher.servo_z[-200:]]))
+        env.proc.send_signal(signal.SIGKILL)
+        env.wait(timeout=10)
+        killed = len(watcher.servo_z)
+        watcher.spin_until(lambda: False, 0.5)  # the graph without it: the wall is gone
+        started = time.monotonic()
+        env = start_node('virtual_env', 'virtual_env_node', *env_args)
+        assert watcher.spin_until(lambda: len(watcher.servo_z) > killed + 100, 90.0), env.log
+        first = min(i for i in range(killed, len(watcher.servo_z))
+                    if watcher.servo_z[i][0] > started)
+        restart_s = watcher.servo_z[first][0] - started
+        felt_from = max(watcher.felt)
+        watcher.spin_until(lambda: False, 2.5)  # ramped in and settled
+        assert driver.running() and control.running() and env.running()
+    finally:
+        watcher.close()
+    after = np.array([f for _, f in watcher.servo_z[first:]])
+    t_after = np.array([t for t, _ in watcher.servo_z[first:]])
+    steps = np.abs(np.diff(after))
+    settled = float(np.median(after[-200:]))
+    full_at = float(t_after[np.argmax(after >= 0.95 * settled)] - t_after[0])
+    felt_step, felt_at = largest_step({k: v for k, v in watcher.felt.items() if k >= felt_from})
+    print(f'before the kill {before:.2f} N; restart -> output {restart_s:.2f} s; first output '
+          f'{after[0]:.3f} N; largest servo_cf step {steps.max():.3f} N; settled {settled:.2f} N '
+          f'after {full_at:.2f} s; largest felt step after the restart {felt_step:.3f} N '
+          f'(at {felt_at:.2f} s)')
+    assert after[0] <= MAX_STEP_N  # ramped in, not stepped to the spring's force
+    assert steps.max() <= MAX_STEP_N
+    # the wall is kept: from the first output on, never back to zero (the hand never lifted)
+    assert np.all(after[1:] > 0.0)
+    assert settled > 5.0
+    assert felt_step <= MAX_STEP_N
+    reasons = {s.get('start_reason') for s in watcher.renderer_status}
+    assert 'reacquired_on_surface' in reasons, watcher.renderer_status[-3:]
