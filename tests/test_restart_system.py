@@ -164,13 +164,14 @@ class ContactWatcher(Watcher):
         super().__init__(domain)
         from diagnostic_msgs.msg import DiagnosticArray
 
-        self.servo_z: list[tuple[float, float]] = []  # (arrival, monotonic s; force z, N)
+        self.servo_z: list[tuple[float, float]] = []  # (stamp [s], device = wall time; fz, N)
         self.renderer_status: list[dict[str, str]] = []
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._diag, 10)
 
     def _servo(self, msg: WrenchStamped) -> None:
         super()._servo(msg)
-        self.servo_z.append((time.monotonic(), msg.wrench.force.z))
+        st = msg.header.stamp
+        self.servo_z.append((st.sec + 1e-9 * st.nanosec, msg.wrench.force.z))
 
     def _diag(self, msg) -> None:
         for st in msg.status:
@@ -194,7 +195,9 @@ def test_restart_virtual_env_while_pushing_on_the_wall_keeps_the_wall(start_node
             lambda: watcher.node.count_subscribers(f'{NS}/leg_states') >= 1
             and watcher.node.count_subscribers(f'{NS}/measured_cp') >= 1, 90.0)
         script = tmp_path / 'script.yaml'
-        script.write_text(SCRIPT % {'t_free': 1.0, 't_contact': 3.0})  # then pushing
+        # then pushing 0.5 mm past the first touch (the burr's surface 0.5 mm into the wall)
+        text = SCRIPT % {'t_free': 1.0, 't_contact': 3.0}
+        script.write_text(text.replace('-0.012', '-0.0095'))
         driver = start_node('haptic_driver', 'driver_node', '-p', f'user_script:={script}')
         # in contact and settled: the wall's force steady for 1 s
         assert watcher.spin_until(lambda: watcher.servo_z and watcher.servo_z[-1][1] > 5.0,
@@ -203,16 +206,17 @@ def test_restart_virtual_env_while_pushing_on_the_wall_keeps_the_wall(start_node
         before = float(np.median([f for _, f in watcher.servo_z[-200:]]))
         env.proc.send_signal(signal.SIGKILL)
         env.wait(timeout=10)
-        killed = len(watcher.servo_z)
         watcher.spin_until(lambda: False, 0.5)  # the graph without it: the wall is gone
-        started = time.monotonic()
+        # stamps, not arrival: the watcher may lag behind three 1 kHz streams
+        started = time.time()
         env = start_node('virtual_env', 'virtual_env_node', *env_args)
-        assert watcher.spin_until(lambda: len(watcher.servo_z) > killed + 100, 90.0), env.log
-        first = min(i for i in range(killed, len(watcher.servo_z))
-                    if watcher.servo_z[i][0] > started)
+        assert watcher.spin_until(lambda: watcher.servo_z[-1][0] > started, 120.0), env.log
+        first = min(i for i, (t, _) in enumerate(watcher.servo_z) if t > started)
+        t_first = watcher.servo_z[first][0]
+        # ramped in and settled (and the watcher's backlog read)
+        assert watcher.spin_until(lambda: watcher.servo_z[-1][0] > t_first + 2.5, 60.0)
         restart_s = watcher.servo_z[first][0] - started
-        felt_from = max(watcher.felt)
-        watcher.spin_until(lambda: False, 2.5)  # ramped in and settled
+        felt_from = int(watcher.servo_z[first][0] * 1e9)
         assert driver.running() and control.running() and env.running()
     finally:
         watcher.close()
