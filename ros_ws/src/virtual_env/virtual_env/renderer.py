@@ -152,6 +152,7 @@ class Renderer:
         self.contact_depths = np.zeros(MAX_CONTACTS)
         self.contact_objects = np.full(MAX_CONTACTS, -1, dtype=np.int64)
         self._shaft_res = np.zeros(8)
+        self._placed = False  # the proxy is placed (mirrors the kernel state's S_INITIALISED)
         self._released = False
         self.start_reason = ''
         self.start_events: dict[str, int] = {}
@@ -351,6 +352,7 @@ class Renderer:
         st[:] = 0.0
         self._features[:] = -1
         self.wrench[:] = 0.0
+        self._placed = False
         self._released = False
         if keep_output:
             self._continue_from(f_prev, t_prev)
@@ -445,7 +447,7 @@ class Renderer:
         v = np.asarray(velocity, dtype=np.float64).reshape(3)
         rot = np.ascontiguousarray(rotation, dtype=np.float64).reshape(3, 3)
         dt = float(dt)
-        if not self._state[kern.S_INITIALISED]:
+        if not self._placed:  # a Python flag: the hot path's one extra test costs ~30 ns
             if not (np.isfinite(x).all() and np.isfinite(v).all() and np.isfinite(rot).all()
                     and math.isfinite(dt)):
                 return None
@@ -642,6 +644,7 @@ class Renderer:
         st = self._state
         st[kern.S_PROXY : kern.S_PROXY + 3] = p
         st[kern.S_INITIALISED] = 1.0
+        self._placed = True
         self._features[:] = -1
 
     def _acquire(self, x: np.ndarray, rot: np.ndarray) -> bool:
