@@ -358,8 +358,9 @@ class Renderer:
             self._continue_from(f_prev, t_prev)
 
     def hand_over_from(self, old: Renderer) -> None:
-        """Take over the output of ``old`` (a scene, tool or settings change): this renderer's
-        last wrench of ``old`` fades out at the engage rate instead of stepping to zero."""
+        """Take over the output of ``old`` (a scene, tool or settings change): the last wrench
+        of ``old`` is added to this renderer's and fades out at the engage rate, instead of
+        stepping to zero. The start events counted so far carry over."""
         st = old._state
         self._continue_from(st[kern.S_F_PREV : kern.S_F_PREV + 3].copy(),
                             st[kern.S_T_PREV : kern.S_T_PREV + 3].copy())
@@ -385,7 +386,7 @@ class Renderer:
         """WAITING, RELEASED, ENGAGING or TRACKING (module constants)."""
         if self._released:
             return RELEASED
-        if not self._state[kern.S_INITIALISED]:
+        if not self._placed:
             return WAITING
         return ENGAGING if self._state[kern.S_ENGAGING] else TRACKING
 
