@@ -363,3 +363,15 @@ def test_shaft_inside_an_object_releases():
     assert not np.any(w)
     r.render(np.array([0.01, 0.0, 0.0]), EYE, ZERO)
     assert r.start_state == rmod.TRACKING
+
+
+def test_inside_mesh_agrees_with_the_winding_number(molar_renderer, molar_reference):
+    """The kernel's ray-parity vote against the generalised winding number (numpy)."""
+    rng = np.random.default_rng(3)
+    tris = molar_reference.tris.reshape(-1, 3)
+    lo, hi = tris.min(axis=0) - 5e-4, tris.max(axis=0) + 5e-4
+    points = rng.uniform(lo, hi, (300, 3))
+    ours = np.array([molar_renderer._inside_mesh(p) >= 0 for p in points])
+    reference = np.array([molar_reference.winding(p) > 0.5 for p in points])
+    assert 50 < ours.sum() < 250  # both sides sampled
+    np.testing.assert_array_equal(ours, reference)
