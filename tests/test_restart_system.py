@@ -163,6 +163,17 @@ class ContactWatcher(Watcher):
     def __init__(self, domain: int) -> None:
         super().__init__(domain)
         from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.qos import QoSProfile
+
+        # a watcher that lags on a loaded machine must not lose the ramp: the two streams read
+        # again with 20 s of history, current_command not at all
+        for sub in list(self.node.subscriptions):
+            if sub.topic_name.endswith(('/sim/interaction_wrench', '/current_command',
+                                        '/servo_cf')):
+                self.node.destroy_subscription(sub)
+        deep = QoSProfile(depth=20000, reliability=STREAM_QOS.reliability)
+        self.node.create_subscription(WrenchStamped, 'sim/interaction_wrench', self._felt, deep)
+        self.node.create_subscription(WrenchStamped, 'servo_cf', self._servo, deep)
 
         self.servo_z: list[tuple[float, float]] = []  # (stamp [s], device = wall time; fz, N)
         self.renderer_status: list[dict[str, str]] = []
