@@ -15,6 +15,8 @@ pytestmark = pytest.mark.system
 EXECUTABLES = [('haptic_driver', 'driver_node'), ('haptic_control', 'control_node'),
                ('virtual_env', 'virtual_env_node'), ('haptic_frontend', 'frontend_bridge'),
                ('haptic_tools', 'recorder_node')]
+# what a node writes if it gets that far goes to the test's folder, not the working directory
+OUTPUTS = {'recorder_node': 'output', 'frontend_bridge': 'recording_dir'}
 
 
 @pytest.mark.parametrize(('package', 'name'), EXECUTABLES)
@@ -25,7 +27,10 @@ def test_ctrl_c_during_start_up_is_a_clean_exit(package, name, tmp_path):
         path = executable(package, name)
     except ExecutableNotFoundError as exc:
         pytest.skip(str(exc))
-    proc = NodeProcess([sys.executable, str(path)], domain_id=0, log_path=tmp_path / 'log')
+    command = [sys.executable, str(path)]
+    if name in OUTPUTS:
+        command += ['--ros-args', '-p', f'{OUTPUTS[name]}:={tmp_path / "out"}']
+    proc = NodeProcess(command, domain_id=0, log_path=tmp_path / 'log')
     time.sleep(0.6)  # in the imports: each node needs seconds to get to main()
     assert proc.running(), proc.log
     proc.proc.send_signal(signal.SIGINT)

@@ -16,7 +16,7 @@ from numba import njit
 
 from haptic_common.jit import JIT_OPTIONS
 
-from ._geometry_kernels import nearest_in, solve_proxy
+from ._geometry_kernels import solve_proxy
 
 # state vector (float64) held by the Renderer between cycles
 S_PROXY = 0  # 3: proxy (burr centre) position, m
@@ -24,14 +24,19 @@ S_X_PREV = 3  # 3: TCP of the previous cycle, m
 S_F_PREV = 6  # 3: force output of the previous cycle, N
 S_ENERGY = 9  # J absorbed by the environment during the current contact
 S_INITIALISED = 10  # 1 once the proxy follows the TCP
-S_WAITING_FREE = 11  # 1 while the tool started inside an object
+S_SPARE = 11  # unused (the safe start's state lives in renderer.Renderer)
 S_HAVE_PREV = 12  # 1 when S_X_PREV / S_F_PREV hold the previous cycle
 S_BURR = 13  # 1 when the burr touched last cycle (warm-starts the solver's step)
 S_PASSIVITY_DAMPING = 14  # N s/m applied this cycle
 S_IN_CONTACT = 15
 S_PENETRATION = 16  # m, deepest contact this cycle
 S_N_CONTACTS = 17
-STATE_SIZE = 18
+S_ENGAGING = 18  # 1 while the force is ramped in (renderer.py: safe start)
+S_T_PREV = 19  # 3: torque output of the previous cycle, N m
+S_ENGAGE_CAP = 22  # 2: force (N) and torque (N m) limits of the ramp, growing at the rate
+S_GHOST = 24  # 6: what is left of a handed-over output (force, torque), fading at the rate
+S_SPRING_ENERGY = 30  # J, 1/2 k depth^2 of the burr's spring this cycle
+STATE_SIZE = 31
 
 # parameters (float64)
 P_BURR_RADIUS = 0
@@ -45,7 +50,9 @@ P_PASSIVITY = 7  # 1 = passivity controller on
 P_MAX_PASSIVITY_DAMPING = 8
 P_MAX_FORCE = 9
 P_MAX_TORQUE = 10
-PARAMS_SIZE = 11
+P_ENGAGE_RATE = 11  # N/s, largest change of the output force while engaging
+P_ENGAGE_TORQUE_RATE = 12  # N m/s, the same for the torque
+PARAMS_SIZE = 13
 
 # solver output (float64): geometry.solve_proxy's 10 values, then the shaft centre
 O_SHAFT_CENTRE = 10
@@ -106,8 +113,9 @@ def begin_cycle(
 ):
     """Proxy and burr force for the TCP ``x`` (3,), ``rot`` (3, 3), velocity ``v`` (3,).
 
-    Returns REJECTED (a non-finite input; nothing changed), WAITING_FREE (started inside an
-    object: zero wrench) or RENDERED; then ``wrench[:3]`` holds the burr force,
+    Returns REJECTED (a non-finite input; nothing changed), WAITING_FREE (no proxy yet: the
+    renderer places it first, see ``Renderer._acquire``; zero wrench) or RENDERED; then
+    ``wrench[:3]`` holds the burr force,
     ``out[O_SHAFT_CENTRE:]`` the shaft centre and ``shaft_hits[i]`` is 1 for every object
     whose bounds the shaft overlaps (to be checked with FCL). Returns the number of hits + 2
     when RENDERED, so ``>= RENDERED``.
@@ -131,16 +139,8 @@ def begin_cycle(
     tol = prm[P_TOLERANCE]
     xx, xy, xz = x[0], x[1], x[2]
     if state[S_INITIALISED] == 0.0:
-        d = nearest_in(xx, xy, xz, geo, reach)[0]
-        if d - r < 0.0:
-            # started inside an object: no force until the burr is free (safe start)
-            state[S_WAITING_FREE] = 1.0
-            state[S_IN_CONTACT] = 0.0
-            state[S_HAVE_PREV] = 0.0
-            return WAITING_FREE
-        state[S_PROXY], state[S_PROXY + 1], state[S_PROXY + 2] = xx, xy, xz
-        state[S_INITIALISED] = 1.0
-        state[S_WAITING_FREE] = 0.0
+        state[S_IN_CONTACT] = 0.0
+        return WAITING_FREE
     step0 = s_max
     if state[S_BURR] != 0.0 and state[S_HAVE_PREV] != 0.0:
         ex = xx - state[S_X_PREV]
@@ -169,6 +169,7 @@ def begin_cycle(
     # hold it a fraction of a micrometre off a convex edge after a large catch-up move)
     burr = obj >= 0 and (out[7] <= 2.0 * tol or out[9] > 0) and depth > 1e-9
     state[S_BURR] = 1.0 if burr else 0.0
+    state[S_SPRING_ENERGY] = 0.0
     if burr:
         # spring-damper between proxy and TCP, damping along the proxy's contact normal
         nx, ny, nz = out[3], out[4], out[5]
@@ -188,6 +189,7 @@ def begin_cycle(
         contact_objects[0] = obj
         state[S_N_CONTACTS] = 1.0
         state[S_PENETRATION] = depth
+        state[S_SPRING_ENERGY] = 0.5 * k * depth * depth
     # shaft: centre on the proxy along tool z, bounds of the segment +- radius
     ax, ay, az = rot[0, 2], rot[1, 2], rot[2, 2]
     m = prm[P_SHAFT_MID]
@@ -258,6 +260,11 @@ def finish_cycle(
             + state[S_F_PREV + 2] * (xz - state[S_X_PREV + 2])
         )
     state[S_PASSIVITY_DAMPING] = 0.0
+    if state[S_ENGAGING] != 0.0 and state[S_ENERGY] < state[S_SPRING_ENERGY]:
+        # engaging (safe start): the contact was found, not built up under observation, and
+        # its force is held below the spring's; the observer is credited with what the spring
+        # holds, so its release as the tool lifts off is not read as generated energy
+        state[S_ENERGY] = state[S_SPRING_ENERGY]
     if nc == 0:
         state[S_ENERGY] = 0.0
     elif prm[P_PASSIVITY] != 0.0:
@@ -284,7 +291,45 @@ def finish_cycle(
         tx, ty, tz = tx * s, ty * s, tz * s
     if not (math.isfinite(fm) and math.isfinite(tm)):
         fx = fy = fz = tx = ty = tz = 0.0
+    if state[S_ENGAGING] != 0.0:
+        # safe start / hand-over: the rendered wrench is capped by a limit that grows at the
+        # engage rate from 0 (it follows any drop at once: lifting off leaves no force behind),
+        # plus what a hand-over left of the old output, fading at the same rate. Done once the
+        # cap holds the rendered wrench and nothing of the old output is left.
+        fcap = state[S_ENGAGE_CAP] + prm[P_ENGAGE_RATE] * max(dt, 0.0)
+        tcap = state[S_ENGAGE_CAP + 1] + prm[P_ENGAGE_TORQUE_RATE] * max(dt, 0.0)
+        state[S_ENGAGE_CAP], state[S_ENGAGE_CAP + 1] = fcap, tcap
+        done = True
+        fm = math.sqrt(fx * fx + fy * fy + fz * fz)
+        if fm > fcap:
+            done = False
+            s = fcap / fm
+            fx, fy, fz = fx * s, fy * s, fz * s
+        tm = math.sqrt(tx * tx + ty * ty + tz * tz)
+        if tm > tcap:
+            done = False
+            s = tcap / tm
+            tx, ty, tz = tx * s, ty * s, tz * s
+        gx, gy, gz = state[S_GHOST], state[S_GHOST + 1], state[S_GHOST + 2]
+        gm = math.sqrt(gx * gx + gy * gy + gz * gz)
+        if gm > 0.0:
+            s = max(gm - prm[P_ENGAGE_RATE] * max(dt, 0.0), 0.0) / gm
+            gx, gy, gz = gx * s, gy * s, gz * s
+            state[S_GHOST], state[S_GHOST + 1], state[S_GHOST + 2] = gx, gy, gz
+            fx, fy, fz = fx + gx, fy + gy, fz + gz
+            done = done and s == 0.0
+        gx, gy, gz = state[S_GHOST + 3], state[S_GHOST + 4], state[S_GHOST + 5]
+        gm = math.sqrt(gx * gx + gy * gy + gz * gz)
+        if gm > 0.0:
+            s = max(gm - prm[P_ENGAGE_TORQUE_RATE] * max(dt, 0.0), 0.0) / gm
+            gx, gy, gz = gx * s, gy * s, gz * s
+            state[S_GHOST + 3], state[S_GHOST + 4], state[S_GHOST + 5] = gx, gy, gz
+            tx, ty, tz = tx + gx, ty + gy, tz + gz
+            done = done and s == 0.0
+        if done:
+            state[S_ENGAGING] = 0.0
     wrench[0], wrench[1], wrench[2], wrench[3], wrench[4], wrench[5] = fx, fy, fz, tx, ty, tz
     state[S_F_PREV], state[S_F_PREV + 1], state[S_F_PREV + 2] = fx, fy, fz
+    state[S_T_PREV], state[S_T_PREV + 1], state[S_T_PREV + 2] = tx, ty, tz
     state[S_X_PREV], state[S_X_PREV + 1], state[S_X_PREV + 2] = xx, xy, xz
     state[S_HAVE_PREV] = 1.0
