@@ -68,40 +68,6 @@ def set_fifo_priority(priority: int, *, whole_process: bool = False) -> None:
             pass  # the thread ended meanwhile
 
 
-RETRANSMISSION_THREADS = ('dds.asyn',)
-"""Name prefixes of Fast DDS's flow-controller threads (``dds.asyn.<participant>.<n>``): with
-the synchronous publish mode a sample goes out from the publishing thread, and these threads
-send the rest: heartbeats and the re-sends a reliable reader asks for. They are not on the
-real-time path, and at SCHED_FIFO they made a feedback loop on 2 cores: a starved reliable
-reader (the recorder, an observer) asks for re-sends, the FIFO thread sends them ahead of
-the reader, which falls further behind (up to 0.7 of a core each in driver and control;
-README, "The whole graph in real time")."""
-
-
-def normal_scheduling(prefixes: tuple[str, ...]) -> int:
-    """Give the process's threads whose name starts with one of ``prefixes`` back to normal
-    scheduling (SCHED_OTHER, a thread that inherited SCHED_FIFO included); how many changed.
-    Threads that end meanwhile or may not be changed are skipped (Linux only; 0 elsewhere)."""
-    try:
-        tasks = os.listdir('/proc/self/task')
-    except OSError:
-        return 0
-    changed = 0
-    for task in tasks:
-        try:
-            with open(f'/proc/self/task/{task}/comm') as comm:
-                name = comm.read().strip()
-            if not name.startswith(prefixes):
-                continue
-            tid = int(task)
-            if os.sched_getscheduler(tid) != os.SCHED_OTHER:
-                os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
-                changed += 1
-        except (OSError, AttributeError):
-            continue  # ended meanwhile, or not permitted
-    return changed
-
-
 def try_fifo_priority(priority: int, logger: Logger, *, whole_process: bool = False,
                       what: str = 'this thread') -> bool:
     """:func:`set_fifo_priority` when ``priority > 0``; when the system refuses, log a warning

@@ -1,6 +1,5 @@
 """Real-time scheduling helpers: timer slack, SCHED_FIFO for a thread or a process."""
 
-import os
 import sys
 import threading
 
@@ -162,39 +161,3 @@ def test_thread_name_is_what_the_os_shows():
     assert result['set'] is True
     assert result['comm'].strip() == 'device_loop_wit'  # 15 bytes: the kernel's limit
     assert os.path.exists('/proc/self/task')
-
-
-@pytest.mark.skipif(not sys.platform.startswith('linux'), reason='Linux thread names')
-def test_normal_scheduling_gives_named_threads_back_only():
-    # a thread named like Fast DDS's re-send thread, at SCHED_FIFO when permitted, goes back
-    # to SCHED_OTHER; a thread of another name is left as it is
-    from haptic_common.realtime import RETRANSMISSION_THREADS, normal_scheduling, set_thread_name
-
-    tids = {}
-    release = threading.Event()
-
-    def worker(name):
-        set_thread_name(name)
-        tids[name] = threading.get_native_id()
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
-        except (OSError, AttributeError):
-            pass
-        release.wait(5.0)
-
-    threads = [threading.Thread(target=worker, args=(n,)) for n in ('dds.asyn.7.0', 'keep_me')]
-    for t in threads:
-        t.start()
-    while len(tids) < 2:
-        threading.Event().wait(0.01)
-    try:
-        fifo = os.sched_getscheduler(tids['keep_me']) == os.SCHED_FIFO
-        changed = normal_scheduling(RETRANSMISSION_THREADS)
-        assert os.sched_getscheduler(tids['dds.asyn.7.0']) == os.SCHED_OTHER
-        assert changed == (1 if fifo else 0)
-        if fifo:
-            assert os.sched_getscheduler(tids['keep_me']) == os.SCHED_FIFO
-    finally:
-        release.set()
-        for t in threads:
-            t.join()

@@ -46,8 +46,6 @@ from haptic_common.qos import (
     stream_input_qos,
 )
 from haptic_common.realtime import (
-    RETRANSMISSION_THREADS,
-    normal_scheduling,
     try_cpu_affinity,
     try_fifo_priority,
 )
@@ -163,9 +161,6 @@ class ControlNode(Node):
         self._sync_timeouts = 0
         self._window_start = time.perf_counter()
         period = values['diagnostics_period']
-        self.fifo_process = False
-        """The process runs SCHED_FIFO (main, real time): the diagnostics timer then keeps Fast
-        DDS's re-send threads at normal scheduling (haptic_common.realtime)."""
         self._diag_timer = self.create_timer(period, self._publish_diagnostics)
 
     def _warm_up(self, config: ControllerConfig) -> None:
@@ -343,8 +338,6 @@ class ControlNode(Node):
     # -- diagnostics -----------------------------------------------------------------------
 
     def _publish_diagnostics(self) -> None:
-        if self.fifo_process:
-            normal_scheduling(RETRANSMISSION_THREADS)  # any started since (inheriting FIFO)
         now = time.perf_counter()
         elapsed = max(now - self._window_start, 1e-9)
         arrivals = self._arrivals.values()
@@ -425,12 +418,9 @@ def _spin(node: ControlNode, executor: Any) -> None:
     if not node.get_parameter('use_sim_time').value:
         try_cpu_affinity(node.parameters['cpu_affinity'], node.get_logger(),
                          what='the control process')
-        node.fifo_process = try_fifo_priority(
+        try_fifo_priority(
             node.parameters['realtime_priority'], node.get_logger(), whole_process=True,
             what='the control process')
-        if node.fifo_process:
-            # Fast DDS's re-sends to slow reliable readers stay normally scheduled
-            normal_scheduling(RETRANSMISSION_THREADS)
     spin(node, executor)
 
 

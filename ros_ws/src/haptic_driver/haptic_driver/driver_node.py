@@ -83,9 +83,7 @@ from haptic_common.qos import (
     stream_input_qos,
 )
 from haptic_common.realtime import (
-    RETRANSMISSION_THREADS,
     CpuListError,
-    normal_scheduling,
     try_cpu_affinity,
     try_fifo_priority,
 )
@@ -154,9 +152,6 @@ class DriverNode(rclpy.lifecycle.Node):
         # step on answers before the activation and the run would depend on that race.
         self._commands_open = threading.Event()
         self._starting = False
-        self.fifo_process = False
-        """The process's threads run SCHED_FIFO (main, real time): the diagnostics timer then
-        keeps Fast DDS's re-send threads at normal scheduling (haptic_common.realtime)."""
         self._hand_input = None  # sim/hand_target + sim/hand_grip (sim, hand_follows_target)
         self._diagnostics = DriverDiagnostics()
         self._diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS,
@@ -401,8 +396,6 @@ class DriverNode(rclpy.lifecycle.Node):
         return values
 
     def _publish_diagnostics(self) -> None:
-        if self.fifo_process:
-            normal_scheduling(RETRANSMISSION_THREADS)  # any started since (inheriting FIFO)
         config = self.config
         values = self.diagnostics_values()
         level, message = status(values, failure=self.failure, finished=self.finished.is_set(),
@@ -430,14 +423,12 @@ def _spin(node: DriverNode, executor: Any) -> int:
         except CpuListError as exc:
             node.get_logger().fatal(f'cpu_affinity: {exc}')
             return 2
-        node.fifo_process = try_fifo_priority(
+        try_fifo_priority(
             node.param('communication_priority'), node.get_logger(), whole_process=True,
             what='the communication threads')
     if node.param('autostart') and not node.start():
         node.get_logger().error('start-up failed (see above); exiting')
         return 1
-    if node.fifo_process:
-        normal_scheduling(RETRANSMISSION_THREADS)  # those the configure created, too
     spin_until(executor, lambda: node.finished.is_set() or node.failed.is_set(),
                context=node.context)
     return 1 if node.failed.is_set() else 0

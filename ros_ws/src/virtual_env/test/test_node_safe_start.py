@@ -5,6 +5,7 @@ and ramps the force in, a scene or tool change while pushing never steps the out
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
 
 from virtual_env.renderer import ENGAGING, REACQUIRED, RELEASED, TRACKING
 from virtual_env.virtual_env_node import VirtualEnvNode
@@ -38,7 +39,7 @@ def feed(node, z, cycles):
         m.header.stamp.sec, m.header.stamp.nanosec = t // 1_000_000_000, t % 1_000_000_000
         m.pose.position.z = z
         m.pose.orientation.w = 1.0
-        node._on_pose(m)
+        node._on_pose(serialize_message(m))  # the node subscribes raw
 
 
 def diagnostics(node):
