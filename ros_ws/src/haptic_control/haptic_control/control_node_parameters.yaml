@@ -322,9 +322,9 @@ control_node:
     type: int
     default_value: 5
     description: >-
-      SCHED_FIFO priority of the whole process (DDS threads included, except Fast DDS's re-send
-      threads), set at start, with wall-clock time only (ignored with use_sim_time); match the
-      driver's communication_priority; 0 = normal scheduling
+      SCHED_FIFO priority of the whole process (DDS threads included), set at start, with wall-
+      clock time only (ignored with use_sim_time); match the driver's communication_priority; 0 =
+      normal scheduling
     read_only: true
     validation:
       bounds<>: [0, 99]

@@ -203,10 +203,9 @@ driver_node:
     type: int
     default_value: 5
     description: >-
-      realtime: SCHED_FIFO priority of the other threads (executor, DDS; Fast DDS's re-send
-      threads stay normally scheduled), set at start, so that commands are received while other
-      nodes run; keep it below realtime_priority and give the controller's process the same
-      (control_node realtime_priority); 0 = normal scheduling
+      realtime: SCHED_FIFO priority of the other threads (executor, DDS), set at start, so that
+      commands are received while other nodes run; keep it below realtime_priority and give the
+      controller's process the same (control_node realtime_priority); 0 = normal scheduling
     validation:
       bounds<>: [0, 99]
   cpu_affinity:
