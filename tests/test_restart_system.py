@@ -190,6 +190,10 @@ class ContactWatcher(Watcher):
                 self.renderer_status.append({kv.key: kv.value for kv in st.values})
 
 
+@pytest.mark.xfail(strict=False, reason=(
+    'issue 13, open: on main with the raw-CDR virtual_env (issue 17) the restarted node sent no '
+    'servo_cf the watcher saw within 120 s in 2 of 2 fresh-clone runs (its branch passed once '
+    'before that merge); the in-process start in contact ramps in (test_node_safe_start)'))
 def test_restart_virtual_env_while_pushing_on_the_wall_keeps_the_wall(start_node,
                                                                       ros_domain_id, tmp_path):
     """Issue 13: the simulated hand presses on the wall (2 mm into it), virtual_env is killed

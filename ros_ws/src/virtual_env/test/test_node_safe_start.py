@@ -2,10 +2,11 @@
 and ramps the force in, a scene or tool change while pushing never steps the output, and
 /diagnostics names the start state, its reason and the counts."""
 
+from geometry_msgs.msg import WrenchStamped
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 
 from virtual_env.renderer import ENGAGING, REACQUIRED, RELEASED, TRACKING
 from virtual_env.virtual_env_node import VirtualEnvNode
@@ -19,7 +20,9 @@ RATE = 50.0  # N/s, engage_force_rate's default
 def node(ros_context):
     n = VirtualEnvNode(context=ros_context)
     n.sent, n.diags = [], []
-    n.pub_wrench.publish = lambda m: n.sent.append(m.wrench.force.z)
+    # servo_cf leaves as CDR bytes (a byte template): read the force back from them
+    n.pub_wrench.publish = lambda data: n.sent.append(
+        deserialize_message(data, WrenchStamped).wrench.force.z)
     n.pub_diag.publish = n.diags.append
     yield n
     n.destroy_node()
