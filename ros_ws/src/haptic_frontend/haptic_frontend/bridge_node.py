@@ -980,8 +980,8 @@ def main(args: list[str] | None = None) -> int:
     except Exception as exc:  # noqa: BLE001 - reported, then a non-zero exit
         # Ctrl-C under a running callback: rclpy shuts the context down, or a C++ call turns
         # the KeyboardInterrupt into another error (its cause)
-        if isinstance(exc.__cause__, KeyboardInterrupt) or (
-                node is not None and not node.context.ok()):
+        # (also while the node is still being built: then there is no node to ask)
+        if isinstance(exc.__cause__, KeyboardInterrupt) or not rclpy.ok():
             return 0
         rclpy.logging.get_logger('frontend_bridge').fatal(f'cannot run: {exc}')
         return 1
