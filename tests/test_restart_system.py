@@ -192,7 +192,7 @@ class ContactWatcher(Watcher):
 
 @pytest.mark.xfail(strict=False, reason=(
     'issue 13, open: on main with the raw-CDR virtual_env (issue 17) the restarted node sent no '
-    'servo_cf the watcher saw within 120 s in 2 of 2 fresh-clone runs (its branch passed once '
+    'servo_cf the watcher saw within 120 s in 2 of 3 fresh-clone runs (its branch passed once '
     'before that merge); the in-process start in contact ramps in (test_node_safe_start)'))
 def test_restart_virtual_env_while_pushing_on_the_wall_keeps_the_wall(start_node,
                                                                       ros_domain_id, tmp_path):
