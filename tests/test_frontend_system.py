@@ -222,6 +222,26 @@ class RosPeer:
         finally:
             self.node.destroy_client(client)
 
+    def driver_counters(self, timeout: float = 30.0) -> tuple[int, float, int]:
+        """(cycles, sample time [s], pacer skipped cycles) of the driver's next /diagnostics."""
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        got = []
+
+        def on_diagnostics(msg: DiagnosticArray) -> None:
+            for status in msg.status:
+                values = {kv.key: kv.value for kv in status.values}
+                if status.name.startswith('/driver_node') and 'cycles' in values:
+                    got.append((int(values['cycles']), float(values['sample_time_s']),
+                                int(values.get('pacer.skipped_cycles', 0))))
+
+        sub = self.node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
+        try:
+            assert self.spin_until(lambda: got, timeout), 'no driver diagnostics'
+            return got[0]
+        finally:
+            self.node.destroy_subscription(sub)
+
     def close(self) -> None:
         import rclpy
 
@@ -289,8 +309,11 @@ def test_channels_schemas_and_display_rate(sim):
         assert len(tri.indices) == 3 * 20480 and 10000 < len(tri.points) < 11000
         assert int({kv.key: kv.value for kv in kinds['molar'].metadata}
                    ['scene_version']) >= 1
-        # the graph is up: the driver's own rate from /diagnostics, via the state channel
-        state = await _state(client, lambda s: (s['rates'].get('driver_hz') or 0) > 900, 60)
+        # the graph is up and settles at 1 kHz: the driver's own rate from /diagnostics (1 s
+        # windows), via the state channel; the windows of the start-up (JIT-compiled kernels
+        # loading, the scene converted) may be off either way (1020 Hz catching up was seen)
+        state = await _state(client, lambda s: abs((s['rates'].get('driver_hz') or 0)
+                                                   - 1000.0) < 20.0, 60)
         assert abs(state['rates']['driver_hz'] - 1000.0) < 20.0, state['rates']
         await client.next('/measured_cp', 30.0)
         # 2 s windows: never above the display rate (the 1 kHz stream is throttled), and at
@@ -427,6 +450,7 @@ class ToothView:
         self.chunks: dict[str, int] = {}
         self.updates: list[tuple[float, int, int]] = []  # (time, entities, deletions)
         self.cleared = 0
+        self.sequence: list[int] = []  # the sync entity's numbers, as received
 
     def apply(self, update) -> None:
         for d in update.deletions:
@@ -435,12 +459,20 @@ class ToothView:
                 self.cleared += 1
             else:
                 self.chunks.pop(d.id, None)
-        for e in update.entities:
+        sync = [e for e in update.entities if e.id == 'tooth/_sync']
+        assert len(sync) == 1, [e.id for e in update.entities]
+        meta = {kv.key: kv.value for kv in sync[0].metadata}
+        self.sequence.append(int(meta['sequence']))
+        entities = [e for e in update.entities if e.id != 'tooth/_sync']
+        for e in entities:
             assert e.id.startswith('tooth/') and e.frame_id == 'base', e.id
             t = e.triangles[0]
             assert len(t.colors) == len(t.points) and len(t.indices) % 3 == 0
             self.chunks[e.id] = len(t.indices) // 3
-        self.updates.append((time.monotonic(), len(update.entities), len(update.deletions)))
+        if meta['full'] == 'true':
+            assert update.deletions and update.deletions[0].type == 1
+        assert int(meta['chunks']) == len(self.chunks) or meta['full'] != 'true'
+        self.updates.append((time.monotonic(), len(entities), len(update.deletions)))
 
     async def pump(self, client, seconds: float, until=None) -> bool:
         """Apply /tooth_mesh messages for up to ``seconds`` or until ``until()``."""
@@ -522,6 +554,9 @@ def test_tooth_mesh_follows_the_drill(sim):
         state = await _state(client)
         assert state['tooth_mesh']['refused'] == 0 and state['tooth_mesh']['sent'] > 0, \
             state['tooth_mesh']
+        # every update numbered once, in order (a gap would tell this client it lost one)
+        assert all(b > a for a, b in zip(tooth.sequence, tooth.sequence[1:], strict=False))
+        assert state['tooth_mesh']['sequence'] >= tooth.sequence[-1]
         await client.ws.close()
 
     run(body())
@@ -581,6 +616,7 @@ def test_browser_view(sim, tmp_path):
         canvas = page.locator('#viewport canvas').bounding_box()
         cx, cy = canvas['x'] + canvas['width'] / 2, canvas['y'] + canvas['height'] / 2
         target0 = page.evaluate('() => window.hapticView.target.toArray()')
+        before = peer.driver_counters()
         page.mouse.move(cx, cy)
         page.mouse.down()
         states = []
@@ -594,9 +630,12 @@ def test_browser_view(sim, tmp_path):
         page.wait_for_function(
             f'() => Math.hypot(window.hapticView.toolPosition[0] - {target1[0]}, '
             f'window.hapticView.toolPosition[1] - {target1[1]}) < 0.0015', timeout=60000)
-        # while dragging the driver kept its rate (its diagnostics, 1 s windows)
-        rates = states[-1]['rates']
-        assert abs(rates['driver_hz'] - 1000.0) < 20.0, rates
+        # while the browser dragged (and rendered in software on the same 2 cores), the driver
+        # kept its rate: its own cycle counter against its own clock, over the whole drag (a
+        # 1 s window is at the mercy of one stall: ~50 ms seen with Chromium's SwiftShader)
+        after = peer.driver_counters()
+        cycles, seconds = after[0] - before[0], after[1] - before[1]
+        assert seconds > 1.0 and cycles >= 0.97 * 1000.0 * seconds, (before, after)
         assert states[-1]['latency']['command_median_ms'] < 1.0, states[-1]['latency']
 
         # a click on the scene control changes the ROS scene
@@ -610,8 +649,19 @@ def test_browser_view(sim, tmp_path):
         # chunks' projected box change when the chunks are hidden
         page.select_option('#scene', 'drill_tooth')
         page.uncheck('#drag')
-        # the whole tooth (~150 chunks, 4 per 0.1 s from virtual_env)
-        page.wait_for_function('() => window.hapticView.toothChunks > 120', timeout=90000)
+        # the whole tooth (~150 chunks, 4 per 0.1 s from virtual_env), all the bridge holds: a
+        # message the bridge's queue dropped for this slow page is asked for again
+        # (stream_sync.js)
+        try:
+            page.wait_for_function('() => window.hapticView.toothChunks > 120 && '
+                                   'window.hapticView.lastState && window.hapticView.toothChunks'
+                                   ' === window.hapticView.lastState.tooth_mesh.chunks',
+                                   timeout=90000)
+        except Exception:
+            print('view:', page.evaluate('() => ({chunks: window.hapticView.toothChunks, '
+                                         'resyncs: window.hapticView.resyncs, '
+                                         'state: window.hapticView.lastState})'))
+            raise
         box = page.evaluate("() => window.hapticView.box('tooth/')")
         lo, hi = box['min'], box['max']
         points = [(lo[0] + f * (hi[0] - lo[0]), 0.5 * (lo[1] + hi[1]), lo[2] + g * (hi[2] - lo[2]))

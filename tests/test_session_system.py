@@ -68,8 +68,8 @@ def test_bag_has_every_topic_once_per_step(session, strategy):
         assert len(set(stamps)) + dropped >= 0.99 * STEPS, (topic, dropped, len(set(stamps)))
         assert len(set(stamps)) <= STEPS
         assert counts[topic] <= 1.01 * STEPS, (topic, counts)
-    # virtual_env answers the poses it gets; its subscription keeps the newest 10, so after a
-    # stall it may skip a few (seen: 28 of 6000 once under load). Diagnostics ~1 Hz.
+    # virtual_env answers every pose (lockstep: its subscription keeps 1000, not the newest
+    # 10; with 10 a loaded machine made it skip up to 7 %). Diagnostics ~1 Hz.
     assert counts['servo_cf'] >= 0.98 * STEPS
     assert counts['diagnostics'] >= 1
     # Keeping up: seen 0 drops in most runs, at most 7 of 6000 on one topic under load.

@@ -47,9 +47,20 @@ RELIABLE_INPUTS = {
 }
 
 
-def _reliable(node: str) -> list[str]:
-    return [arg for topic in RELIABLE_INPUTS[node]
+# Lockstep: virtual_env answers every pose, late if it must (the default keeps the newest 10,
+# right in real time, where an old pose is not worth rendering); a 2-core machine loaded by
+# other jobs starved it for longer than 10 steps and it skipped ~7 % of the steps' servo_cf.
+LOCKSTEP_INPUT_DEPTH = {'virtual_env': 1000}
+
+
+def _reliable(node: str, lockstep: bool = False) -> list[str]:
+    args = [arg for topic in RELIABLE_INPUTS[node]
             for arg in ('-p', f'qos_overrides.{topic}.subscription.reliability:=reliable')]
+    depth = LOCKSTEP_INPUT_DEPTH.get(node) if lockstep else None
+    if depth:
+        args += [arg for topic in RELIABLE_INPUTS[node]
+                 for arg in ('-p', f'qos_overrides.{topic}.subscription.depth:={depth}')]
+    return args
 """s: engagement ramp of the experiment's driver (its scripts start moving at 0.3 s)."""
 DISCOVERY_TIMEOUT_S = 30.0
 
@@ -201,7 +212,7 @@ def run_strategy(config: SessionConfig, strategy: str, monitor: _Monitor, domain
         ])
         graph.start('virtual_env', [
             str(executable('virtual_env', 'virtual_env_node')), '--ros-args', *sim_time,
-            '-p', f'scene:={config.scene}', *_reliable('virtual_env'),
+            '-p', f'scene:={config.scene}', *_reliable('virtual_env', lockstep),
         ])
         graph.start('control', [
             str(executable('haptic_control', 'control_node')), '--ros-args',

@@ -15,7 +15,18 @@ docs/interfaces.md). :class:`ToothChunks` keeps the newest mesh of every chunk (
   every chunk entity the clients hold.
 
 Entity ids are ``tooth/<ns>/<id>``; a chunk entity replaces the previous one of the same id
-(Foxglove's SceneUpdate semantics). ROS-free: the node hands in markers decoded by
+(Foxglove's SceneUpdate semantics).
+
+Every update also carries the entity ``tooth/_sync`` (no primitives: nothing to draw) whose
+metadata numbers the updates: ``sequence`` (1, 2, ... since the bridge started; every update
+goes to every subscriber), ``full`` (``true``: this update replaces every tooth entity a client
+holds, a snapshot or a clear) and ``chunks`` (how many chunks the bridge holds after it). A
+slow client's queue drops its oldest messages (the bridge's ``message_backlog``), and a lost
+update of a stateful channel would leave that client's tooth wrong for good: a client that sees
+``sequence`` jump, or ``/frontend/state`` report a newer ``tooth_mesh.sequence`` than the last
+it got, re-subscribes and gets a full update (the browser view does, ``web/src/stream_sync.js``).
+
+ROS-free: the node hands in markers decoded by
 ``haptic_common.marker_cdr``.
 """
 
@@ -44,6 +55,7 @@ from haptic_common.marker_cdr import ADD, DELETE, DELETEALL, TRIANGLE_LIST, Mark
 from .entities import timestamp
 
 ENTITY_PREFIX = 'tooth/'
+SYNC_ENTITY_ID = f'{ENTITY_PREFIX}_sync'  # not a chunk: numbers the updates (module docstring)
 _IDENTITY = Pose(position=Vector3(x=0.0, y=0.0, z=0.0),
                  orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0))
 
@@ -120,6 +132,8 @@ class ToothChunks:
         self.counters = {'received': 0, 'coalesced': 0, 'refused': 0, 'sent': 0,
                          'deleted': 0}
         self.last_error = ''
+        self.sequence = 0
+        """Number of the last update or snapshot made (0: none yet)."""
 
     def __len__(self) -> int:
         return len(self._chunks)
@@ -189,8 +203,10 @@ class ToothChunks:
             else:
                 entities.append(chunk_entity(chunk, stamp_ns, frame_id))
                 self.counters['sent'] += 1
+        full = self._clear_pending
         self._changed.clear()
         self._clear_pending = False
+        entities.append(self._sync_entity(stamp_ns, frame_id, full))
         return SceneUpdate(deletions=deletions, entities=entities)
 
     def snapshot(self, stamp_ns: int, frame_id: str = 'base') -> SceneUpdate:
@@ -200,9 +216,18 @@ class ToothChunks:
         self._clear_pending = False
         entities = [chunk_entity(c, stamp_ns, frame_id) for c in self._chunks.values()]
         self.counters['sent'] += len(entities)
+        entities.append(self._sync_entity(stamp_ns, frame_id, True))
         return SceneUpdate(deletions=[SceneEntityDeletion(
             timestamp=timestamp(stamp_ns), type=SceneEntityDeletionType.All)],
             entities=entities)
+
+    def _sync_entity(self, stamp_ns: int, frame_id: str, full: bool) -> SceneEntity:
+        self.sequence += 1
+        meta = [KeyValuePair(key='sequence', value=str(self.sequence)),
+                KeyValuePair(key='full', value='true' if full else 'false'),
+                KeyValuePair(key='chunks', value=str(len(self._chunks)))]
+        return SceneEntity(timestamp=timestamp(stamp_ns), frame_id=frame_id, id=SYNC_ENTITY_ID,
+                           metadata=meta)
 
     def _mark(self, key: tuple[str, int]) -> None:
         if key in self._changed:

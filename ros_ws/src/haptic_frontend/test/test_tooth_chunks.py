@@ -11,7 +11,7 @@ from haptic_common.marker_cdr import (
     marker_array_cdr,
     read_marker_array,
 )
-from haptic_frontend.tooth_chunks import ToothChunks, chunk_mesh
+from haptic_frontend.tooth_chunks import SYNC_ENTITY_ID, ToothChunks, chunk_mesh
 
 ALL, MATCHING_ID = 1, 0  # foxglove SceneEntityDeletionType values
 
@@ -49,6 +49,19 @@ def _chunk(cid: int, offset: float = 0.0, n_copies: int = 1, rgba=(0.9, 0.9, 0.8
     return MarkerData(ns='tooth', id=cid, frame_id='base', points=points, colors=colors)
 
 
+def _chunks(update) -> list:
+    """The chunk entities of an update (not its sync entity)."""
+    return [e for e in update.entities if e.id != SYNC_ENTITY_ID]
+
+
+def _sync(update) -> dict:
+    """The sync entity's metadata (every update has exactly one, last)."""
+    assert [e.id for e in update.entities].count(SYNC_ENTITY_ID) == 1
+    sync = update.entities[-1]
+    assert sync.id == SYNC_ENTITY_ID and not sync.triangles
+    return {kv.key: kv.value for kv in sync.metadata}
+
+
 def _triangles(entity) -> int:
     return sum(len(t.indices) // 3 for t in entity.triangles)
 
@@ -77,15 +90,15 @@ def test_changes_between_frames_are_coalesced_latest_wins():
     book = ToothChunks(max_chunks=100)
     book.apply([_chunk(1), _chunk(2)])
     first = _decoded(book.take_update(1, 'base'))
-    assert sorted(e.id for e in first.entities) == ['tooth/tooth/1', 'tooth/tooth/2']
+    assert sorted(e.id for e in _chunks(first)) == ['tooth/tooth/1', 'tooth/tooth/2']
     assert _decoded(book.take_update(2, 'base')) is None  # nothing new: nothing sent
     # chunk 1 re-meshed three times between two frames: one entity, the newest mesh
     for n in (1, 2, 3):
         book.apply([_chunk(1, n_copies=n)])
     update = _decoded(book.take_update(3, 'base'))
-    assert [e.id for e in update.entities] == ['tooth/tooth/1']
-    assert _triangles(update.entities[0]) == 12
-    assert update.entities[0].frame_id == 'base'
+    assert [e.id for e in _chunks(update)] == ['tooth/tooth/1']
+    assert _triangles(_chunks(update)[0]) == 12
+    assert _chunks(update)[0].frame_id == 'base'
     assert book.counters['coalesced'] == 2
     assert not update.deletions
 
@@ -96,14 +109,14 @@ def test_an_emptied_chunk_is_deleted_by_id():
     _decoded(book.take_update(1, 'base'))
     book.apply([MarkerData(ns='tooth', id=2, action=DELETE)])
     update = _decoded(book.take_update(2, 'base'))
-    assert not update.entities
+    assert not _chunks(update)
     assert [(d.id, _deletion_type(d)) for d in update.deletions] == \
         [('tooth/tooth/2', MATCHING_ID)]
     assert len(book) == 1
     # re-meshed then emptied within one frame: the deletion wins
     book.apply([_chunk(1, n_copies=2), MarkerData(ns='tooth', id=1, action=DELETE)])
     update = _decoded(book.take_update(3, 'base'))
-    assert not update.entities and [d.id for d in update.deletions] == ['tooth/tooth/1']
+    assert not _chunks(update) and [d.id for d in update.deletions] == ['tooth/tooth/1']
     assert len(book) == 0
 
 
@@ -114,7 +127,7 @@ def test_a_late_joiner_gets_every_current_chunk_once():
     book.apply([_chunk(0, n_copies=3), MarkerData(ns='tooth', id=4, action=DELETE)])
     snap = _decoded(book.snapshot(2, 'base'))
     assert [_deletion_type(d) for d in snap.deletions] == [ALL]
-    got = {e.id: _triangles(e) for e in snap.entities}
+    got = {e.id: _triangles(e) for e in _chunks(snap)}
     assert got == {'tooth/tooth/0': 12, 'tooth/tooth/1': 8, 'tooth/tooth/2': 12,
                    'tooth/tooth/3': 16}
     # the snapshot carried the pending changes
@@ -128,10 +141,10 @@ def test_clear_deletes_everything_and_the_tooth_comes_back_afresh():
     book.clear()
     update = _decoded(book.take_update(2, 'base'))
     assert [_deletion_type(d) for d in update.deletions] == [ALL]
-    assert not update.entities and len(book) == 0
+    assert not _chunks(update) and len(book) == 0
     book.apply([_chunk(7)])  # the new scene's tooth
     update = _decoded(book.take_update(3, 'base'))
-    assert [e.id for e in update.entities] == ['tooth/tooth/7'] and not update.deletions
+    assert [e.id for e in _chunks(update)] == ['tooth/tooth/7'] and not update.deletions
     book.apply([MarkerData(ns='tooth', id=0, type=SPHERE, action=DELETEALL)])
     assert len(book) == 0
     assert _deletion_type(_decoded(book.take_update(4, 'base')).deletions[0]) == ALL
@@ -158,7 +171,27 @@ def test_round_trip_through_the_wire_format():
     book = ToothChunks(max_chunks=10)
     book.apply(read_marker_array(data))
     decoded = _decoded(book.take_update(5, 'base'))
-    by_id = {e.id: e for e in decoded.entities}
+    by_id = {e.id: e for e in _chunks(decoded)}
     t = by_id['tooth/tooth/1'].triangles[0]
     assert len(t.indices) == 24 and len(t.colors) == len(t.points) == 8
     assert {kv.key: kv.value for kv in by_id['tooth/tooth/9'].metadata} == {'triangles': '4'}
+
+
+def test_updates_are_numbered_and_say_when_they_replace_everything():
+    """A client that lost a message (its queue overflowed) sees the gap in ``sequence``; a
+    full update (snapshot or clear) is its way back to the bridge's tooth."""
+    book = ToothChunks(max_chunks=100)
+    book.apply([_chunk(1), _chunk(2)])
+    first = _decoded(book.take_update(1, 'base'))
+    assert _sync(first) == {'sequence': '1', 'full': 'false', 'chunks': '2'}
+    assert _decoded(book.take_update(2, 'base')) is None  # nothing sent: no number used
+    book.apply([_chunk(1, n_copies=2)])
+    assert _sync(_decoded(book.take_update(3, 'base')))['sequence'] == '2'
+    snap = _decoded(book.snapshot(4, 'base'))
+    assert _sync(snap) == {'sequence': '3', 'full': 'true', 'chunks': '2'}
+    assert len(_chunks(snap)) == 2
+    book.clear()
+    cleared = _decoded(book.take_update(5, 'base'))
+    assert _sync(cleared) == {'sequence': '4', 'full': 'true', 'chunks': '0'}
+    book.apply([MarkerData(ns='tooth', id=0, action=DELETE)])  # deletion-only: still numbered
+    assert book.sequence == 4

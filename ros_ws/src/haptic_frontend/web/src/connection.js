@@ -55,6 +55,7 @@ export class Connection {
     const client = new FoxgloveClient({ ws });
     this.client = client;
     this.subscriptions = new Map();  // subscription id -> {topic, decode}
+    this.channels = new Map();       // topic -> {id, decode} of the server channel
     this.services = new Map();       // name -> id
     this.clientChannels = new Map(); // topic -> client channel id
     this.pending = new Map();        // call id -> {resolve, reject, timer}
@@ -73,6 +74,7 @@ export class Connection {
         let decode;
         try { decode = decoderFor(channel); } catch (err) { console.error(channel.topic, err); continue; }
         if (!decode) continue;
+        this.channels.set(channel.topic, { id: channel.id, decode });
         const id = client.subscribe(channel.id);
         this.subscriptions.set(id, { topic: channel.topic, decode });
       }
@@ -129,6 +131,20 @@ export class Connection {
         serviceId, callId, encoding: 'json', data: new DataView(new TextEncoder().encode(JSON.stringify(request)).buffer),
       });
     });
+  }
+
+  // Subscribe to `topic` afresh: the bridge sends a stateful channel's whole state to a new
+  // subscriber (see stream_sync.js). Messages still queued for the old subscription are ignored.
+  resubscribe(topic) {
+    const channel = this.channels.get(topic);
+    if (!this.connected || !channel) return false;
+    for (const [id, sub] of this.subscriptions) {
+      if (sub.topic !== topic) continue;
+      this.client.unsubscribe(id);
+      this.subscriptions.delete(id);
+    }
+    this.subscriptions.set(this.client.subscribe(channel.id), { topic, decode: channel.decode });
+    return true;
   }
 
   publish(topic, message) {

@@ -5,6 +5,7 @@ import * as THREE from 'three';
 import { OrbitControls } from 'three/examples/jsm/controls/OrbitControls.js';
 import uPlot from 'uplot';
 import { Connection } from './connection.js';
+import { StreamSync } from './stream_sync.js';
 
 const BACKGROUND = 0x20242b;
 const PLOT_SECONDS = 5;
@@ -16,7 +17,7 @@ const $ = (id) => document.getElementById(id);
 const view = {
   connected: false, sceneVersion: 0, sceneMeshes: 0, toolPosition: null, poses: 0,
   displayHz: 0, latencyMs: null, lastState: null, messages: [], target: null,
-  toothChunks: 0, toothTriangles: 0, toothUpdates: 0,
+  toothChunks: 0, toothTriangles: 0, toothUpdates: 0, resyncs: { scene: 0, tooth: 0 },
 };
 window.hapticView = view;
 // for tests and screenshots: a base-frame point -> CSS pixel of the viewport; a scene
@@ -127,9 +128,11 @@ function onScene(update) {
   }
   view.sceneVersion = version;
   view.sceneMeshes = sceneGroup.children.length;
+  sceneSync.received(version, true);  // each /scene message is the whole scene
 }
 
 // the carved tooth: one entity per display chunk, replaced in place (/tooth_mesh)
+const TOOTH_SYNC_ID = 'tooth/_sync';
 const toothGroup = new THREE.Group();
 scene.add(toothGroup);
 const toothChunks = new Map();  // entity id -> { meshes, triangles }
@@ -145,6 +148,11 @@ function onToothMesh(update) {
     else dropChunk(d.id);
   }
   for (const entity of update.entities) {
+    if (entity.id === TOOTH_SYNC_ID) {  // not a chunk: numbers the updates (stream_sync.js)
+      const meta = Object.fromEntries(entity.metadata.map((kv) => [kv.key, kv.value]));
+      toothSync.received(Number(meta.sequence), meta.full === 'true');
+      continue;
+    }
     dropChunk(entity.id);
     const meshes = primitiveMeshes(entity);
     for (const m of meshes) { m.name = entity.id; toothGroup.add(m); }
@@ -255,9 +263,14 @@ const conn = new Connection(`ws://${location.hostname}:${config.ws_port}`, TOPIC
   { topic: 'sim/hand_grip', schemaName: 'std_msgs/msg/Float64' },
 ]);
 window.hapticConnection = conn;
+// a lost /scene or /tooth_mesh message (a slow page: the bridge's queue dropped it) is asked for
+// again; both restart with every new connection
+const sceneSync = new StreamSync({ resubscribe: () => conn.resubscribe('/scene') });
+const toothSync = new StreamSync({ resubscribe: () => conn.resubscribe('/tooth_mesh') });
 conn.onStatus((text, level) => {
   const el = $('conn');
   view.connected = conn.connected;
+  if (text === 'connected') { sceneSync.reset(); toothSync.reset(); }
   if (text === 'connected' || text.startsWith('disconnected') || text.startsWith('no bridge')) {
     el.textContent = text; el.className = level;
   } else { say(text, level); }
@@ -288,6 +301,9 @@ function orbitToTool(p) {
 
 conn.on('/frontend/state', (s) => {
   view.lastState = s;
+  sceneSync.state(s.scene.version);
+  toothSync.state(s.tooth_mesh.sequence);
+  view.resyncs = { scene: sceneSync.resyncs, tooth: toothSync.resyncs };
   if (document.activeElement !== $('scene') && s.scene.name) ensureOption($('scene'), s.scene.name);
   if (document.activeElement !== $('strategy') && s.strategy) $('strategy').value = s.strategy;
   $('drill').hidden = !s.drill.available;
@@ -432,6 +448,7 @@ function frame() {
   poseTimes = poseTimes.filter((t) => t > now - 1000);
   view.displayHz = poseTimes.length;
   view.connected = conn.connected;
+  if (text === 'connected') { sceneSync.reset(); toothSync.reset(); }
   $('rate').textContent = conn.connected ? String(view.displayHz) : '–';
   const lat = view.latencyMs;
   $('latency').textContent = lat === null ? '–' : Math.abs(lat) > 60000 ? 'sim time' : `${lat.toFixed(0)} ms`;
