@@ -51,6 +51,7 @@ RELIABLE_INPUTS = {
 # right in real time, where an old pose is not worth rendering); a 2-core machine loaded by
 # other jobs starved it for longer than 10 steps and it skipped ~7 % of the steps' servo_cf.
 LOCKSTEP_INPUT_DEPTH = {'virtual_env': 1000}
+LOCKSTEP_RECORDER_DEPTH = 5000
 
 
 def _reliable(node: str, lockstep: bool = False) -> list[str]:
@@ -209,6 +210,10 @@ def run_strategy(config: SessionConfig, strategy: str, monitor: _Monitor, domain
         graph.start('recorder', [
             str(executable('haptic_tools', 'recorder_node')), '--ros-args', *sim_time,
             '-p', f'output:={bag}', '-p', f'strategy:={strategy}',
+            # lockstep runs as fast as the graph answers, with the recorder outside that loop:
+            # 5 s of every stream queued (1 s, the default, was lost silently, ~4 % of one
+            # topic, with the machine shared by other jobs)
+            *(['-p', f'queue_depth:={LOCKSTEP_RECORDER_DEPTH}'] if lockstep else []),
         ])
         graph.start('virtual_env', [
             str(executable('virtual_env', 'virtual_env_node')), '--ros-args', *sim_time,
