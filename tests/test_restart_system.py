@@ -92,6 +92,16 @@ def largest_step(felt: dict[int, np.ndarray]) -> tuple[float, float]:
     return float(steps[worst]), float((keys[worst + 1] - keys[0]) * 1e-9)
 
 
+def _start_control_and_wall(start_node, watcher, env_args: tuple[str, ...]):
+    """control_node and virtual_env_node (the wall), once both listen to the driver's side."""
+    control = start_node('haptic_control', 'control_node')
+    env = start_node('virtual_env', 'virtual_env_node', *env_args)
+    assert watcher.spin_until(
+        lambda: watcher.node.count_subscribers(f'{NS}/leg_states') >= 1
+        and watcher.node.count_subscribers(f'{NS}/measured_cp') >= 1, 90.0)
+    return control, env
+
+
 @pytest.mark.xfail(strict=False, reason=(
     'issue 13 acceptance not met reliably yet: the largest felt step around a controller '
     'restart measured 0.5-1.15 N (limit 1 N) on a loaded machine'))
@@ -101,11 +111,7 @@ def test_kill_and_restart_control_and_virtual_env_never_jolt(start_node, ros_dom
     restarts: dict[str, float] = {}
     try:
         env_args = ('-p', 'scene:=wall')
-        control = start_node('haptic_control', 'control_node')
-        env = start_node('virtual_env', 'virtual_env_node', *env_args)
-        assert watcher.spin_until(
-            lambda: watcher.node.count_subscribers(f'{NS}/leg_states') >= 1
-            and watcher.node.count_subscribers(f'{NS}/measured_cp') >= 1, 90.0)
+        control, env = _start_control_and_wall(start_node, watcher, env_args)
         script = tmp_path / 'script.yaml'
         # the contact phase starts once the free-space kill is done (set below, in device
         # time = wall time of the real-time driver): start far ahead, re-timed by a restart
@@ -204,11 +210,7 @@ def test_restart_virtual_env_while_pushing_on_the_wall_keeps_the_wall(start_node
     watcher = ContactWatcher(ros_domain_id)
     env_args = ('-p', 'scene:=wall')
     try:
-        control = start_node('haptic_control', 'control_node')
-        env = start_node('virtual_env', 'virtual_env_node', *env_args)
-        assert watcher.spin_until(
-            lambda: watcher.node.count_subscribers(f'{NS}/leg_states') >= 1
-            and watcher.node.count_subscribers(f'{NS}/measured_cp') >= 1, 90.0)
+        control, env = _start_control_and_wall(start_node, watcher, env_args)
         script = tmp_path / 'script.yaml'
         # then pushing 0.5 mm past the first touch (the burr's surface 0.5 mm into the wall)
         text = SCRIPT % {'t_free': 1.0, 't_contact': 3.0}
