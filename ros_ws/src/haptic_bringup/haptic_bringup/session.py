@@ -37,6 +37,7 @@ STRATEGIES = ('open_loop', 'gravity_compensation', 'computed_torque', 'computed_
 # loaded by other jobs): a run fails when its device time stops advancing, not when it is slow.
 STALL_TIMEOUT_S = 60.0
 SESSION_ENGAGEMENT_RAMP_S = 0.2
+"""s: engagement ramp of the experiment's driver (its scripts start moving at 0.3 s)."""
 # Lockstep: each step's messages must all get through (a best-effort sample lost on a loaded
 # machine would stall the step until the driver re-publishes it), so the session makes the
 # nodes' stream subscriptions reliable (QoSOverridingOptions, haptic_common.qos).
@@ -54,15 +55,14 @@ LOCKSTEP_INPUT_DEPTH = {'virtual_env': 1000}
 LOCKSTEP_RECORDER_DEPTH = 5000
 
 
-def _reliable(node: str, lockstep: bool = False) -> list[str]:
-    args = [arg for topic in RELIABLE_INPUTS[node]
-            for arg in ('-p', f'qos_overrides.{topic}.subscription.reliability:=reliable')]
-    depth = LOCKSTEP_INPUT_DEPTH.get(node) if lockstep else None
-    if depth:
-        args += [arg for topic in RELIABLE_INPUTS[node]
-                 for arg in ('-p', f'qos_overrides.{topic}.subscription.depth:={depth}')]
-    return args
-"""s: engagement ramp of the experiment's driver (its scripts start moving at 0.3 s)."""
+def _stream_input_args(node: str, lockstep: bool = False) -> list[str]:
+    """The QoS overrides of ``node``'s stream subscriptions: reliable, and in lockstep the
+    node's LOCKSTEP_INPUT_DEPTH if it has one."""
+    settings = ['reliability:=reliable']
+    if lockstep and node in LOCKSTEP_INPUT_DEPTH:
+        settings.append(f'depth:={LOCKSTEP_INPUT_DEPTH[node]}')
+    return [arg for topic in RELIABLE_INPUTS[node] for setting in settings
+            for arg in ('-p', f'qos_overrides.{topic}.subscription.{setting}')]
 DISCOVERY_TIMEOUT_S = 30.0
 
 
@@ -217,13 +217,13 @@ def run_strategy(config: SessionConfig, strategy: str, monitor: _Monitor, domain
         ])
         graph.start('virtual_env', [
             str(executable('virtual_env', 'virtual_env_node')), '--ros-args', *sim_time,
-            '-p', f'scene:={config.scene}', *_reliable('virtual_env', lockstep),
+            '-p', f'scene:={config.scene}', *_stream_input_args('virtual_env', lockstep),
         ])
         graph.start('control', [
             str(executable('haptic_control', 'control_node')), '--ros-args',
             '--params-file', str(_overlay(logs / 'control_run.yaml', 'control_node', {
                 'strategy': strategy, 'sync_servo_cf': lockstep, 'use_sim_time': lockstep})),
-            *_reliable('control'),
+            *_stream_input_args('control'),
         ])
         # The driver goes last, once its listeners are matched, so that the recorder sees every
         # step from the first one.
@@ -239,7 +239,7 @@ def run_strategy(config: SessionConfig, strategy: str, monitor: _Monitor, domain
                 # (the driver's default, 1 s, is for a hand that has just grabbed the device)
                 'engagement_ramp_time': SESSION_ENGAGEMENT_RAMP_S,
                 'lockstep_wait_for_subscribers': 2})),  # control + recorder
-            *_reliable('driver'),
+            *_stream_input_args('driver'),
         ])
         last_print = 0.0
         last_progress, progress_wall = -1.0, time.monotonic()

@@ -169,18 +169,18 @@ def parse_joint_state(data: bytes) -> tuple[int, int, list[bytes], int, int, int
     return sec, nanosec, names, p_off, n_pos, e_off, n_eff
 
 
-_DOUBLES = {n: struct.Struct(f'<{n}d') for n in (6, 7)}
+_SIX = struct.Struct('<6d')
+_SEVEN = struct.Struct('<7d')
 
 
-def _parse_stamped_doubles(data: bytes, count: int, what: str
+def _parse_stamped_doubles(data: bytes, doubles: struct.Struct, what: str
                            ) -> tuple[int, int, bytes, tuple[float, ...]]:
-    """A std_msgs/Header followed by ``count`` float64 fields and nothing else (the stamped
-    geometry messages): (sec, nanosec, frame_id, values)."""
+    """A std_msgs/Header followed by only float64 fields (``doubles``: the stamped geometry
+    messages): (sec, nanosec, frame_id, values)."""
     sec, nanosec = read_stamp(data)
     try:
         frame, pos = _string(data, 12)
-        pos = _align(pos, 8)
-        values = _DOUBLES[count].unpack_from(data, pos)
+        values = doubles.unpack_from(data, _align(pos, 8))
     except struct.error as err:
         raise CdrError(f'truncated {what}: {err}') from err
     return sec, nanosec, frame, values
@@ -188,17 +188,17 @@ def _parse_stamped_doubles(data: bytes, count: int, what: str
 
 def parse_wrench_stamped(data: bytes) -> tuple[int, int, bytes, tuple[float, ...]]:
     """geometry_msgs/WrenchStamped: (sec, nanosec, frame_id, (fx, fy, fz, tx, ty, tz))."""
-    return _parse_stamped_doubles(data, 6, 'WrenchStamped')
+    return _parse_stamped_doubles(data, _SIX, 'WrenchStamped')
 
 
 def parse_twist_stamped(data: bytes) -> tuple[int, int, bytes, tuple[float, ...]]:
     """geometry_msgs/TwistStamped: (sec, nanosec, frame_id, (vx, vy, vz, wx, wy, wz))."""
-    return _parse_stamped_doubles(data, 6, 'TwistStamped')
+    return _parse_stamped_doubles(data, _SIX, 'TwistStamped')
 
 
 def parse_pose_stamped(data: bytes) -> tuple[int, int, bytes, tuple[float, ...]]:
     """geometry_msgs/PoseStamped: (sec, nanosec, frame_id, (x, y, z, qx, qy, qz, qw))."""
-    return _parse_stamped_doubles(data, 7, 'PoseStamped')
+    return _parse_stamped_doubles(data, _SEVEN, 'PoseStamped')
 
 
 # -- compiled fast path for leg_states (the kernel is in _cdr_kernels) ------------------------

@@ -30,7 +30,6 @@ export class StreamSync {
   received(sequence, full) {
     if (full) {
       this.synced = true;
-      this._askedAt = null;
     } else if (this.synced && sequence !== this.last + 1) {
       this._lost();
     }
@@ -41,7 +40,7 @@ export class StreamSync {
   state(sequence) {
     if (!this.synced) {
       if (!sequence) return;  // the bridge has sent nothing yet
-      if (this._askedAt === null || this._now() - this._askedAt >= this.retryMs) this._ask();
+      if (this._now() - this._askedAt >= this.retryMs) this._ask();  // its answer was lost
       return;
     }
     if (sequence > this.last) this._lost();
