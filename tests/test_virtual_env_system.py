@@ -44,14 +44,29 @@ def test_installed_node_renders_wall(virtual_env, client):
     node, ex = client
     proc = virtual_env('-p', 'scene:=wall')
     try:
-        got = []
-        sub = node.create_subscription(WrenchStamped, 'servo_cf', got.append, 50)
+        got, primed = [], []  # answers to the run (stamp sec 100) and to the priming pose
+        sub = node.create_subscription(
+            WrenchStamped, 'servo_cf',
+            lambda m: (got if m.header.stamp.sec == 100 else primed).append(m), 50)
         pub = node.create_publisher(PoseStamped, 'measured_cp', 50)
         twist = node.create_publisher(TwistStamped, 'measured_cv', 50)
         # matched both ways: a first answer sent before its publisher matched is lost
         assert spin_until(ex, lambda: pub.get_subscription_count() > 0
                           and twist.get_subscription_count() > 0
                           and sub.get_publisher_count() > 0, 60.0), 'node not up'
+        # ...and the node's best-effort reader may match the test's writer a moment after the
+        # writer matched it (a sample sent in between is dropped): one home pose, stamped
+        # before the run, is sent until it is answered
+        prime = PoseStamped()
+        prime.header.frame_id = 'base'
+        prime.header.stamp.sec = 99
+        prime.pose.position.z = HOME_Z
+        prime.pose.orientation.w = 1.0
+        for _ in range(50):
+            pub.publish(prime)
+            if spin_until(ex, lambda: primed, 0.2):
+                break
+        assert primed, f'no answer to the home pose; node log:\n{proc.log[-3000:]}'
         zs = [HOME_Z - 0.0005 * k for k in range(21)] + [WALL_Z + BURR - 0.001] * 5
         sent = 0
         for i, z in enumerate(zs):
@@ -74,9 +89,10 @@ def test_installed_node_renders_wall(virtual_env, client):
         assert got[0].wrench.force.z == 0.0
         bad = PoseStamped()
         bad.pose.position.x = float('nan')
+        n_primed = len(primed)
         pub.publish(bad)
         spin_until(ex, lambda: False, 0.3)
-        assert len(got) == len(zs)  # the NaN pose produced no wrench
+        assert len(got) == len(zs) and len(primed) == n_primed  # the NaN pose: no wrench
         assert proc.running()
     finally:
         code = proc.stop()
