@@ -64,6 +64,9 @@ def _stream_input_args(node: str, lockstep: bool = False) -> list[str]:
     return [arg for topic in RELIABLE_INPUTS[node] for setting in settings
             for arg in ('-p', f'qos_overrides.{topic}.subscription.{setting}')]
 DISCOVERY_TIMEOUT_S = 30.0
+# The graph shows a subscriber before every writer has matched it: the recorder's servo_cf
+# reader once matched virtual_env's writer 0.7 s (684 steps) after the count was reached.
+DISCOVERY_SETTLE_S = 1.5
 
 
 class SessionError(RuntimeError):
@@ -230,6 +233,7 @@ def run_strategy(config: SessionConfig, strategy: str, monitor: _Monitor, domain
         monitor.wait_for_subscribers(
             {'leg_states': 2, 'measured_cp': 2, 'servo_cf': 2, 'current_command': 1}, graph
         )
+        monitor.spin_for(DISCOVERY_SETTLE_S)
         driver = graph.start('driver', [
             str(executable('haptic_driver', 'driver_node')), '--ros-args',
             '--params-file', str(_overlay(logs / 'driver_run.yaml', 'driver_node', {
