@@ -22,6 +22,8 @@ from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedE
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from .gc_pauses import freeze_heap, process_gc_pauses
+
 EXECUTORS = ('events', 'single_threaded')
 """Executors a node may be spun on (``make_executor``)."""
 
@@ -88,7 +90,8 @@ def run_node(
     or a function of the node; ``spin(node, executor)`` runs until the node is done and may
     return a status (None = 0). Ctrl-C and an external shutdown end the run with 0; any other
     error while the context is up is logged and gives 1 (once the context is down, an error
-    of a callback cut short by the shutdown is not a failure).
+    of a callback cut short by the shutdown is not a failure). The heap of the built node is
+    frozen (:func:`~haptic_common.gc_pauses.freeze_heap`) before it spins.
     """
     _STOP.clear()
     handlers = _stop_on_signals()
@@ -105,6 +108,10 @@ def run_node(
                         if isinstance(exc, kind))
         spinner = executor(node) if callable(executor) else make_executor(executor)
         spinner.add_node(node)
+        # What start-up built lives as long as the process: out of the collector's reach, so
+        # that a full collection does not stall a 1 kHz callback for tens of ms (gc_pauses)
+        freeze_heap()
+        process_gc_pauses()
         return spin(node, spinner) or 0
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0

@@ -35,6 +35,7 @@ from haptic_common.cdr import (
 from haptic_common.contract import BASE_FRAME, LEG_NAMES
 from haptic_common.engagement import STATES as ENGAGEMENT_STATES
 from haptic_common.engagement import integrator_may_run
+from haptic_common.gc_pauses import process_gc_pauses
 from haptic_common.node import make_executor, run_node, running
 from haptic_common.parameter_spec import config_from
 from haptic_common.parameters import ParameterBinding
@@ -384,6 +385,7 @@ class ControlNode(Node):
             'rejected_by_reason': ','.join(f'{k}={v}' for k, v in sorted(stats.rejected.items())),
             'reference_weight': float(self.controller.weights[0]),
             'sync_timeouts': self._sync_timeouts,
+            **process_gc_pauses().statistics(),
         }
         status.values = [KeyValue(key=key, value=f'{value:.6g}' if isinstance(value, float)
                                   else str(value)) for key, value in values.items()]

@@ -72,6 +72,7 @@ from std_msgs.msg import String as StringMsg
 from haptic_common import contract
 from haptic_common.cdr import JS_OK, JointStateReader, RawTemplate
 from haptic_common.contract import LEG_NAMES
+from haptic_common.gc_pauses import freeze_heap, process_gc_pauses
 from haptic_common.node import make_executor, run_node, spin_until
 from haptic_common.parameter_spec import InvalidParameterError, config_from
 from haptic_common.parameters import ParameterBinding
@@ -266,6 +267,7 @@ class DriverNode(rclpy.lifecycle.Node):
         # no executor callback, no rclpy message conversion
         self._command_intake = CommandIntake(self, contract.CURRENT_COMMAND, stream_input_qos(),
                                              STREAM_INPUT_OVERRIDES)
+        freeze_heap()  # the device and its kernels: out of the collector's reach (gc_pauses)
         loop.start()
         self.get_logger().info(
             f'configured: backend={config.backend} mode={config.mode} '
@@ -393,6 +395,7 @@ class DriverNode(rclpy.lifecycle.Node):
         values = self._diagnostics.values(self.config, self._loop, self.lifecycle_state)
         if self._hand_input is not None:
             values.update(self._hand_input.statistics())
+        values.update(process_gc_pauses().statistics())
         return values
 
     def _publish_diagnostics(self) -> None:

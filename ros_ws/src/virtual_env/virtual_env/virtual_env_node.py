@@ -30,6 +30,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from haptic_common import contract
 from haptic_common.cdr import CdrError, RawTemplate, parse_pose_stamped, parse_twist_stamped
+from haptic_common.gc_pauses import freeze_heap, process_gc_pauses
 from haptic_common.marker_cdr import DELETE, MarkerData, marker_array_cdr
 from haptic_common.node import run_node
 from haptic_common.parameters import ParameterBinding
@@ -190,6 +191,8 @@ class VirtualEnvNode(Node):
             self.renderer = renderer
             self._new_mesher()
             self._publish_scene()
+            del old
+            freeze_heap()  # the new scene's model: out of the collector's reach (gc_pauses)
             self.get_logger().info(f'scene {renderer.scene.name!r} loaded')
         tooth = self.renderer.tooth
         if tooth is not None and (renderer is not None or {'drill', 'burr_speed'} & set(changed)):
@@ -331,6 +334,8 @@ class VirtualEnvNode(Node):
             'start_events': ', '.join(f'{k}: {v}' for k, v in sorted(r.start_events.items()))
             or 'none',
         }
+        values.update({k: format(v, '.6g') if isinstance(v, float) else str(v)
+                       for k, v in process_gc_pauses().statistics().items()})
         st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         msg = DiagnosticArray(status=[st] + self._drilling_status())
         msg.header.stamp = self.get_clock().now().to_msg()
