@@ -5,6 +5,13 @@ and is answered by ``current_command`` (same stamp), then ``measured_cp``/``meas
 ``measured_cf``. ``servo_cf`` (Fe at the TCP, base frame) is the reference. All topic names are
 relative; see docs/interfaces.md. Every parameter is declared in control_node_parameters.yaml
 (next to this module); :class:`haptic_common.parameters.ParameterBinding` declares them.
+
+The two 1 kHz inputs (``leg_states``, ``servo_cf``) are taken raw by the node's input thread
+(:mod:`haptic_common.raw_intake`, helper node ``<name>_intake``), not by the executor: the
+executor's callback per message cost more CPU than the cycle (README, "The whole graph in real
+time"). The executor (main thread) serves the rest: ``engagement``, parameters, diagnostics;
+``_lock`` keeps the two threads off the controller's state at the same time. In-process, a
+caller that spins the executor itself takes the inputs with :meth:`ControlNode.poll`.
 """
 
 from __future__ import annotations
@@ -12,6 +19,7 @@ from __future__ import annotations
 from dataclasses import fields
 import math
 import sys
+import threading
 import time
 from typing import Any
 
@@ -46,7 +54,9 @@ from haptic_common.qos import (
     STREAM_QOS,
     stream_input_qos,
 )
+from haptic_common.raw_intake import RawIntake
 from haptic_common.realtime import (
+    set_thread_name,
     try_cpu_affinity,
     try_fifo_priority,
 )
@@ -111,14 +121,15 @@ class ControlNode(Node):
         self._cf_pub = self.create_publisher(WrenchStamped, contract.MEASURED_CF, STREAM_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, INPUT_QOS)
         # Raw (serialised) in and out: rclpy's message conversion costs more than the control
-        # computation (see haptic_common.cdr and the README's benchmark section).
+        # computation (see haptic_common.cdr and the README's benchmark section); taken by the
+        # input thread, not the executor (module docstring).
         # Best effort (haptic_common.qos): reliable and best-effort publishers are both heard.
-        self.create_subscription(JointState, contract.LEG_STATES, self._on_leg_states,
-                                 stream_input_qos(), raw=True,
-                                 qos_overriding_options=STREAM_INPUT_OVERRIDES)
-        self.create_subscription(WrenchStamped, contract.SERVO_CF, self._on_servo_cf,
-                                 stream_input_qos(), raw=True,
-                                 qos_overriding_options=STREAM_INPUT_OVERRIDES)
+        self._lock = threading.Lock()
+        self._intake = RawIntake(self, 'intake')
+        self._intake.subscribe(JointState, contract.LEG_STATES, stream_input_qos(),
+                               self._take_leg_states, STREAM_INPUT_OVERRIDES)
+        self._intake.subscribe(WrenchStamped, contract.SERVO_CF, stream_input_qos(),
+                               self._take_servo_cf, STREAM_INPUT_OVERRIDES)
         # The driver's engagement state: the integrator holds unless the commands are applied.
         self._engagement = 'unknown'
         self.create_subscription(StringMsg, contract.ENGAGEMENT, self._on_engagement,
@@ -179,6 +190,10 @@ class ControlNode(Node):
 
     def _apply_parameters(self, changed: dict) -> None:
         """Post-set: the values were validated by :func:`_validate_parameters`."""
+        with self._lock:
+            self._apply_parameters_locked(changed)
+
+    def _apply_parameters_locked(self, changed: dict) -> None:
         controller_changes = {k: v for k, v in changed.items() if k in _CONTROLLER_FIELDS}
         if controller_changes:
             self.controller.update_config(**controller_changes)
@@ -230,8 +245,19 @@ class ControlNode(Node):
             self._pending = None
             self._cycle(pending)
 
+    def _take_servo_cf(self, data: bytes, _received_s: float) -> None:
+        with self._lock:
+            self._on_servo_cf(data)
+
+    def _take_leg_states(self, data: bytes, _received_s: float) -> None:
+        with self._lock:
+            self._on_leg_states(data)
+
     def _on_engagement(self, msg: StringMsg) -> None:
-        state = msg.data
+        with self._lock:
+            self._engagement_changed(msg.data)
+
+    def _engagement_changed(self, state: str) -> None:
         if state not in ENGAGEMENT_STATES:
             self.controller.stats.reject('engagement_unknown_state')
             return
@@ -256,13 +282,27 @@ class ControlNode(Node):
         self._cycle(msg)
 
     def poll(self) -> None:
+        """Take the queued inputs without waiting (in-process callers that spin the executor
+        themselves) and release an expired pending cycle."""
+        self._intake.drain()
+        self.release_expired()
+
+    def wait_for_inputs(self) -> None:
+        """The input thread's step: wait for ``leg_states``/``servo_cf`` (the GIL released),
+        handle them, release a pending (sync_servo_cf) cycle whose bounded wait has expired."""
+        self._intake.wait(0.001 if self._pending is not None else 0.05)
+        self.release_expired()
+
+    def release_expired(self) -> None:
         """Release a pending (sync_servo_cf) cycle whose bounded wait has expired."""
         if self._pending is not None and (
             time.perf_counter() - self._pending_since > self._sync_timeout
         ):
-            pending, self._pending = self._pending, None
-            self._sync_timeouts += 1
-            self._cycle(pending)
+            with self._lock:
+                pending, self._pending = self._pending, None
+                if pending is not None:
+                    self._sync_timeouts += 1
+                    self._cycle(pending)
 
     @property
     def waiting(self) -> bool:
@@ -338,7 +378,15 @@ class ControlNode(Node):
 
     # -- diagnostics -----------------------------------------------------------------------
 
+    def destroy_node(self) -> None:
+        self._intake.destroy()
+        super().destroy_node()
+
     def _publish_diagnostics(self) -> None:
+        with self._lock:
+            self._publish_diagnostics_locked()
+
+    def _publish_diagnostics_locked(self) -> None:
         now = time.perf_counter()
         elapsed = max(now - self._window_start, 1e-9)
         arrivals = self._arrivals.values()
@@ -403,12 +451,32 @@ class ControlNode(Node):
 
 
 def spin(node: ControlNode, executor: Any, until=None) -> None:
-    """spin_once until ``until()``; a cycle waiting for its servo_cf (``sync_servo_cf``) is
-    released by :meth:`ControlNode.poll` after every spin."""
+    """The inputs on their own thread (``control_inputs``, started here: it inherits the
+    process's scheduling), the executor on this one, until ``until()`` or the stop."""
     context = node.context
-    while running(context) and (until is None or not until()):
-        executor.spin_once(timeout_sec=0.001 if node.waiting else 0.05)
-        node.poll()
+
+    def go_on() -> bool:
+        return running(context) and (until is None or not until())
+
+    failure: list[BaseException] = []
+
+    def inputs() -> None:
+        set_thread_name('control_inputs')
+        try:
+            while go_on():
+                node.wait_for_inputs()
+        except BaseException as exc:  # noqa: BLE001 - handed to the main thread, re-raised
+            failure.append(exc)
+
+    thread = threading.Thread(target=inputs, name='control_inputs', daemon=True)
+    thread.start()
+    try:
+        while go_on() and not failure:
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        thread.join(timeout=1.0)
+    if failure:
+        raise failure[0]
 
 
 def _spin(node: ControlNode, executor: Any) -> None:

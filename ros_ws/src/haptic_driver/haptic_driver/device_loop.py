@@ -4,7 +4,7 @@
 timing and the counters. It publishes through a :class:`LoopOutputs` (the node's publishers;
 a test passes plain Python) and takes commands through :meth:`DeviceLoop.submit_command`:
 called by this thread itself when the node gives a ``take_commands`` (the loop waits for its
-answers in ``take_commands``, :mod:`haptic_driver.command_intake`), or from any other thread
+answers in ``take_commands``, :mod:`haptic_common.raw_intake`), or from any other thread
 (which then wakes the loop). Two schedules (see the driver_node module docstring):
 
 * real time: a dedicated thread paces the loop on absolute wall-clock deadlines

@@ -11,8 +11,8 @@ Topics (see docs/interfaces.md):
 * subscribes ``current_command`` (sensor_msgs/JointState, best effort: hears reliable and
   best-effort publishers): effort = current set-points [A], header.stamp = stamp of the
   ``leg_states`` it answers (or the client's clock, real time; docs/interfaces.md); taken by
-  the device loop's thread itself, not by the executor (:mod:`.command_intake`, through a
-  helper node ``<name>_command_intake``);
+  the device loop's thread itself, not by the executor (:mod:`haptic_common.raw_intake`,
+  through a helper node ``<name>_command_intake``);
 * publishes ``sim/interaction_wrench`` (WrenchStamped) and ``sim/true_pose`` (PoseStamped),
   ground truth of the simulated device, every cycle (sim backend only);
 * publishes ``engagement`` (std_msgs/String, latched) on every change of the engagement state
@@ -83,6 +83,7 @@ from haptic_common.qos import (
     STREAM_QOS,
     stream_input_qos,
 )
+from haptic_common.raw_intake import RawIntake
 from haptic_common.realtime import (
     CpuListError,
     try_cpu_affinity,
@@ -91,7 +92,6 @@ from haptic_common.realtime import (
 
 from .backend import BackendError, LegSample
 from .backend_factory import BackendFactory, make_backend
-from .command_intake import CommandIntake
 from .device_loop import DeviceLoop
 from .diagnostics import ERROR, OK, WARN, DriverDiagnostics, format_value, status
 from .driver_config import (
@@ -147,7 +147,7 @@ class DriverNode(rclpy.lifecycle.Node):
         self._command_reader.read(serialize_message(
             JointState(name=list(LEG_NAMES), effort=[0.0] * len(LEG_NAMES))))
         self._pubs: dict[str, Any] = {}
-        self._command_intake: CommandIntake | None = None
+        self._command_intake: RawIntake | None = None
         # Commands are taken once the start-up transitions are done (start(): configure and
         # activate), as an executor spun after start() would: otherwise a lockstep loop could
         # step on answers before the activation and the run would depend on that race.
@@ -265,8 +265,9 @@ class DriverNode(rclpy.lifecycle.Node):
                                                          LATCHED_QOS)
         # taken by the loop thread itself (command_intake) and read in place (haptic_common.cdr):
         # no executor callback, no rclpy message conversion
-        self._command_intake = CommandIntake(self, contract.CURRENT_COMMAND, stream_input_qos(),
-                                             STREAM_INPUT_OVERRIDES)
+        self._command_intake = RawIntake(self, 'command_intake')
+        self._command_intake.subscribe(JointState, contract.CURRENT_COMMAND, stream_input_qos(),
+                                       self._on_command, STREAM_INPUT_OVERRIDES)
         freeze_heap()  # the device and its kernels: out of the collector's reach (gc_pauses)
         loop.start()
         self.get_logger().info(
@@ -329,7 +330,7 @@ class DriverNode(rclpy.lifecycle.Node):
         intake = self._command_intake
         if intake is None or not self._commands_open.wait(timeout_s):
             return 0
-        return intake.wait(timeout_s, self._on_command)
+        return intake.wait(timeout_s)
 
     def _on_command(self, data: bytes, received_s: float) -> None:
         loop = self._loop

@@ -1,0 +1,67 @@
+"""RawIntake in-process with its own rclpy Context: two raw subscriptions one thread takes."""
+
+import time
+
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+from geometry_msgs.msg import WrenchStamped  # noqa: E402
+from rclpy.serialization import deserialize_message  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+
+from haptic_common.domain import reserve_domain_id  # noqa: E402
+from haptic_common.qos import INPUT_QOS, STREAM_INPUT_OVERRIDES  # noqa: E402
+from haptic_common.raw_intake import RawIntake  # noqa: E402
+
+
+@pytest.fixture
+def graph():
+    domain = reserve_domain_id()
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, domain_id=domain.domain_id)
+    node = rclpy.create_node('taker', context=ctx)
+    peer = rclpy.create_node('peer', context=ctx)
+    yield node, peer
+    peer.destroy_node()
+    node.destroy_node()
+    rclpy.shutdown(context=ctx)
+    domain.release()
+
+
+def test_wait_takes_each_topics_messages_raw_in_order(graph):
+    node, peer = graph
+    got = []
+    intake = RawIntake(node, 'intake')
+    intake.subscribe(JointState, 'legs', INPUT_QOS, lambda d, t: got.append(('legs', d, t)),
+                     STREAM_INPUT_OVERRIDES)
+    intake.subscribe(WrenchStamped, 'wrench', INPUT_QOS, lambda d, t: got.append(('w', d, t)))
+    try:
+        # the subscriptions live on a helper node; their QoS overrides on the node itself
+        assert intake.topic_name(0) == '/legs'
+        assert node.has_parameter('qos_overrides./legs.subscription.reliability')
+        assert 'taker_intake' in node.get_node_names()
+        legs = peer.create_publisher(JointState, 'legs', INPUT_QOS)
+        wrench = peer.create_publisher(WrenchStamped, 'wrench', INPUT_QOS)
+        deadline = time.monotonic() + 5.0
+        while (legs.get_subscription_count() < 1 or wrench.get_subscription_count() < 1) \
+                and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert intake.wait(0.0) == 0  # nothing queued, no wait
+        t0 = time.monotonic()
+        assert intake.wait(0.05) == 0  # nothing comes: waits about the timeout
+        assert time.monotonic() - t0 >= 0.04 and intake.waits == 1
+        for n in range(3):
+            legs.publish(JointState(name=[f'leg{n}']))
+        wrench.publish(WrenchStamped())
+        taken = 0
+        while taken < 4 and time.monotonic() < deadline:
+            taken += intake.wait(0.5)
+        assert taken == 4
+        names = [deserialize_message(d, JointState).name[0] for k, d, _ in got if k == 'legs']
+        assert names == ['leg0', 'leg1', 'leg2']
+        assert sum(k == 'w' for k, _, _ in got) == 1
+        assert all(isinstance(d, bytes) and abs(t - time.time()) < 10 for _, d, t in got)
+    finally:
+        intake.destroy()
+    assert 'taker_intake' not in node.get_node_names()
