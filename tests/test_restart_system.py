@@ -233,25 +233,34 @@ def test_restart_virtual_env_while_pushing_on_the_wall_keeps_the_wall(start_node
         # ramped in and settled (and the watcher's backlog read)
         assert watcher.spin_until(lambda: watcher.servo_z[-1][0] > t_first + 2.5, 60.0)
         restart_s = watcher.servo_z[first][0] - started
-        felt_from = int(watcher.servo_z[first][0] * 1e9)
+        # the felt force from the restart on: the driver's stream, matched all along (the
+        # watcher's reader can match the restarted writer after its first outputs)
+        felt_from = int(started * 1e9)
         assert driver.running() and control.running() and env.running()
     finally:
         watcher.close()
     after = np.array([f for _, f in watcher.servo_z[first:]])
     t_after = np.array([t for t, _ in watcher.servo_z[first:]])
-    steps = np.abs(np.diff(after))
     settled = float(np.median(after[-200:]))
-    full_at = float(t_after[np.argmax(after >= 0.95 * settled)] - t_after[0])
+    ramp_end = int(np.argmax(after >= 0.95 * settled))
+    full_at = float(t_after[ramp_end] - t_after[0])
+    # the ramp per message, not per cycle: a restarted renderer that skips poses (a start-up,
+    # a loaded machine) goes on from its last output, not by the ramp of the gap's wall time
+    # (after the ramp the output follows the tool: a stalled renderer's next answer may
+    # differ by what the tool moved meanwhile; the felt force is the criterion there)
+    steps = np.abs(np.diff(after[:ramp_end + 1])) if ramp_end else np.zeros(1)
     felt_step, felt_at = largest_step({k: v for k, v in watcher.felt.items() if k >= felt_from})
     print(f'before the kill {before:.2f} N; restart -> output {restart_s:.2f} s; first output '
           f'{after[0]:.3f} N; largest servo_cf step {steps.max():.3f} N; settled {settled:.2f} N '
           f'after {full_at:.2f} s; largest felt step after the restart {felt_step:.3f} N '
           f'(at {felt_at:.2f} s)')
-    assert after[0] <= MAX_STEP_N  # ramped in, not stepped to the spring's force
     assert steps.max() <= MAX_STEP_N
     # the wall is kept: from the first output on, never back to zero (the hand never lifted)
     assert np.all(after[1:] > 0.0)
     assert settled > 5.0
     assert felt_step <= MAX_STEP_N
+    # ramped in, not stepped to the spring's force: the restarted renderer found the tool in
+    # the wall and re-found the proxy on its surface (its first outputs may precede the
+    # watcher's match; the felt force above covers them)
     reasons = {s.get('start_reason') for s in watcher.renderer_status}
     assert 'reacquired_on_surface' in reasons, watcher.renderer_status[-3:]

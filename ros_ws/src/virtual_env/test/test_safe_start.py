@@ -17,6 +17,7 @@ from scipy.spatial import cKDTree
 import trimesh
 
 from virtual_env import renderer as rmod
+from virtual_env._render_kernels import ENGAGE_MAX_DT_S
 from virtual_env.renderer import Renderer, RenderSettings
 from virtual_env.scene import Mesh, parse_scene, resolve_scene
 
@@ -195,6 +196,20 @@ def test_restart_in_contact_on_the_wall_keeps_the_wall(wall_renderer, depth):
     # full force after full / rate (within one cycle), and kept
     assert forces[n_ramp - 2, 2] < full
     np.testing.assert_allclose(forces[n_ramp:, 2], full, rtol=1e-6)
+
+
+def test_a_stalled_renderer_resumes_its_ramp_where_it_was(wall_renderer):
+    """A renderer that stalls while ramping in (its next pose arrives 0.7 s later: a loaded
+    machine, a start-up) goes on from its last output by at most the rate times
+    ENGAGE_MAX_DT_S, not by the rate times the stall (35 N at once: a jolt at the hand)."""
+    r = fresh(wall_renderer)
+    x = np.array([0.0, 0.0, WALL_Z + R - 0.002])
+    for _ in range(20):
+        before = float(r.render(x, EYE, ZERO, DT)[2])
+    assert r.start_state == rmod.ENGAGING and 0.0 < before < 2.0
+    after = float(r.render(x, EYE, ZERO, 0.7)[2])
+    assert after - before == pytest.approx(RATE * ENGAGE_MAX_DT_S, rel=1e-6)
+    assert after - before <= MAX_STEP_N
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=FIXTURES)

@@ -53,6 +53,8 @@ P_MAX_TORQUE = 10
 P_ENGAGE_RATE = 11  # N/s, largest change of the output force while engaging
 P_ENGAGE_TORQUE_RATE = 12  # N m/s, the same for the torque
 PARAMS_SIZE = 13
+ENGAGE_MAX_DT_S = 0.005
+"""s: the largest time one output of the engage ramp (and of a hand-over's fade) advances by."""
 
 # solver output (float64): geometry.solve_proxy's 10 values, then the shaft centre
 O_SHAFT_CENTRE = 10
@@ -296,8 +298,12 @@ def finish_cycle(
         # engage rate from 0 (it follows any drop at once: lifting off leaves no force behind),
         # plus what a hand-over left of the old output, fading at the same rate. Done once the
         # cap holds the rendered wrench and nothing of the old output is left.
-        fcap = state[S_ENGAGE_CAP] + prm[P_ENGAGE_RATE] * max(dt, 0.0)
-        tcap = state[S_ENGAGE_CAP + 1] + prm[P_ENGAGE_TORQUE_RATE] * max(dt, 0.0)
+        # the ramp advances per output, by at most ENGAGE_MAX_DT_S: a renderer that stalled
+        # (a loaded machine, a start-up) resumes where its output was, not at the cap the
+        # stall's wall time would give (a step the hand feels)
+        ramp_dt = min(max(dt, 0.0), ENGAGE_MAX_DT_S)
+        fcap = state[S_ENGAGE_CAP] + prm[P_ENGAGE_RATE] * ramp_dt
+        tcap = state[S_ENGAGE_CAP + 1] + prm[P_ENGAGE_TORQUE_RATE] * ramp_dt
         state[S_ENGAGE_CAP], state[S_ENGAGE_CAP + 1] = fcap, tcap
         done = True
         fm = math.sqrt(fx * fx + fy * fy + fz * fz)
@@ -313,7 +319,7 @@ def finish_cycle(
         gx, gy, gz = state[S_GHOST], state[S_GHOST + 1], state[S_GHOST + 2]
         gm = math.sqrt(gx * gx + gy * gy + gz * gz)
         if gm > 0.0:
-            s = max(gm - prm[P_ENGAGE_RATE] * max(dt, 0.0), 0.0) / gm
+            s = max(gm - prm[P_ENGAGE_RATE] * ramp_dt, 0.0) / gm
             gx, gy, gz = gx * s, gy * s, gz * s
             state[S_GHOST], state[S_GHOST + 1], state[S_GHOST + 2] = gx, gy, gz
             fx, fy, fz = fx + gx, fy + gy, fz + gz
@@ -321,7 +327,7 @@ def finish_cycle(
         gx, gy, gz = state[S_GHOST + 3], state[S_GHOST + 4], state[S_GHOST + 5]
         gm = math.sqrt(gx * gx + gy * gy + gz * gz)
         if gm > 0.0:
-            s = max(gm - prm[P_ENGAGE_TORQUE_RATE] * max(dt, 0.0), 0.0) / gm
+            s = max(gm - prm[P_ENGAGE_TORQUE_RATE] * ramp_dt, 0.0) / gm
             gx, gy, gz = gx * s, gy * s, gz * s
             state[S_GHOST + 3], state[S_GHOST + 4], state[S_GHOST + 5] = gx, gy, gz
             tx, ty, tz = tx + gx, ty + gy, tz + gz
