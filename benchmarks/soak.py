@@ -1,13 +1,15 @@
 """Soak benchmark (``make soak``): the full real-time graph for a long run, watched from outside.
 
 Starts the installed driver (real time, simulated device, the session's hand script, after
-which the hand holds still), control_node and virtual_env_node (scene ``wall``) as separate
+which the hand holds still), control_node, virtual_env_node (scene ``wall``) and the front end's
+frontend_bridge (any free ports, no browser; ``--no-bridge`` leaves it out) as separate
 processes on a reserved ROS domain, and for ``--seconds`` (default 600) samples every
 ``--every`` seconds
 
 * the resident memory (VmRSS from /proc) of each process, and
 * the nodes' /diagnostics: the driver's watchdog trips, late answers, rejected commands and
-  engagement; the controller's and virtual_env's rejected inputs by reason.
+  engagement; the controller's and virtual_env's rejected inputs by reason; each node's
+  garbage collections of the oldest generation and longest collector pause (``gc.*``).
 
 It prints a table and writes ``--json`` (default ``results/soak.json``): per process the RSS
 at the end of the warm-up (``--warmup``) and at the end, the growth and its rate per hour, and
@@ -34,10 +36,11 @@ from haptic_common.paths import package_file
 from haptic_common.processes import NodeProcess, executable
 
 NS = '/haptic'
+GC_KEYS = ('gc.collections_gen2', 'gc.pause_max_s')
 DRIVER_KEYS = ('watchdog_trips', 'late_answers', 'commands_rejected', 'commands_accepted',
-               'cycles', 'tcp_wrench_limited', 'tcp_speed_limited', 'engagements')
-CONTROL_KEYS = ('rejected_leg_states', 'rejected_servo_cf')
-ENV_KEYS = ('rejected_inputs', 'cycles')
+               'cycles', 'tcp_wrench_limited', 'tcp_speed_limited', 'engagements', *GC_KEYS)
+CONTROL_KEYS = ('rejected_leg_states', 'rejected_servo_cf', *GC_KEYS)
+ENV_KEYS = ('rejected_inputs', 'cycles', *GC_KEYS)
 
 
 def rss_mb(pid: int) -> float:
@@ -54,6 +57,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--every', type=float, default=10.0)
     parser.add_argument('--max-growth-mb', type=float, default=20.0)
     parser.add_argument('--json', default='results/soak.json')
+    parser.add_argument('--no-bridge', dest='bridge', action='store_false',
+                        help='leave the front end bridge out')
     args = parser.parse_args(argv)
 
     domain = reserve_domain_id()
@@ -68,6 +73,11 @@ def main(argv: list[str] | None = None) -> int:
                                          '--ros-args', *ns, '-p', 'scene:=wall'],
                                         domain_id=domain.domain_id, log_path=logs / 'env.log'),
     }
+    if args.bridge:
+        procs['frontend_bridge'] = NodeProcess(
+            [executable('haptic_frontend', 'frontend_bridge'), '--ros-args', *ns,
+             '-p', 'port:=0', '-p', 'http_port:=0'],
+            domain_id=domain.domain_id, log_path=logs / 'bridge.log')
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx, domain_id=domain.domain_id)
     node = rclpy.create_node('soak_watcher', context=ctx)

@@ -1,6 +1,7 @@
 """control_node in-process with its own rclpy Context: topics, bad input, timeout, parameters."""
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -121,6 +122,49 @@ def test_answers_each_leg_state_with_its_stamp(graph):
                                graph.device.home_tcp_position, atol=1e-9)
     assert pose.pose.orientation.w == pytest.approx(1.0)
     np.testing.assert_array_equal(effort(graph.commands[-1]), 0.0)  # open loop, no reference
+
+
+@pytest.mark.parametrize('graph', [{'strategy': 'open_loop'}], indirect=True)
+def test_the_input_thread_answers_while_the_executor_serves_the_rest(graph):
+    """The production spin: leg_states and servo_cf taken by the node's own input thread
+    (not the executor, not poll), parameters and diagnostics still served by the executor."""
+    import threading
+
+    from haptic_control.control_node import spin
+
+    fe = [0.0, 0.0, 4.0, 0.0, 0.0, 0.0]
+    done = threading.Event()
+    answered = []
+
+    def drive():
+        for _ in range(80):  # the reference's 50 ms fade-in, then held
+            n = len(graph.commands)
+            w = WrenchStamped()
+            w.header.frame_id = 'base'
+            w.header.stamp.sec, w.header.stamp.nanosec = divmod(graph.time_ns - 1_000_000,
+                                                                1_000_000_000)
+            w.wrench.force.z = fe[2]
+            graph.servo_pub.publish(w)
+            time.sleep(0.002)
+            graph.legs_pub.publish(graph.legs_msg())
+            deadline = time.monotonic() + 5.0
+            while len(graph.commands) == n and time.monotonic() < deadline:
+                time.sleep(0.001)
+            answered.append(len(graph.commands) > n)
+            graph.time_ns += 1_000_000
+        graph.node.set_parameters([Parameter('strategy', value='gravity_compensation')])
+        done.set()
+
+    driver = threading.Thread(target=drive)
+    driver.start()
+    spin(graph.node, graph.executor, until=lambda: done.is_set() and len(graph.diags) > 0)
+    driver.join()
+    assert all(answered) and len(answered) == 80
+    assert graph.node._intake.waits > 0  # taken by the thread's rcl_wait, not by poll()
+    assert graph.node.controller.config.strategy == 'gravity_compensation'
+    cal = graph.node.calibration
+    forces = effort(graph.commands[-1]) * cal.current_gain * cal.force_constant
+    assert forces.sum() == pytest.approx(4.0, rel=1e-6)  # the reference reached the cycle
 
 
 @pytest.mark.parametrize('graph', [{'strategy': 'open_loop'}], indirect=True)
