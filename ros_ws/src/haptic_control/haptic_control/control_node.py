@@ -355,9 +355,8 @@ class ControlNode(Node):
         sec, nanosec = reader.stamp.tolist()
         t = sec + nanosec * 1e-9
         self._sample_time = t
+        # False: a safe zero-current answer (zero_current_cycles, by cause), not a rejection
         ok = ctrl.step(t, reader.positions, reader.efforts)
-        if not ok:
-            self._rejected_legs += 1
         self._cmd_pub.publish(self._cmd_raw.fill(sec, nanosec, ctrl.current_command.tolist()))
         if self._wall_stamps:
             self._command_latency.add(time.time() - (sec + nanosec * 1e-9))
@@ -428,6 +427,8 @@ class ControlNode(Node):
             'stroke_wall_cycles': stats.stroke_wall,
             'workspace_wall_cycles': stats.workspace_wall,
             'zero_current_cycles': stats.zero_current,
+            'zero_current_by_cause': ','.join(f'{k}={v}'
+                                              for k, v in sorted(stats.zero_causes.items())),
             'rejected_leg_states': self._rejected_legs,
             'rejected_servo_cf': self._rejected_servo,
             'rejected_by_reason': ','.join(f'{k}={v}' for k, v in sorted(stats.rejected.items())),

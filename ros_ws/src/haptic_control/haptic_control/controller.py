@@ -134,6 +134,13 @@ class ControllerConfig:
             raise ValueError('need 0 <= singularity_low < singularity_high <= 1')
 
 
+ZERO_CAUSES = ((k.S_SINGULAR, 'singular'), (k.S_NONFINITE, 'non_finite_result'),
+               (k.S_UNREACHABLE, 'unreachable'), (k.S_FK_FAILED, 'fk_failed'),
+               (k.S_LEGS_NONFINITE, 'legs_non_finite'),
+               (k.S_CURRENTS_NONFINITE, 'currents_non_finite'))
+"""Why a cycle sent zero current: (status bit, cause as /diagnostics names it)."""
+
+
 @dataclass
 class CycleStats:
     """Counters and last values for diagnostics (reset by the node's reporter if it wants)."""
@@ -146,12 +153,15 @@ class CycleStats:
     stroke_wall: int = 0
     workspace_wall: int = 0
     zero_current: int = 0  # cycles that sent zero current for safety
+    zero_causes: dict | None = None  # why, cause -> cycles (ZERO_CAUSES)
     rejected: dict | None = None
     diag: np.ndarray | None = None  # the controller's diagnostics row (kernels.V_DIAG)
 
     def __post_init__(self) -> None:
         if self.rejected is None:
             self.rejected = {}
+        if self.zero_causes is None:
+            self.zero_causes = {}
         if self.diag is None:
             self.diag = np.zeros(6)
             self.diag[0] = self.diag[1] = 1.0
@@ -442,6 +452,9 @@ class Controller:
             stats.workspace_wall += 1
         if status & k.S_ZERO:
             stats.zero_current += 1
+            for bit, cause in ZERO_CAUSES:
+                if status & bit:
+                    stats.zero_causes[cause] = stats.zero_causes.get(cause, 0) + 1
             if not status & (k.S_LEGS_NONFINITE | k.S_CURRENTS_NONFINITE):
                 self.estimator.initialised = False
             return False

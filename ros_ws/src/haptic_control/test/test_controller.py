@@ -591,3 +591,24 @@ def test_integrator_holds_while_the_driver_does_not_apply(device, posed):
     run_static(ctrl, legs, 300, t0=t)
     assert np.abs(ctrl.integrator).max() > 0.1  # winds up against the zero currents now
     assert np.abs(ctrl.current_command).max() > np.abs(held).max()
+
+
+def test_a_zero_current_answer_names_its_cause_and_the_next_good_sample_recovers(device):
+    """Legs no pose of the device can have (within the node's plausibility range): FK fails,
+    the cycle answers zero current and counts why (zero_current_by_cause), not as a
+    rejected input; the next good sample is answered as usual."""
+    ctrl = make(device, strategy='gravity_compensation')
+    t = 0.0
+    for _ in range(5):
+        t += 1e-3
+        assert ctrl.step(t, device.home_legs, np.zeros(6))
+    good = ctrl.current_command.copy()
+    t += 1e-3
+    assert not ctrl.step(t, np.array([0.0, 0.13] * 3), np.zeros(6))
+    np.testing.assert_array_equal(ctrl.current_command, 0.0)
+    assert ctrl.stats.zero_causes == {'fk_failed': 1} and ctrl.stats.zero_current == 1
+    assert not any(k.startswith('leg') for k in ctrl.stats.rejected)
+    for _ in range(3):
+        t += 1e-3
+        assert ctrl.step(t, device.home_legs, np.zeros(6))
+    np.testing.assert_allclose(ctrl.current_command, good, atol=1e-9)
