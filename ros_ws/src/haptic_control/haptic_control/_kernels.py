@@ -106,7 +106,10 @@ W_DYNAMICS = 2  # M X_dd of eq. (15), ff(X_d): friction and back-EMF
 W_PI = 3  # PI loop
 W_FREE = 4  # inertia compensation and the compensation of the device's damping (viscous,
 #   back-EMF): 0 in contact with a virtual object, back to 1 after it
-W_COUNT = 5
+W_MOTION = 5  # the dynamics terms fed by the velocity and acceleration estimates (inertia,
+#   virtual damping, friction but its constant part, back-EMF): 0 while the driver does not
+#   apply the commands as computed (haptic_control.controller, engagement)
+W_COUNT = 6
 
 # Status bits returned by control_cycle.
 S_WRENCH_LIMITED = 1
@@ -241,7 +244,9 @@ def control_cycle(
     offset, A) are state. ``cal`` (C_COUNT, 6) is the device's calibration (C_* rows), ``w``
     the strategy weights (W_*): the reference Fe always (faded), gravity G(X) with
     ``w[W_GRAVITY]``, inertia M X_dd and ff (friction, back-EMF) with ``w[W_DYNAMICS]``, the PI
-    loop with ``w[W_PI]``. ``qdd`` is the estimated leg acceleration; the inertia term scales
+    loop with ``w[W_PI]``; the dynamics terms fed by the velocity and acceleration estimates
+    (all but gravity and the constant part of the friction) also with ``w[W_MOTION]``.
+    ``qdd`` is the estimated leg acceleration; the inertia term scales
     it per TCP direction and by ``w[W_FREE]``, which this cycle updates (0 while the
     reference says the tool is in contact, back to 1 over P_CONTACT_RETURN after it), and so
     does the compensation of the viscous friction and back-EMF (the device keeps its own
@@ -366,8 +371,9 @@ def control_cycle(
     wd = w[W_DYNAMICS]
     if wg > 0.0 or wd > 0.0:
         dyn = np.empty(6)
-        st = wd * w[W_FREE] * p[P_INERTIA_TRANSLATION]
-        sr = wd * w[W_FREE] * p[P_INERTIA_ROTATION]
+        wm = wd * w[W_MOTION]
+        st = wm * w[W_FREE] * p[P_INERTIA_TRANSLATION]
+        sr = wm * w[W_FREE] * p[P_INERTIA_ROTATION]
         ax, ay, az = twist_dot[3], twist_dot[4], twist_dot[5]
         cx = twist_dot[0] + ay * dz - az * dy
         cy = twist_dot[1] + az * dx - ax * dz
@@ -399,8 +405,8 @@ def control_cycle(
             wr[k] += derate * dyn[k]
         # Virtual damping at the TCP (the damping the hand needs with the device's own
         # compensated, haptic_model.stability): on the wrench about the platform origin.
-        bt = wd * derate * p[P_DAMPING_TRANSLATION]
-        br = wd * derate * p[P_DAMPING_ROTATION]
+        bt = wm * derate * p[P_DAMPING_TRANSLATION]
+        br = wm * derate * p[P_DAMPING_ROTATION]
         gx = -bt * tcp_twist[0]
         gy = -bt * tcp_twist[1]
         gz = -bt * tcp_twist[2]
@@ -463,7 +469,8 @@ def control_cycle(
         if w[W_FREE] < 1.0 and p[P_CONTACT_FRICTION] != 0.0:
             coulomb = w[W_FREE] * coulomb + (1.0 - w[W_FREE]) * cal[C_COULOMB_HALF, i] \
                 * travel / play
-        fric = cal[C_COULOMB_MID, i] + coulomb + w[W_FREE] * viscous * v
+        # (the constant part a load, like gravity: in also while the motion terms are out)
+        fric = cal[C_COULOMB_MID, i] + w[W_MOTION] * (coulomb + w[W_FREE] * viscous * v)
         # Stroke walls: push away from the end, never pull (passive spring + damper).
         wall = 0.0
         if q[i] < low:
@@ -482,7 +489,7 @@ def control_cycle(
         # current that should flow less the back-EMF loss the feed-forward leaves on purpose
         # (back_emf_compensation < 1), which the loop then keeps as damping.
         i_filt[i] += alpha * (i_meas[i] - cal[C_CURRENT_OFFSET, i] - i_filt[i])
-        bemf = wd * w[W_FREE] * cal[C_BACK_EMF, i]  # the back-EMF loss compensated
+        bemf = wd * w[W_MOTION] * w[W_FREE] * cal[C_BACK_EMF, i]  # the back-EMF loss compensated
         err = i_des[i] - (cal[C_BACK_EMF_DEVICE, i] - bemf) * v / kf \
             - i_filt[i]
         errs[i] = err

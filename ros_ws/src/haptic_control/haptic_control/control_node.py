@@ -104,7 +104,9 @@ class ControlNode(Node):
         self.device = DeviceModel.from_yaml(path)
         self.calibration = DeviceCalibration.load(values['calibration_file'], self.device)
         config = config_from(ControllerConfig, values)
-        self.controller = Controller(self.device, config, self.calibration)
+        # Not engaged until the driver says so (topic engagement, latched): no integration and
+        # no dynamics contribution while the driver applies nothing or only a part.
+        self.controller = Controller(self.device, config, self.calibration, engaged=False)
         self._warm_up(config)
         self._sync = values['sync_servo_cf']
         self._sync_timeout = values['sync_timeout']
@@ -265,7 +267,7 @@ class ControlNode(Node):
             # debug: a loaded machine trips (and re-engages) the driver many times a minute
             self.get_logger().debug(f'driver engagement: {state}')
         self._engagement = state
-        self.controller.hold_integrator(not integrator_may_run(state))
+        self.controller.set_engaged(integrator_may_run(state))
 
     def _on_leg_states(self, msg: bytes) -> None:
         now = time.perf_counter()

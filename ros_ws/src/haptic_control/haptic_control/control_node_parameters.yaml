@@ -18,6 +18,25 @@ control_node:
     description: 's, ramp of feed-forward/PI weights on a strategy change'
     validation:
       bounds<>: [0.0, 2.0]
+  motion_settle_time:
+    type: double
+    default_value: 0.3
+    description: >-
+      s, after the driver reports engaged (a start, a restart of any node, a watchdog trip) the
+      dynamics terms fed by the velocity and acceleration estimates (inertia, virtual damping,
+      friction but its constant part, back-EMF) stay out this long while the device settles
+      after the driver's force ramp: the hand's damper lets the tool creep on for ~0.5 s, and
+      each 0.01 mm encoder count would kick them by ~0.1 A on one leg (README, issue 13)
+    validation:
+      bounds<>: [0.0, 10.0]
+  motion_ramp_time:
+    type: double
+    default_value: 1.0
+    description: >-
+      s, then those terms ramp in over this (out again over transition_time whenever the driver
+      is not engaged)
+    validation:
+      bounds<>: [0.0, 10.0]
   estimator:
     type: string
     default_value: 'force_observer'
