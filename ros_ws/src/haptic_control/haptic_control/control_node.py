@@ -41,8 +41,8 @@ from haptic_common.cdr import (
     parse_wrench_stamped,
 )
 from haptic_common.contract import BASE_FRAME, LEG_NAMES
+from haptic_common.engagement import DISENGAGED
 from haptic_common.engagement import STATES as ENGAGEMENT_STATES
-from haptic_common.engagement import integrator_may_run
 from haptic_common.gc_pauses import process_gc_pauses
 from haptic_common.node import make_executor, run_node, running
 from haptic_common.parameter_spec import config_from
@@ -106,7 +106,8 @@ class ControlNode(Node):
         config = config_from(ControllerConfig, values)
         # Not engaged until the driver says so (topic engagement, latched): no integration and
         # no dynamics contribution while the driver applies nothing or only a part.
-        self.controller = Controller(self.device, config, self.calibration, engaged=False)
+        self.controller = Controller(self.device, config, self.calibration,
+                                     engagement=DISENGAGED)
         self._warm_up(config)
         self._sync = values['sync_servo_cf']
         self._sync_timeout = values['sync_timeout']
@@ -267,7 +268,7 @@ class ControlNode(Node):
             # debug: a loaded machine trips (and re-engages) the driver many times a minute
             self.get_logger().debug(f'driver engagement: {state}')
         self._engagement = state
-        self.controller.set_engaged(integrator_may_run(state))
+        self.controller.set_engagement(state)
 
     def _on_leg_states(self, msg: bytes) -> None:
         now = time.perf_counter()

@@ -18,23 +18,24 @@ control_node:
     description: 's, ramp of feed-forward/PI weights on a strategy change'
     validation:
       bounds<>: [0.0, 2.0]
-  motion_settle_time:
+  motion_settle_ratio:
     type: double
     default_value: 0.3
     description: >-
-      s, after the driver reports engaged (a start, a restart of any node, a watchdog trip) the
-      dynamics terms fed by the velocity and acceleration estimates (inertia, virtual damping,
-      friction but its constant part, back-EMF) stay out this long while the device settles
-      after the driver's force ramp: the hand's damper lets the tool creep on for ~0.5 s, and
-      each 0.01 mm encoder count would kick them by ~0.1 A on one leg (README, issue 13)
+      once the driver reports engaged (after a start, a restart of any node, a watchdog trip),
+      the dynamics terms fed by the velocity and acceleration estimates (inertia, virtual
+      damping, friction but its constant part, back-EMF) stay out this many times as long as
+      the driver was ramping its output (engaging, fading): the tool creeps on after the
+      driver's force ramp (the hand's damper), and each 0.01 mm encoder count would kick those
+      terms by ~0.15 A on one leg (README, issue 13); 0.3 s after the default 1 s ramp
     validation:
       bounds<>: [0.0, 10.0]
-  motion_ramp_time:
+  motion_ramp_ratio:
     type: double
     default_value: 1.0
     description: >-
-      s, then those terms ramp in over this (out again over transition_time whenever the driver
-      is not engaged)
+      then those terms ramp in over this many times as long as the driver was ramping (at least
+      transition_time; out again over transition_time whenever the driver is not engaged)
     validation:
       bounds<>: [0.0, 10.0]
   estimator:

@@ -22,18 +22,21 @@ the device, not read from the plant. The masses and geometry are the nominal dev
 Strategy changes are bumpless: the gravity, dynamics and PI contributions are weighted by ramps
 (``transition_time``); the integrator is held at zero while the PI weight is zero.
 
-Engagement (:meth:`Controller.set_engaged`, :mod:`haptic_common.engagement`): while the driver
-does not apply the commands as computed (a start or restart of any node, a watchdog trip and
-the ramp back in), the integrator holds and the dynamics terms fed by the velocity and
+Engagement (:meth:`Controller.set_engagement`, :mod:`haptic_common.engagement`): while the
+driver does not apply the commands as computed (a start or restart of any node, a watchdog trip
+and the ramp back in), the integrator holds and the dynamics terms fed by the velocity and
 acceleration estimates (inertia, virtual damping, friction but its constant part, back-EMF:
 ``W_MOTION``) ramp out over ``transition_time``; gravity and the constant friction (no
 estimate in them) stay, so they come in with the driver's ramp. Once the driver applies the
-commands in full, the integrator runs at once and the estimate-driven terms wait
-``motion_settle_time``, then ramp in over ``motion_ramp_time``. Why: while the driver ramps
-its output in, the device's weight moves from the hand to the motors and the tool creeps
-(~0.5 mm/s against the hand's damper, on for ~0.5 s after the ramp); each 0.01 mm encoder
-count at that speed made the estimate-driven terms kick one leg by ~0.15 A, and the hand felt a
-chatter of 0.3-0.8 N a cycle for the whole ramp and after it (README, issue 13). Safety: stroke
+commands in full, the integrator runs at once; the estimate-driven terms wait
+``motion_settle_ratio`` times as long as the driver was ramping (engaging or fading), then ramp
+in over ``motion_ramp_ratio`` times that (at least ``transition_time``). Why: while the driver
+ramps its output in, the device's weight moves from the hand to the motors and the tool creeps
+(~0.5 mm/s against the hand's damper after the default 1 s ramp, on for ~0.5 s after it); each
+0.01 mm encoder count at that speed made the estimate-driven terms kick one leg by ~0.15 A, and
+the hand felt a chatter of 0.3-0.8 N a cycle for the whole ramp and after it (README, issue 13).
+In proportion to the ramp: a short one (a lockstep experiment's 0.1-0.2 s, a short trip) moved
+little force or wants full strength soon. Safety: stroke
 and workspace soft walls, singularity derating, wrench and current limits by whole-vector
 scaling, stale-reference fade, non-finite guard. Every buffer is preallocated.
 """
@@ -45,6 +48,8 @@ import math
 
 import numpy as np
 
+from haptic_common.engagement import DISENGAGED, ENGAGED, integrator_may_run
+from haptic_common.engagement import STATES as ENGAGEMENT_STATES
 from haptic_common.parameter_spec import NodeParameters, spec_defaults
 from haptic_control import _kernels as k
 from haptic_control.estimation import ESTIMATOR_KINDS, LegEstimator, abg_gains, lowpass_alpha
@@ -87,8 +92,8 @@ class ControllerConfig:
     strategy: str
     transition_time: float
     # Engagement: the estimate-driven dynamics terms come in after the device settled.
-    motion_settle_time: float
-    motion_ramp_time: float
+    motion_settle_ratio: float
+    motion_ramp_ratio: float
     # Estimation (haptic_control.estimation, haptic_model.estimators).
     estimator: str
     estimator_bandwidth_hz: float
@@ -206,10 +211,11 @@ class Controller:
     """Preallocated 1 kHz control cycle; no ROS. Outputs are attributes (views reused)."""
 
     def __init__(self, device: DeviceModel, config: ControllerConfig | None = None,
-                 calibration: DeviceCalibration | None = None, *, engaged: bool = True) -> None:
-        """``engaged``: whether the commands are applied as computed from the first cycle
-        (:meth:`set_engaged`); False starts with the integrator held and no dynamics
-        contribution, as control_node does until the driver reports ``engaged``."""
+                 calibration: DeviceCalibration | None = None, *,
+                 engagement: str = ENGAGED) -> None:
+        """``engagement``: the driver's engagement state at the start
+        (:meth:`set_engagement`); control_node starts ``disengaged`` (integrator held, no
+        estimate-driven terms) until the driver reports its state."""
         self.device = device
         # Default: device.yaml's values, i.e. an uncalibrated device.
         self.calibration = (DeviceCalibration.nominal(device) if calibration is None
@@ -249,9 +255,13 @@ class Controller:
         self._last_time: float | None = None
         self.weights = np.zeros(k.W_COUNT)
         self._params = np.zeros(k.P_COUNT)
-        self._engaged = engaged
-        # s the commands have been applied as computed (the settle time counts from 0)
-        self._engaged_s = math.inf if engaged else 0.0
+        if engagement not in ENGAGEMENT_STATES:
+            raise ValueError(f'engagement must be one of {ENGAGEMENT_STATES}, '
+                             f'got {engagement!r}')
+        self._engagement = engagement
+        engaged = engagement == ENGAGED
+        self._engaged_s = math.inf if engaged else 0.0  # s applied as computed, since
+        self._ramped_s = 0.0  # s the driver ramped (engaging, fading) before that
         self._params[k.P_HOLD_INTEGRATOR] = 0.0 if engaged else 1.0
         self._targets = _STRATEGY_WEIGHTS[self.config.strategy]
         for index, target in zip(_WEIGHT_INDEX, self._targets, strict=True):
@@ -353,25 +363,31 @@ class Controller:
         return self._params[k.P_HOLD_INTEGRATOR] > 0.0
 
     @property
-    def engaged(self) -> bool:
-        """Whether the commands are taken to be applied as computed (:meth:`set_engaged`)."""
-        return self._engaged
+    def engagement(self) -> str:
+        """The driver's engagement state as last told (:meth:`set_engagement`)."""
+        return self._engagement
 
     def hold_integrator(self, hold: bool) -> None:
         """Hold the PI integrator (no integration, value kept) while the driver does not apply
         the commands as computed (haptic_common.engagement), so it never winds up."""
         self._params[k.P_HOLD_INTEGRATOR] = 1.0 if hold else 0.0
 
-    def set_engaged(self, engaged: bool) -> None:
-        """Whether the driver applies the commands as computed (engagement state ``engaged``,
-        :func:`haptic_common.engagement.integrator_may_run`). Not engaged: the integrator holds
-        and the estimate-driven dynamics terms ramp out over ``transition_time``; engaged: the
-        integrator runs, those terms wait ``motion_settle_time`` and ramp in over
-        ``motion_ramp_time`` (module docstring)."""
-        engaged = bool(engaged)
-        if engaged and not self._engaged:
+    def set_engagement(self, state: str) -> None:
+        """The driver's engagement state (:mod:`haptic_common.engagement`). Unless
+        ``engaged`` (:func:`~haptic_common.engagement.integrator_may_run`) the integrator holds
+        and the estimate-driven dynamics terms ramp out over ``transition_time``; the time
+        spent ``engaging`` or ``fading`` is counted. Once ``engaged`` the integrator runs and
+        those terms come back after that time times ``motion_settle_ratio``, over that time
+        times ``motion_ramp_ratio`` (module docstring)."""
+        if state not in ENGAGEMENT_STATES:
+            raise ValueError(f'engagement must be one of {ENGAGEMENT_STATES}, got {state!r}')
+        engaged = integrator_may_run(state)
+        was_engaged = integrator_may_run(self._engagement)
+        if engaged and not was_engaged:
             self._engaged_s = 0.0
-        self._engaged = engaged
+        elif was_engaged and not engaged:
+            self._ramped_s = 0.0
+        self._engagement = state
         self.hold_integrator(not engaged)
 
     def set_strategy(self, strategy: str) -> None:
@@ -448,12 +464,18 @@ class Controller:
             ramp = dt / max(c.transition_time, 1e-9)
             for index, goal in zip(_WEIGHT_INDEX, targets, strict=True):
                 self._ramp(index, goal, ramp)
-        if self._engaged:
+        engagement = self._engagement
+        if engagement == ENGAGED:
             self._engaged_s += dt
-            if self._engaged_s >= c.motion_settle_time and weights[k.W_MOTION] < 1.0:
-                self._ramp(k.W_MOTION, 1.0, dt / max(c.motion_ramp_time, 1e-9))
-        elif weights[k.W_MOTION] > 0.0:
-            self._ramp(k.W_MOTION, 0.0, dt / max(c.transition_time, 1e-9))
+            ramped = self._ramped_s
+            if weights[k.W_MOTION] < 1.0 and self._engaged_s >= c.motion_settle_ratio * ramped:
+                ramp_s = max(c.motion_ramp_ratio * ramped, c.transition_time, 1e-9)
+                self._ramp(k.W_MOTION, 1.0, dt / ramp_s)
+        else:
+            if engagement != DISENGAGED:
+                self._ramped_s += dt
+            if weights[k.W_MOTION] > 0.0:
+                self._ramp(k.W_MOTION, 0.0, dt / max(c.transition_time, 1e-9))
 
         p = self._params
         p[k.P_DT] = dt

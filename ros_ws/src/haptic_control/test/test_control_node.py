@@ -224,7 +224,8 @@ def test_parameters_have_descriptions_and_ranges(graph):
     # 34 on main (calibration_file among them) + cpu_affinity (issue 17) + stamp_tolerance
     # (issue 13) + 8 of issue 11 (estimator, rotational inertia, dead band, virtual damping x2,
     # contact thresholds x2 and return time) + 2 (contact friction memory, friction play)
-    assert len(CONTROL_NODE_PARAMETERS.parameters) == 46
+    # + 2 of issue 13 (motion_settle_time, motion_ramp_time)
+    assert len(CONTROL_NODE_PARAMETERS.parameters) == 48
     for name, spec in CONTROL_NODE_PARAMETERS.parameters.items():
         desc = graph.node.describe_parameter(name)
         assert desc.description == spec.description, name
