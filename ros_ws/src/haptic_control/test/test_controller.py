@@ -591,3 +591,63 @@ def test_integrator_holds_while_the_driver_does_not_apply(device, posed):
     run_static(ctrl, legs, 300, t0=t)
     assert np.abs(ctrl.integrator).max() > 0.1  # winds up against the zero currents now
     assert np.abs(ctrl.current_command).max() > np.abs(held).max()
+
+
+def test_estimate_driven_terms_wait_for_the_driver(device):
+    """Issue 13: while the driver is not engaged the command of computed torque does not depend
+    on the velocity and acceleration estimates (only gravity and the constant friction, which
+    the driver's ramp brings in); once engaged they wait motion_settle_ratio times the time the
+    driver ramped and come in over motion_ramp_ratio times it; out again over
+    transition_time when the driver fades."""
+    acc_tcp = np.array([0.3, -0.2, 0.4, 0.5, -0.3, 0.6])
+    moving, _pose = _tcp_motion(device, acc_tcp, 200)
+    still = [moving[-1]] * 200
+
+    def command_after(legs_seq, engagement):
+        ctrl = Controller(device, ControllerConfig(strategy='computed_torque'),
+                          engagement=engagement)
+        run_static(ctrl, moving[0], 50, fe=np.zeros(6))
+        for n, legs in enumerate(legs_seq):
+            ctrl.set_reference(np.zeros(6), 0.05 + n * PERIOD)
+            ctrl.step(0.05 + n * PERIOD, legs, np.zeros(6))
+        return ctrl.current_command.copy()
+
+    for state in ('disengaged', 'engaging', 'fading'):
+        np.testing.assert_allclose(command_after(moving, state), command_after(still, state),
+                                   atol=1e-12)
+    assert np.abs(command_after(moving, 'engaged') - command_after(still, 'engaged')).max() > 0.05
+
+    ctrl = make(device, strategy='computed_torque_pi', transition_time=0.05)
+    with pytest.raises(ValueError, match='engagement'):
+        ctrl.set_engagement('sleepy')
+    ctrl = Controller(device, ControllerConfig(), engagement='disengaged')
+    assert ctrl.integrator_held and ctrl.weights[k.W_MOTION] == 0.0
+    legs = device.home_legs
+    t = run_static(ctrl, legs, 100)  # disengaged: nothing ramped, nothing counted
+    ctrl.set_engagement('engaging')
+    t = run_static(ctrl, legs, 200, t0=t)  # the driver ramps 0.2 s
+    assert ctrl.integrator_held and ctrl.weights[k.W_MOTION] == 0.0
+    ctrl.set_engagement('engaged')
+    assert not ctrl.integrator_held
+    weights = []
+    for _ in range(400):
+        t = run_static(ctrl, legs, 1, t0=t)
+        weights.append(ctrl.weights[k.W_MOTION])
+    weights = np.array(weights)
+    # waits 0.3 x 0.2 s, then 0.2 s (1.0 x 0.2 s) up
+    assert np.all(weights[:59] == 0.0) and weights[61] > 0.0
+    np.testing.assert_allclose(weights[60 + 100], 0.5, atol=0.011)
+    assert np.all(weights[262:] == 1.0)
+    ctrl.set_engagement('fading')
+    assert ctrl.integrator_held
+    t = run_static(ctrl, legs, 25, t0=t)
+    np.testing.assert_allclose(ctrl.weights[k.W_MOTION], 0.5, atol=0.021)
+    t = run_static(ctrl, legs, 30, t0=t)
+    assert ctrl.weights[k.W_MOTION] == 0.0
+    # a short fade and re-engagement: back after 0.3 x and over 1.0 x its 55 ms, but never
+    # faster than transition_time (bumpless)
+    ctrl.set_engagement('engaged')
+    t = run_static(ctrl, legs, 16, t0=t)
+    assert ctrl.weights[k.W_MOTION] == 0.0
+    t = run_static(ctrl, legs, 56, t0=t)
+    assert 0.9 < ctrl.weights[k.W_MOTION] <= 1.0
