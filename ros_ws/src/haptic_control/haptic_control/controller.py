@@ -360,7 +360,7 @@ class Controller:
 
     @property
     def integrator_held(self) -> bool:
-        return self._params[k.P_HOLD_INTEGRATOR] > 0.0
+        return bool(self._params[k.P_HOLD_INTEGRATOR] > 0.0)
 
     @property
     def engagement(self) -> str:

@@ -285,3 +285,27 @@ def test_sync_servo_cf_waits_for_the_matching_reference(graph):
     graph.legs_pub.publish(graph.legs_msg())
     assert graph.spin_until(lambda: len(graph.commands) > n, 2.0)
     assert graph.node._sync_timeouts == 1
+
+
+def test_follows_the_drivers_engagement(graph):
+    """Issue 13: the node starts as if the driver applied nothing (a restart: the latched
+    engagement state may arrive after the first leg_states), so its integrator cannot wind up
+    against the zero currents before it hears the driver; then it follows the driver's state."""
+    from std_msgs.msg import String
+
+    from haptic_common.qos import LATCHED_QOS
+
+    ctrl = graph.node.controller
+    assert ctrl.engagement == 'disengaged' and ctrl.integrator_held
+    for _ in range(30):
+        graph.cycle()
+    np.testing.assert_array_equal(ctrl.integrator, np.zeros(6))
+    pub = graph.peer.create_publisher(String, 'engagement', LATCHED_QOS)
+    for state, held in (('engaging', True), ('engaged', False), ('fading', True)):
+        pub.publish(String(data=state))
+        assert graph.spin_until(lambda s=state: ctrl.engagement == s, 5.0), state
+        assert ctrl.integrator_held is held
+    pub.publish(String(data='asleep'))  # not a state: counted, nothing changes
+    assert graph.spin_until(
+        lambda: ctrl.stats.rejected.get('engagement_unknown_state', 0) == 1, 5.0)
+    assert ctrl.engagement == 'fading'
