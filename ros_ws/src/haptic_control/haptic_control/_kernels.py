@@ -65,8 +65,9 @@ P_CONTACT_RETURN = 41  # s, inertia compensation returns over this time after a 
 P_COULOMB_DEAD = 42  # m/s, leg speed below which no Coulomb feed-forward acts
 P_FRICTION_PLAY = 43  # m, leg travel over which the contact Coulomb feed-forward reverses
 P_CONTACT_FRICTION = 44  # 1: in contact the Coulomb feed-forward takes the play operator's sign
-P_HOLD_INTEGRATOR = 45  # 1: the integrator holds (the driver does not apply the commands)
-P_COUNT = 46
+P_HOLD_INTEGRATOR = 45  # 1: no integration (the driver does not apply the commands) ...
+P_INTEGRATOR_FADE = 46  # s, ... and the integrator fades out with this time constant
+P_COUNT = 47
 
 # Rows of the per-leg calibration block ``cal`` (C_COUNT, 6) of control_cycle: the device's
 # identified actuator constants (haptic_model.calibration), friction and back-EMF already
@@ -509,14 +510,21 @@ def control_cycle(
             i_cmd[i] *= cscale
     diag[3] = cscale
 
-    # Integrator with anti-windup: clamp, and no integration that deepens a saturation.
+    # Integrator with anti-windup: clamp, and no integration that deepens a saturation. While
+    # the driver does not apply the commands it does not integrate and fades out: what it holds
+    # may have wound up before the controller heard of it (a stall, a late engagement message)
+    # and would come back with the driver's ramp.
     dt = p[P_DT]
     lim = p[P_INT_LIMIT]
+    fade = 1.0 - dt / max(p[P_INTEGRATOR_FADE], 1e-9)
+    if fade < 0.0:
+        fade = 0.0
     for i in range(6):
         if wpi <= 0.0:
             integ[i] = 0.0
             continue
         if p[P_HOLD_INTEGRATOR] > 0.0:
+            integ[i] *= fade
             continue
         err = errs[i]
         if cscale < 1.0 and err * i_cmd[i] > 0.0:

@@ -9,9 +9,14 @@ relative; see docs/interfaces.md. Every parameter is declared in control_node_pa
 The two 1 kHz inputs (``leg_states``, ``servo_cf``) are taken raw by the node's input thread
 (:mod:`haptic_common.raw_intake`, helper node ``<name>_intake``), not by the executor: the
 executor's callback per message cost more CPU than the cycle (README, "The whole graph in real
-time"). The executor (main thread) serves the rest: ``engagement``, parameters, diagnostics;
-``_lock`` keeps the two threads off the controller's state at the same time. In-process, a
-caller that spins the executor itself takes the inputs with :meth:`ControlNode.poll`.
+time"). So is the driver's ``engagement``, taken before the ``leg_states`` queued with it: the
+controller must know that the driver stopped applying its commands before it steps on samples
+that show it (a loaded machine that delayed the executor's callback by 30-60 cycles after a
+stall let the integrator wind up to its limit meanwhile, held it, and the driver's ramp then
+pushed the hand with +44 N; issue 13). The executor (main thread) serves the rest: parameters,
+diagnostics; ``_lock`` keeps the two threads off the controller's state at the same time.
+In-process, a caller that spins the executor itself takes the inputs with
+:meth:`ControlNode.poll`.
 """
 
 from __future__ import annotations
@@ -27,7 +32,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
 import numpy as np
 from rclpy.node import Node
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String as StringMsg
 
@@ -129,14 +134,16 @@ class ControlNode(Node):
         # Best effort (haptic_common.qos): reliable and best-effort publishers are both heard.
         self._lock = threading.Lock()
         self._intake = RawIntake(self, 'intake')
+        # The driver's engagement state (latched): first, so that each drain takes it before
+        # the leg_states queued with it (module docstring). Until it is heard the controller
+        # takes the commands as not applied (no integration, no estimate-driven terms).
+        self._engagement = 'unknown'
+        self._intake.subscribe(StringMsg, contract.ENGAGEMENT, LATCHED_QOS,
+                               self._take_engagement)
         self._intake.subscribe(JointState, contract.LEG_STATES, stream_input_qos(),
                                self._take_leg_states, STREAM_INPUT_OVERRIDES)
         self._intake.subscribe(WrenchStamped, contract.SERVO_CF, stream_input_qos(),
                                self._take_servo_cf, STREAM_INPUT_OVERRIDES)
-        # The driver's engagement state: the integrator holds unless the commands are applied.
-        self._engagement = 'unknown'
-        self.create_subscription(StringMsg, contract.ENGAGEMENT, self._on_engagement,
-                                 LATCHED_QOS)
 
         cmd = JointState()
         cmd.name = list(_NAMES)
@@ -256,9 +263,14 @@ class ControlNode(Node):
         with self._lock:
             self._on_leg_states(data)
 
-    def _on_engagement(self, msg: StringMsg) -> None:
+    def _take_engagement(self, data: bytes, _received_s: float) -> None:
+        try:
+            state = deserialize_message(data, StringMsg).data
+        except Exception:  # noqa: BLE001 - rclpy raises several types for bad bytes
+            self.controller.stats.reject('engagement_malformed')
+            return
         with self._lock:
-            self._engagement_changed(msg.data)
+            self._engagement_changed(state)
 
     def _engagement_changed(self, state: str) -> None:
         if state not in ENGAGEMENT_STATES:

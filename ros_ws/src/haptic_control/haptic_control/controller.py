@@ -24,9 +24,11 @@ Strategy changes are bumpless: the gravity, dynamics and PI contributions are we
 
 Engagement (:meth:`Controller.set_engagement`, :mod:`haptic_common.engagement`): while the
 driver does not apply the commands as computed (a start or restart of any node, a watchdog trip
-and the ramp back in), the integrator holds and the dynamics terms fed by the velocity and
-acceleration estimates (inertia, virtual damping, friction but its constant part, back-EMF:
-``W_MOTION``) ramp out over ``transition_time``; gravity and the constant friction (no
+and the ramp back in), the integrator stops integrating and fades out over ``transition_time``
+(what it held may have wound up before the controller heard of it: a stall, a late message),
+and the dynamics terms fed by the velocity and acceleration estimates (inertia, virtual
+damping, friction but its constant part, back-EMF: ``W_MOTION``) ramp out over
+``transition_time``; gravity and the constant friction (no
 estimate in them) stay, so they come in with the driver's ramp. Once the driver applies the
 commands in full, the integrator runs at once; the estimate-driven terms wait
 ``motion_settle_ratio`` times as long as the driver was ramping (engaging or fading), then ramp
@@ -315,6 +317,7 @@ class Controller:
         p[k.P_KP] = c.kp
         p[k.P_KI] = c.ki
         p[k.P_INT_LIMIT] = c.integrator_limit
+        p[k.P_INTEGRATOR_FADE] = c.transition_time
         p[k.P_GRAVITY] = d.gravity if c.gravity_compensation else 0.0
         p[k.P_LINK_LENGTH] = d.link_length
         p[k.P_PLATFORM_MASS] = d.platform_mass
@@ -368,14 +371,17 @@ class Controller:
         return self._engagement
 
     def hold_integrator(self, hold: bool) -> None:
-        """Hold the PI integrator (no integration, value kept) while the driver does not apply
-        the commands as computed (haptic_common.engagement), so it never winds up."""
+        """Hold the PI integrator while the driver does not apply the commands as computed
+        (haptic_common.engagement): no integration, so it never winds up, and what it holds
+        fades out (time constant ``transition_time``): it may have wound up before the node
+        heard of it, and a correction learned before a trip is stale after it."""
         self._params[k.P_HOLD_INTEGRATOR] = 1.0 if hold else 0.0
 
     def set_engagement(self, state: str) -> None:
         """The driver's engagement state (:mod:`haptic_common.engagement`). Unless
-        ``engaged`` (:func:`~haptic_common.engagement.integrator_may_run`) the integrator holds
-        and the estimate-driven dynamics terms ramp out over ``transition_time``; the time
+        ``engaged`` (:func:`~haptic_common.engagement.integrator_may_run`) the integrator is
+        held (:meth:`hold_integrator`) and the estimate-driven dynamics terms ramp out over
+        ``transition_time``; the time
         spent ``engaging`` or ``fading`` is counted. Once ``engaged`` the integrator runs and
         those terms come back after that time times ``motion_settle_ratio``, over that time
         times ``motion_ramp_ratio`` (module docstring)."""

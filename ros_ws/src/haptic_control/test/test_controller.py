@@ -651,3 +651,23 @@ def test_estimate_driven_terms_wait_for_the_driver(device):
     assert ctrl.weights[k.W_MOTION] == 0.0
     t = run_static(ctrl, legs, 56, t0=t)
     assert 0.9 < ctrl.weights[k.W_MOTION] <= 1.0
+
+
+def test_a_wound_up_integrator_fades_out_while_not_engaged(device, posed):
+    """Issue 13: a controller that hears late that the driver stopped applying its commands (a
+    stall, a loaded machine) has wound its integrator up against the zero currents meanwhile;
+    held, that value came back with the driver's ramp (+44 N at the hand in a loaded system
+    test, then a release of 3.4 N a cycle). It fades out instead, over transition_time."""
+    _pose, legs = posed
+    ctrl = make(device, strategy='computed_torque_pi', transition_time=0.05)
+    t = run_static(ctrl, legs, 60)  # the driver applies nothing, the node does not know yet
+    wound = np.abs(ctrl.integrator).max()
+    assert wound > 0.5
+    ctrl.set_engagement('fading')
+    steps = []
+    for _ in range(250):
+        before = ctrl.current_command.copy()
+        t = run_static(ctrl, legs, 1, t0=t)
+        steps.append(np.abs(ctrl.current_command - before).max())
+    assert np.abs(ctrl.integrator).max() < 0.01 * wound  # e^-5 after 5 time constants
+    assert max(steps) <= 0.021 * wound + 1e-3  # a fade, no step: 2 % of it a cycle at most
