@@ -1,0 +1,937 @@
+"""System test (issue 13): fuzz every subscribed topic of every node of the real-time graph.
+
+The INSTALLED executables run as processes of their own: driver_node (simulated device, the
+embedded default configuration, real time, the simulated hand holding home and following
+``sim/hand_target``), control_node and virtual_env_node (wall scene). A fuzzing peer (its own
+rclpy Context on the module's ROS domain) publishes, interleaved with the graph's own 1 kHz
+streams, thousands of hypothesis-made messages (deterministic: ``derandomize``) on every topic
+a node of the graph subscribes to:
+
+* control_node: ``leg_states`` (a second, foreign driver), ``servo_cf``, ``engagement``;
+* virtual_env_node: ``measured_cp``, ``measured_cv``;
+* driver_node: ``current_command`` (a second, foreign controller), ``sim/hand_target``,
+  ``sim/hand_grip``;
+
+each a valid message, a valid message with one defect (the cases of the issue: negative,
+huge, future and ancient stamps, nanosec >= 1e9, +-1e308 / inf / NaN values, wrong lengths,
+names and order of the joints, non-unit and 1e200 quaternions, wrong frame_id, +-8 A square
+waves, efforts of 1e308), a message with random values everywhere, random bytes or a truncated
+message (raw CDR, ``Publisher.publish(bytes)``). Every message is published as bytes, so the
+peer's monitor, which records every output topic of the graph, can tell the graph's messages
+from its own.
+
+One graph, one campaign (module fixture :func:`campaign`); the tests then check, against the
+real processes: no crash (every process running, exit status 0 on SIGINT, no traceback), no
+non-finite value on any output topic, the measured currents (the driver's ``leg_states``
+efforts) never above the device file's amplifier ``max_current`` (plus the simulated current
+sensor's offset and noise), every message that must be rejected counted with its reason in
+its node's ``/diagnostics``, and nothing latched: after the fuzzing stops every node answers a
+valid stream again within a bounded time.
+"""
+
+from __future__ import annotations
+
+from collections import Counter, defaultdict
+from collections.abc import Callable
+from dataclasses import dataclass, field
+import math
+import struct
+import time
+
+from builtin_interfaces.msg import Time as TimeMsg
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
+from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import strategies as st
+import numpy as np
+import pytest
+import rclpy
+from rclpy.experimental import EventsExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from std_msgs.msg import String as StringMsg
+import yaml
+
+from haptic_common import contract
+from haptic_common.engagement import ENGAGED, STATES
+from haptic_common.paths import package_file
+from haptic_common.qos import INPUT_QOS, LATCHED_QOS, STREAM_QOS
+
+pytestmark = pytest.mark.system
+
+NS = '/haptic'
+LEGS = list(contract.LEG_NAMES)
+EXAMPLES = 250
+PER_EXAMPLE = 4
+"""Hypothesis examples, and the messages each draws for every fuzzed topic: 1000 a topic."""
+FUZZ_RATE_HZ = 700.0
+"""Fuzz messages per second, all topics together (the graph's own streams: ~7 kHz)."""
+RECOVERY_S = 3.0
+"""Bound on the return to normal after the fuzzing stops [s]."""
+SETTLE_S = 1.5
+"""After this, the recovery window's answers must be the graph's normal ones [s]."""
+
+# The reasons each node reports (its /diagnostics), by topic, for a message with one defect.
+CONTROL_TOPICS = (contract.LEG_STATES, contract.SERVO_CF, contract.ENGAGEMENT)
+ENV_TOPICS = (contract.MEASURED_CP, contract.MEASURED_CV)
+DRIVER_TOPICS = (contract.CURRENT_COMMAND, contract.SIM_HAND_TARGET, contract.SIM_HAND_GRIP)
+FUZZED = CONTROL_TOPICS + ENV_TOPICS + DRIVER_TOPICS
+TYPES = {
+    contract.LEG_STATES: JointState, contract.CURRENT_COMMAND: JointState,
+    contract.SERVO_CF: WrenchStamped, contract.MEASURED_CP: PoseStamped,
+    contract.MEASURED_CV: TwistStamped, contract.MEASURED_CF: WrenchStamped,
+    contract.SIM_INTERACTION_WRENCH: WrenchStamped, contract.SIM_TRUE_POSE: PoseStamped,
+    contract.SIM_HAND_TARGET: PoseStamped, contract.SIM_HAND_GRIP: Float64,
+    contract.ENGAGEMENT: StringMsg,
+}
+OUTPUTS = (contract.LEG_STATES, contract.CURRENT_COMMAND, contract.SERVO_CF,
+           contract.MEASURED_CP, contract.MEASURED_CV, contract.MEASURED_CF,
+           contract.SIM_INTERACTION_WRENCH)
+"""The graph's 1 kHz output streams the monitor records (engagement: below)."""
+INT32_MAX = 2**31 - 1
+NS_PER_S = 1_000_000_000
+
+
+# -- the fuzz messages -------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Stamp:
+    """A stamp relative to the wall clock at publication: ``now`` (+ ``offset_s``), absolute
+    (``sec``, ``nanosec``), ``bad_nanosec`` (now's seconds, ``nanosec`` >= 1e9) or ``sample``:
+    the stamp of the driver's newest leg_states (a command that answers it)."""
+
+    kind: str
+    offset_s: float = 0.0
+    sec: int = 0
+    nanosec: int = 0
+
+    def resolve(self, now_s: float, sample: tuple[int, int]) -> tuple[int, int]:
+        if self.kind == 'absolute':
+            return self.sec, self.nanosec
+        if self.kind == 'sample':
+            return sample
+        if self.kind == 'bad_nanosec':
+            return int(now_s), self.nanosec
+        t = now_s + self.offset_s
+        sec = math.floor(t)
+        return sec, min(int((t - sec) * NS_PER_S), NS_PER_S - 1)
+
+
+@dataclass(frozen=True)
+class Fuzz:
+    """One message to publish: ``build(now_s, sample_stamp)`` gives its bytes; ``expect``:
+    the reasons one of which its node must give when it rejects it (empty: it may be
+    accepted)."""
+
+    topic: str
+    kind: str
+    expect: frozenset[str]
+    build: Callable[[float, tuple[int, int]], bytes]
+
+
+NOW = Stamp('now')
+
+
+NANOSEC = st.integers(0, NS_PER_S - 1)
+
+
+def _absolute(sec, nanosec=NANOSEC):
+    return st.builds(Stamp, st.just('absolute'), st.just(0.0), sec, nanosec)
+
+
+# Stamp defects: (strategy, the reason of each node's input that checks it). Freshness is
+# judged by arrival; stamps are checked for plausibility (haptic_common.validation; the driver:
+# haptic_driver.safety, its newest sample's stamp and its clock at arrival).
+STAMP_DEFECTS = {
+    'negative_sec': (_absolute(st.integers(-2**31, -1)),
+                     {contract.LEG_STATES: 'bad_stamp', contract.SERVO_CF: 'bad_stamp',
+                      contract.MEASURED_CP: 'bad_stamp', contract.MEASURED_CV: 'bad_stamp',
+                      contract.CURRENT_COMMAND: 'stale'}),
+    'bad_nanosec': (st.builds(Stamp, st.just('bad_nanosec'), st.just(0.0), st.just(0),
+                              st.integers(NS_PER_S, 2**32 - 1)),
+                    {contract.LEG_STATES: 'bad_stamp', contract.SERVO_CF: 'bad_stamp',
+                     contract.MEASURED_CP: 'bad_stamp', contract.MEASURED_CV: 'bad_stamp',
+                     contract.CURRENT_COMMAND: 'bad_stamp'}),
+    'huge_sec': (_absolute(st.just(INT32_MAX)),
+                 {contract.LEG_STATES: 'future', contract.SERVO_CF: 'future',
+                  contract.MEASURED_CP: 'future', contract.MEASURED_CV: 'future',
+                  contract.CURRENT_COMMAND: 'future'}),
+    'future': (st.builds(Stamp, st.just('now'), st.floats(10.0, 1e8)),
+               {contract.LEG_STATES: 'future', contract.SERVO_CF: 'future',
+                contract.MEASURED_CP: 'future', contract.MEASURED_CV: 'future',
+                contract.CURRENT_COMMAND: 'future'}),
+    'ancient': (st.one_of(st.builds(Stamp, st.just('now'), st.floats(-1e9, -10.0)),
+                          _absolute(st.integers(0, 1000))),
+                {contract.LEG_STATES: 'out_of_order', contract.SERVO_CF: 'stale',
+                 contract.MEASURED_CP: 'out_of_order', contract.CURRENT_COMMAND: 'stale'}),
+}
+STAMP_DEFECT_OF = {topic: st.sampled_from(sorted(d for d, (_, r) in STAMP_DEFECTS.items()
+                                                 if topic in r))
+                   for topic in (contract.LEG_STATES, contract.SERVO_CF, contract.MEASURED_CP,
+                                 contract.MEASURED_CV, contract.CURRENT_COMMAND)}
+ANY_STAMP = _absolute(st.integers(-2**31, INT32_MAX), st.integers(0, 2**32 - 1))
+
+ANY = st.floats(allow_nan=True, allow_infinity=True)
+ANY_LIST = st.lists(ANY, max_size=8)
+NON_FINITE = st.sampled_from([math.nan, math.inf, -math.inf, -math.nan])
+HUGE = st.one_of(st.sampled_from([1e308, -1e308, 1.7976931348623157e308, 1e200]),
+                 st.floats(1e5, 1e308), st.floats(-1e308, -1e5))
+TEXT = st.text(st.characters(blacklist_characters='\x00', blacklist_categories=['Cs']),
+               max_size=12)
+INDEX6 = st.integers(0, 5)
+SIGNS6 = st.lists(st.sampled_from([1.0, -1.0]), min_size=6, max_size=6)
+OFFSET = st.floats(-0.01, 0.01)
+SIX_VELOCITIES = st.lists(st.floats(-0.5, 0.5), min_size=6, max_size=6)
+SIX_CURRENTS = st.lists(st.floats(-8.0, 8.0), min_size=6, max_size=6)
+NOT_SIX_POSITIONS = st.lists(st.floats(0.0, 0.13), max_size=9).filter(lambda p: len(p) != 6)
+NOT_SIX_CURRENTS = st.lists(st.floats(-8.0, 8.0), max_size=9).filter(lambda e: len(e) != 6)
+OTHER_NAMES = st.lists(TEXT, min_size=1, max_size=8).filter(lambda n: n != LEGS)
+SHUFFLED_LEGS = st.permutations(LEGS).filter(lambda n: n != LEGS)
+NOT_THE_LEGS = st.one_of(st.lists(TEXT, min_size=1, max_size=8),
+                         st.lists(st.sampled_from(LEGS), min_size=1, max_size=8)).filter(
+    lambda n: sorted(n) != sorted(LEGS))
+ANY_NAMES = st.one_of(st.just(LEGS), st.just([]), st.lists(TEXT, max_size=8))
+OUTSIDE_STROKE = st.one_of(HUGE, st.floats(0.16, 1.0), st.floats(-1.0, -0.03))
+NOT_A_CURRENT = st.one_of(HUGE, st.floats(33.0, 1e4))  # above 4 x the amplifier's 8 A
+SQUARE_WAVE = st.one_of(st.sampled_from([8.0, -8.0, 1e308, -1e308]), st.floats(-8.0, 8.0))
+OTHER_FRAMES = st.one_of(st.sampled_from(['map', 'world', 'tool0', 'base ', 'Base', '/base']),
+                         TEXT.filter(lambda f: f not in ('', contract.BASE_FRAME)))
+BASE_OR_EMPTY = st.sampled_from([contract.BASE_FRAME, ''])
+UNIT_BOX = st.lists(st.floats(-1.0, 1.0), min_size=4, max_size=4).filter(
+    lambda v: math.sqrt(sum(x * x for x in v)) > 0.1)
+# norm 0, 1e-200 (the squares underflow), 1e200 (they overflow), any other non-unit norm
+QUATERNION_SCALE = st.one_of(st.sampled_from([0.0, 1e200, -1e200, 2.0, 0.5, 1e-200]),
+                             st.floats(1.01, 1e300), st.floats(0.0, 0.99))
+FRACTION = st.floats(0.0, 1.0, exclude_max=True)
+BYTES = st.binary(max_size=300)
+
+
+def _stamped(msg, stamp: Stamp):
+    def build(now_s, sample):
+        sec, nanosec = stamp.resolve(now_s, sample)
+        msg.header.stamp = TimeMsg(sec=sec, nanosec=nanosec)
+        return serialize_message(msg)
+    return build
+
+
+def _const(data: bytes):
+    return lambda now_s, sample: data
+
+
+RAW_KINDS = st.sampled_from(['bytes', 'cdr_header', 'truncated'])
+
+
+def _raw(draw, topic: str, template) -> Fuzz:
+    """Random bytes (or behind a valid CDR header), or a valid message truncated: any of the
+    topic's reasons."""
+    kind = draw(RAW_KINDS)
+    if kind == 'truncated':
+        full = serialize_message(template)
+        data = full[:int(draw(FRACTION) * len(full))]
+    elif kind == 'cdr_header':
+        data = b'\x00\x01\x00\x00' + draw(BYTES)
+    else:
+        data = draw(BYTES)
+    return Fuzz(topic, f'raw_{kind}', ALL_REASONS[topic], _const(data))
+
+
+def _legs_message(names, positions, velocities, efforts) -> JointState:
+    return JointState(name=list(names), position=list(positions), velocity=list(velocities),
+                      effort=list(efforts))
+
+
+def _stamp_defect(draw, topic: str) -> tuple[str, Stamp, set[str]]:
+    defect = draw(STAMP_DEFECT_OF[topic])
+    strategy, reasons = STAMP_DEFECTS[defect]
+    return defect, draw(strategy), {reasons[topic]}
+
+
+LEG_KINDS = st.sampled_from(['valid', 'stamp', 'non_finite', 'out_of_range', 'layout', 'chaos',
+                             'raw'])
+LAYOUT_DEFECTS = st.sampled_from(['names', 'order', 'positions', 'efforts'])
+
+
+@st.composite
+def leg_states(draw, home_legs: tuple[float, ...]) -> Fuzz:
+    """A foreign driver's sample: valid (near home), one defect, chaos or raw bytes."""
+    topic = contract.LEG_STATES
+    positions = [p + draw(OFFSET) for p in home_legs]
+    velocities, efforts = draw(SIX_VELOCITIES), draw(SIX_CURRENTS)
+    names, stamp = LEGS, NOW
+    kind = draw(LEG_KINDS)
+    expect: set[str] = set()
+    if kind == 'stamp':
+        kind, stamp, expect = _stamp_defect(draw, topic)
+    elif kind == 'non_finite':
+        draw(st.sampled_from([positions, efforts]))[draw(INDEX6)] = draw(NON_FINITE)
+        expect = {kind}
+    elif kind == 'out_of_range':  # beyond the stroke by more than 2 cm, or no current
+        if draw(st.booleans()):
+            positions[draw(INDEX6)] = draw(OUTSIDE_STROKE)
+        else:
+            efforts[draw(INDEX6)] = draw(NOT_A_CURRENT)
+        expect = {kind}
+    elif kind == 'layout':
+        defect = draw(LAYOUT_DEFECTS)
+        if defect == 'names':
+            names = draw(OTHER_NAMES)
+        elif defect == 'order':
+            names = draw(SHUFFLED_LEGS)
+        elif defect == 'positions':
+            positions = draw(NOT_SIX_POSITIONS)
+        else:
+            efforts = draw(NOT_SIX_CURRENTS)
+        kind, expect = f'layout_{defect}', {'bad_layout'}
+    elif kind == 'chaos':
+        positions, velocities, efforts = draw(ANY_LIST), draw(ANY_LIST), draw(ANY_LIST)
+        names, stamp = draw(ANY_NAMES), draw(ANY_STAMP)
+    elif kind == 'raw':
+        return _raw(draw, topic, _legs_message(LEGS, home_legs, [0.0] * 6, [0.0] * 6))
+    msg = _legs_message(names, positions, velocities, efforts)
+    return Fuzz(topic, kind, frozenset(expect), _stamped(msg, stamp))
+
+
+COMMAND_KINDS = st.sampled_from(['valid', 'stamp', 'non_finite', 'wrong_length', 'bad_names',
+                                 'chaos', 'raw'])
+COMMAND_NAMES = st.sampled_from([LEGS, [], LEGS[::-1]])  # unnamed and re-ordered: valid
+COMMAND_STAMPS = st.sampled_from([NOW, Stamp('sample')])
+
+
+@st.composite
+def current_command(draw) -> Fuzz:
+    """A foreign controller: +-8 A square waves, set-points up to 1e308 (clamped), defects."""
+    topic = contract.CURRENT_COMMAND
+    amplitude = draw(SQUARE_WAVE)
+    efforts = [amplitude * s for s in draw(SIGNS6)]
+    names, stamp = draw(COMMAND_NAMES), draw(COMMAND_STAMPS)
+    kind = draw(COMMAND_KINDS)
+    expect: set[str] = set()
+    if kind == 'stamp':
+        kind, stamp, expect = _stamp_defect(draw, topic)
+    elif kind == 'non_finite':
+        efforts[draw(INDEX6)] = draw(NON_FINITE)
+        expect = {kind}
+    elif kind == 'wrong_length':
+        efforts, expect = draw(NOT_SIX_CURRENTS), {kind}
+    elif kind == 'bad_names':
+        names, expect = draw(NOT_THE_LEGS), {kind}
+    elif kind == 'chaos':
+        efforts, names, stamp = draw(ANY_LIST), draw(ANY_NAMES), draw(ANY_STAMP)
+    elif kind == 'raw':
+        return _raw(draw, topic, _legs_message(LEGS, [], [], [0.0] * 6))
+    msg = JointState(name=list(names), effort=list(efforts))
+    return Fuzz(topic, kind, frozenset(expect), _stamped(msg, stamp))
+
+
+def _set_values(msg, values: list[float]) -> None:
+    """Write the float fields of a stamped geometry message in their order."""
+    if isinstance(msg, WrenchStamped):
+        targets = [(msg.wrench.force, a) for a in 'xyz'] + [(msg.wrench.torque, a) for a in 'xyz']
+    elif isinstance(msg, TwistStamped):
+        targets = [(msg.twist.linear, a) for a in 'xyz'] + [(msg.twist.angular, a) for a in 'xyz']
+    else:
+        targets = ([(msg.pose.position, a) for a in 'xyz']
+                   + [(msg.pose.orientation, a) for a in 'xyzw'])
+    for (obj, name), value in zip(targets, values, strict=True):
+        setattr(obj, name, float(value))
+
+
+POSE_OFFSET = st.floats(-0.03, 0.03)
+SPEEDS3 = st.lists(st.floats(-0.5, 0.5), min_size=3, max_size=3)
+RATES3 = st.lists(st.floats(-5.0, 5.0), min_size=3, max_size=3)
+FORCES3 = st.lists(st.floats(-100.0, 100.0), min_size=3, max_size=3)
+ANY6, ANY7 = (st.lists(ANY, min_size=n, max_size=n) for n in (6, 7))
+GEOMETRY_KINDS = {
+    # the hand's target is no measurement: any stamp; outside the workspace it is moved onto
+    # the boundary (accepted)
+    contract.SIM_HAND_TARGET: st.sampled_from(['valid', 'wrong_frame', 'non_finite',
+                                               'out_of_range', 'chaos', 'raw', 'quaternion']),
+    contract.MEASURED_CP: st.sampled_from(['valid', 'wrong_frame', 'non_finite', 'out_of_range',
+                                           'chaos', 'raw', 'stamp', 'quaternion']),
+}
+GEOMETRY_KINDS[contract.MEASURED_CV] = GEOMETRY_KINDS[contract.SERVO_CF] = st.sampled_from(
+    ['valid', 'wrong_frame', 'non_finite', 'out_of_range', 'chaos', 'raw', 'stamp'])
+
+
+@st.composite
+def geometry(draw, topic: str, home_tcp: tuple[float, float, float]) -> Fuzz:
+    """servo_cf, measured_cp, measured_cv or sim/hand_target: valid, one defect, chaos, raw."""
+    cls = TYPES[topic]
+    is_pose = cls is PoseStamped
+    if is_pose:  # within 3 cm of home (the wall is 10 mm below), any orientation
+        values = [p + draw(POSE_OFFSET) for p in home_tcp]
+        if draw(st.booleans()):
+            q = draw(UNIT_BOX)
+            norm = math.sqrt(sum(x * x for x in q))
+            values += [x / norm for x in q]
+        else:
+            values += [0.0, 0.0, 0.0, 1.0]
+        n_checked = 3  # the position; the quaternion is checked on its own
+    elif topic == contract.MEASURED_CV:
+        values, n_checked = draw(SPEEDS3) + draw(RATES3), 6
+    else:  # servo_cf: a wrench a renderer may send
+        values, n_checked = draw(FORCES3) + draw(RATES3), 6
+    frame, stamp = draw(BASE_OR_EMPTY), NOW
+    kind = draw(GEOMETRY_KINDS[topic])
+    expect: set[str] = set()
+    if kind == 'stamp':
+        kind, stamp, expect = _stamp_defect(draw, topic)
+    elif kind == 'wrong_frame':
+        frame, expect = draw(OTHER_FRAMES), {kind}
+    elif kind == 'non_finite':
+        values[draw(st.integers(0, len(values) - 1))] = draw(NON_FINITE)
+        expect = {kind}
+    elif kind == 'out_of_range':
+        values[draw(st.integers(0, n_checked - 1))] = draw(HUGE)
+        expect = {kind}
+    elif kind == 'quaternion':
+        scale = draw(QUATERNION_SCALE)
+        values[3:] = [x * scale for x in values[3:]]
+        kind, expect = 'quaternion_scaled', {'not_unit_quaternion'}
+    elif kind == 'chaos':
+        values = draw(ANY7 if is_pose else ANY6)
+        frame = draw(st.one_of(st.just(contract.BASE_FRAME), TEXT))
+        stamp = draw(ANY_STAMP)
+    elif kind == 'raw':
+        template = cls()
+        template.header.frame_id = contract.BASE_FRAME
+        return _raw(draw, topic, template)
+    msg = cls()
+    msg.header.frame_id = frame
+    _set_values(msg, values)
+    if topic == contract.SIM_HAND_TARGET:
+        expect = _hand_target_expect(kind, values)
+    return Fuzz(topic, kind, frozenset(expect), _stamped(msg, stamp))
+
+
+def _hand_target_expect(kind: str, values: list[float]) -> set[str]:
+    """The driver's hand input: the frame, a finite position, a finite non-zero quaternion
+    (normalised there); a target outside the workspace is moved onto its boundary."""
+    if kind == 'wrong_frame':
+        return {'wrong_frame'}
+    if kind == 'non_finite':
+        position_ok = all(map(math.isfinite, values[:3]))
+        return {'non_finite', 'bad_quaternion'} if position_ok else {'non_finite'}
+    if kind == 'quaternion_scaled':
+        norm = math.sqrt(sum(x * x for x in values[3:]))
+        if not math.isfinite(norm) or norm < 1e-6:
+            return {'bad_quaternion'}
+    return set()
+
+
+GRIP_KINDS = st.sampled_from(['valid', 'out_of_range', 'non_finite', 'raw'])
+GRIPS = st.floats(0.0, 1.0)
+NOT_A_GRIP = st.one_of(st.floats(max_value=-1e-9, allow_infinity=False),
+                       st.floats(min_value=1.0 + 1e-9, allow_infinity=False), HUGE)
+FLOAT64_BYTES = serialize_message(Float64(data=1.0))
+# Float64 has a bounded size: rmw refuses more than its 12 bytes
+GRIP_GARBAGE = st.one_of(st.binary(max_size=len(FLOAT64_BYTES)),
+                         st.integers(0, len(FLOAT64_BYTES) - 1).map(
+                             lambda n: FLOAT64_BYTES[:n]))
+
+
+@st.composite
+def hand_grip(draw) -> Fuzz:
+    topic = contract.SIM_HAND_GRIP
+    kind = draw(GRIP_KINDS)
+    if kind == 'valid':
+        value, expect = draw(GRIPS), set()
+    elif kind == 'out_of_range':
+        value, expect = draw(NOT_A_GRIP), {kind}
+    elif kind == 'non_finite':
+        value, expect = draw(NON_FINITE), {kind}
+    else:
+        return Fuzz(topic, 'raw', ALL_REASONS[topic], _const(draw(GRIP_GARBAGE)))
+    data = serialize_message(Float64(data=float(value)))
+    return Fuzz(topic, kind, frozenset(expect), _const(data))
+
+
+ENGAGEMENT_KINDS = st.sampled_from(['valid', 'unknown_state', 'raw'])
+VALID_STATES = st.sampled_from(STATES)
+UNKNOWN_STATES = st.one_of(TEXT, st.sampled_from([s.upper() for s in STATES])).filter(
+    lambda s: s not in STATES)
+
+
+@st.composite
+def engagement(draw) -> Fuzz:
+    """A foreign engagement publisher: the driver's states, other strings, raw bytes."""
+    topic = contract.ENGAGEMENT
+    kind = draw(ENGAGEMENT_KINDS)
+    if kind == 'valid':
+        text, expect = draw(VALID_STATES), set()
+    elif kind == 'unknown_state':
+        text, expect = draw(UNKNOWN_STATES), {kind}
+    else:
+        return _raw(draw, topic, StringMsg(data=ENGAGED))
+    return Fuzz(topic, kind, frozenset(expect), _const(serialize_message(StringMsg(data=text))))
+
+
+ALL_REASONS = {
+    contract.LEG_STATES: frozenset({'malformed', 'bad_layout', 'bad_stamp', 'future',
+                                    'out_of_order', 'non_finite', 'out_of_range'}),
+    contract.SERVO_CF: frozenset({'malformed', 'wrong_frame', 'bad_stamp', 'future', 'stale',
+                                  'non_finite', 'out_of_range'}),
+    contract.ENGAGEMENT: frozenset({'malformed', 'unknown_state'}),
+    contract.MEASURED_CP: frozenset({'malformed', 'wrong_frame', 'bad_stamp', 'future',
+                                     'out_of_order', 'non_finite', 'out_of_range',
+                                     'not_unit_quaternion'}),
+    contract.MEASURED_CV: frozenset({'malformed', 'wrong_frame', 'bad_stamp', 'future',
+                                     'non_finite', 'out_of_range'}),
+    contract.CURRENT_COMMAND: frozenset({'malformed', 'wrong_length', 'bad_names',
+                                         'non_finite', 'future', 'stale', 'out_of_order',
+                                         'bad_stamp'}),
+    contract.SIM_HAND_TARGET: frozenset({'malformed', 'wrong_frame', 'non_finite',
+                                         'bad_quaternion'}),
+    contract.SIM_HAND_GRIP: frozenset({'malformed', 'non_finite', 'out_of_range'}),
+}
+"""The reasons a node may give a message with several defects, random bytes or a truncated
+message (all of them must be rejected: no valid message is made that way)."""
+
+
+def generate_campaign(home_legs, home_tcp) -> list[Fuzz]:
+    """EXAMPLES hypothesis examples (derandomized: the same campaign every run), each
+    PER_EXAMPLE messages for every fuzzed topic, the topics interleaved."""
+    home_legs = tuple(float(p) for p in home_legs)
+    home_tcp = tuple(float(p) for p in home_tcp)
+    strategies = {
+        contract.LEG_STATES: leg_states(home_legs),
+        contract.SERVO_CF: geometry(contract.SERVO_CF, home_tcp),
+        contract.ENGAGEMENT: engagement(),
+        contract.MEASURED_CP: geometry(contract.MEASURED_CP, home_tcp),
+        contract.MEASURED_CV: geometry(contract.MEASURED_CV, home_tcp),
+        contract.CURRENT_COMMAND: current_command(),
+        contract.SIM_HAND_TARGET: geometry(contract.SIM_HAND_TARGET, home_tcp),
+        contract.SIM_HAND_GRIP: hand_grip(),
+    }
+    campaign: list[Fuzz] = []
+
+    @settings(max_examples=EXAMPLES, derandomize=True, database=None, deadline=None,
+              phases=[Phase.generate], suppress_health_check=list(HealthCheck))
+    @given(data=st.data())
+    def draw(data):
+        example = [data.draw(strategies[topic]) for _ in range(PER_EXAMPLE) for topic in FUZZED]
+        campaign.extend(example)  # whole examples only (one may be abandoned half-drawn)
+
+    draw()
+    return campaign
+
+
+# -- the peer: fuzzer and monitor --------------------------------------------------------------
+
+class Peer:
+    """Publishes the campaign (as bytes) and records every message of the graph's topics.
+
+    One thread: :meth:`spin_until` (EventsExecutor.spin_once) between publications. The
+    monitor hears its own fuzz messages too (one topic, one DDS data space): every byte
+    string published is kept, and a received message is the graph's unless it is one of them.
+    """
+
+    def __init__(self, domain: int) -> None:
+        self.ctx = rclpy.context.Context()
+        rclpy.init(context=self.ctx, domain_id=domain)
+        self.node = rclpy.create_node('fuzz_peer', namespace=NS, context=self.ctx)
+        self.executor = EventsExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.sent: dict[str, set[bytes]] = defaultdict(set)
+        self.received: dict[str, list[tuple[float, bytes]]] = defaultdict(list)
+        self.diagnostics: list[tuple[float, DiagnosticArray]] = []
+        self.sample = (0, 0)  # stamp of the driver's newest leg_states
+        # Best effort, both ways: a reliable reader that lags (this Python process, seven 1 kHz
+        # streams, a loaded machine) would hold up the graph's writers with its
+        # acknowledgements, and a reliable writer would wait for its own slow readers.
+        deep = QoSProfile(depth=STREAM_QOS.depth, reliability=ReliabilityPolicy.BEST_EFFORT)
+        for topic in OUTPUTS:
+            self.node.create_subscription(TYPES[topic], topic, self._recorder(topic), deep,
+                                          raw=True)
+        self.node.create_subscription(StringMsg, contract.ENGAGEMENT,
+                                      self._recorder(contract.ENGAGEMENT), LATCHED_QOS, raw=True)
+        self.node.create_subscription(DiagnosticArray, contract.DIAGNOSTICS,
+                                      self._on_diagnostics, QoSProfile(depth=100))
+        # the streams' subscriptions are best effort, the others reliable (haptic_common.qos)
+        qos = {contract.ENGAGEMENT: LATCHED_QOS, contract.SIM_HAND_TARGET: INPUT_QOS,
+               contract.SIM_HAND_GRIP: LATCHED_QOS}
+        self.pubs = {topic: self.node.create_publisher(TYPES[topic], topic, qos.get(topic, deep))
+                     for topic in FUZZED}
+        self.publish_errors: Counter[str] = Counter()
+
+    def _recorder(self, topic: str):
+        received = self.received[topic]
+        sent = self.sent[topic]
+        is_legs = topic == contract.LEG_STATES
+
+        def record(data: bytes) -> None:
+            now = time.time()
+            received.append((now, data))
+            if is_legs and data not in sent and len(data) >= 12:
+                self.sample = struct.unpack_from('<iI', data, 4)
+        return record
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        self.diagnostics.append((time.time(), msg))
+
+    def publish(self, topic: str, data: bytes) -> bool:
+        self.sent[topic].add(data)
+        try:
+            self.pubs[topic].publish(data)
+        except Exception as exc:  # noqa: BLE001 - rmw refuses e.g. oversize bounded types
+            self.publish_errors[f'{topic}: {type(exc).__name__}'] += 1
+            return False
+        return True
+
+    def graph_messages(self, topic: str, since: float = -math.inf, until: float = math.inf
+                       ) -> list[tuple[float, bytes]]:
+        """The graph's messages of ``topic`` received in [since, until) (wall clock)."""
+        sent = self.sent.get(topic, set())
+        return [(t, d) for t, d in self.received[topic]
+                if since <= t < until and d not in sent]
+
+    def status(self, prefix: str, since: float = -math.inf) -> list[tuple[float, dict]]:
+        """Every (received, values) of the diagnostic status named ``prefix...``."""
+        out = []
+        for t, array in list(self.diagnostics):
+            if t < since:
+                continue
+            for st_ in array.status:
+                if st_.name.startswith(prefix):
+                    out.append((t, {kv.key: kv.value for kv in st_.values}))
+        return out
+
+    def spin_until(self, condition, timeout: float) -> bool:
+        """Take the messages until ``condition()`` or the timeout [s, monotonic]."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if condition():
+                return True
+            self.executor.spin_once(timeout_sec=0.005)
+        return condition()
+
+    def spin_to(self, deadline: float) -> None:
+        """Take the messages until ``deadline`` (monotonic)."""
+        while (left := deadline - time.monotonic()) > 0:
+            self.executor.spin_once(timeout_sec=left)
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+
+DRIVER, CONTROL, ENV = f'{NS}/driver_node: device', 'control_node: control loop', \
+    'virtual_env: renderer'
+
+
+def _reasons(values: dict[str, str], node: str) -> dict[str, int]:
+    """Rejections by 'topic.reason' from one node's diagnostics values."""
+    if node == DRIVER:
+        out = {f'{contract.CURRENT_COMMAND}.{k.split(".", 1)[1]}': int(v)
+               for k, v in values.items() if k.startswith('commands_rejected.')}
+        for topic, key in ((contract.SIM_HAND_TARGET, 'hand_target_rejected.'),
+                           (contract.SIM_HAND_GRIP, 'hand_grip_rejected.')):
+            out.update({f'{topic}.{k[len(key):]}': int(v) for k, v in values.items()
+                        if k.startswith(key)})
+        return out
+    text = values.get('rejected_by_reason', '')
+    out = {}
+    for item in filter(None, text.split(',')):
+        key, value = item.rsplit('=', 1)
+        if key.startswith('engagement_'):  # control's name of its engagement rejections
+            key = f'{contract.ENGAGEMENT}.{key[len("engagement_"):]}'
+        out[key] = int(value)
+    return out
+
+
+@dataclass
+class Result:
+    campaign: list[Fuzz]
+    home_tcp: np.ndarray
+    peer: Peer
+    sent: Counter = field(default_factory=Counter)  # topic -> messages published
+    expected: dict = field(default_factory=dict)  # topic -> Counter(frozenset(reasons))
+    kinds: Counter = field(default_factory=Counter)
+    fuzz_start: float = 0.0
+    fuzz_end: float = 0.0
+    before: dict = field(default_factory=dict)  # node -> diagnostics values
+    after: dict = field(default_factory=dict)
+    final: dict = field(default_factory=dict)  # node -> diagnostics values at the end
+    running: dict = field(default_factory=dict)
+    codes: dict = field(default_factory=dict)
+    logs: dict = field(default_factory=dict)
+    timings: dict = field(default_factory=dict)
+    late_engagement: list = field(default_factory=list)  # as a late joiner hears it
+
+
+def _latest(peer: Peer, node: str, since: float) -> dict | None:
+    found = peer.status(node, since)
+    return found[-1][1] if found else None
+
+
+@pytest.fixture(scope='module')
+def campaign(start_module_node, module_ros_domain_id, device):
+    """Start the graph, wait until engaged, fuzz, let it recover, stop it: the record."""
+    t0 = time.monotonic()
+    home_tcp = np.asarray(device.home_tcp_position, dtype=float)
+    peer = Peer(module_ros_domain_id)
+    procs = {
+        'control': start_module_node('haptic_control', 'control_node'),
+        'virtual_env': start_module_node('virtual_env', 'virtual_env_node', '-p', 'scene:=wall'),
+    }
+    result = Result([], home_tcp, peer)
+    try:
+        # the campaign is drawn while they start
+        result.campaign = generate_campaign(device.home_legs, home_tcp)
+        result.timings['generate_s'] = time.monotonic() - t0
+        count = peer.node.count_subscribers
+        assert peer.spin_until(lambda: count(f'{NS}/{contract.LEG_STATES}') >= 2
+                               and count(f'{NS}/{contract.MEASURED_CP}') >= 2, 90.0), \
+            {k: p.log for k, p in procs.items()}
+        procs['driver'] = start_module_node('haptic_driver', 'driver_node')
+        # engaged and every stream flowing, every node's diagnostics seen
+        def ready():
+            d = _latest(peer, DRIVER, -math.inf)
+            return (d is not None and d.get('engagement') == ENGAGED
+                    and _latest(peer, CONTROL, -math.inf) is not None
+                    and _latest(peer, ENV, -math.inf) is not None
+                    and len(peer.received[contract.SERVO_CF]) > 500)
+        assert peer.spin_until(ready, 90.0), {k: p.log[-3000:] for k, p in procs.items()}
+        result.timings['start_s'] = time.monotonic() - t0
+        for node in (DRIVER, CONTROL, ENV):
+            result.before[node] = _latest(peer, node, -math.inf)
+
+        # -- the fuzzing, interleaved with the graph's streams
+        result.fuzz_start = time.time()
+        period = 1.0 / FUZZ_RATE_HZ
+        next_t = time.monotonic()
+        late = 0.0
+        for fuzz in result.campaign:
+            next_t += period
+            peer.spin_to(next_t)
+            late = max(late, time.monotonic() - next_t)
+            data = fuzz.build(time.time(), peer.sample)
+            if peer.publish(fuzz.topic, data):
+                result.sent[fuzz.topic] += 1
+                result.kinds[(fuzz.topic, fuzz.kind)] += 1
+                if fuzz.expect:
+                    result.expected.setdefault(fuzz.topic, Counter())[fuzz.expect] += 1
+        result.fuzz_end = time.time()
+        result.timings['fuzz_s'] = result.fuzz_end - result.fuzz_start
+        result.timings['fuzz_most_late_s'] = late
+
+        # -- recovery: the foreign publishers go, the hand is sent home with a firm grip
+        for topic in (contract.ENGAGEMENT, contract.LEG_STATES, contract.CURRENT_COMMAND):
+            peer.node.destroy_publisher(peer.pubs.pop(topic))
+        home = PoseStamped()
+        home.header.frame_id = contract.BASE_FRAME
+        home.pose.position.x, home.pose.position.y, home.pose.position.z = home_tcp.tolist()
+        home.pose.orientation.w = 1.0
+        peer.pubs[contract.SIM_HAND_TARGET].publish(home)
+        peer.pubs[contract.SIM_HAND_GRIP].publish(Float64(data=1.0))
+        end = result.fuzz_end
+        result.late_engagement = _late_joiner_engagement(module_ros_domain_id, peer)
+        # fresh diagnostics of every node (published after every fuzz message was taken)
+        assert peer.spin_until(lambda: all(_latest(peer, n, end + 1.2) for n in (DRIVER, CONTROL,
+                                                                          ENV)), 10.0)
+        for node in (DRIVER, CONTROL, ENV):
+            result.after[node] = _latest(peer, node, end + 1.2)
+        peer.spin_to(time.monotonic() + end + RECOVERY_S - time.time())
+        assert peer.spin_until(lambda: all(_latest(peer, n, end + RECOVERY_S) for n in (
+            DRIVER, CONTROL, ENV)), 10.0)
+        for node in (DRIVER, CONTROL, ENV):
+            result.final[node] = _latest(peer, node, end + RECOVERY_S)
+        result.running = {name: proc.running() for name, proc in procs.items()}
+    finally:
+        for name in ('driver', 'control', 'virtual_env'):
+            if name in procs:
+                result.codes[name] = procs[name].stop()
+                result.logs[name] = procs[name].log
+        peer.close()
+    result.timings['total_s'] = time.monotonic() - t0
+    _report(result)
+    return result
+
+
+def _late_joiner_engagement(domain: int, peer: Peer, listen_s: float = 5.0) -> list[str]:
+    """What a subscriber that joins now hears on the (latched) engagement topic (the peer
+    goes on taking its messages meanwhile)."""
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    try:
+        node = rclpy.create_node('late_joiner', namespace=NS, context=ctx)
+        heard: list[str] = []
+        node.create_subscription(StringMsg, contract.ENGAGEMENT, lambda m: heard.append(m.data),
+                                 LATCHED_QOS)
+        executor = EventsExecutor(context=ctx)
+        executor.add_node(node)
+        deadline = time.monotonic() + listen_s
+        while time.monotonic() < deadline and not heard:  # discovery, then the latched one
+            executor.spin_once(timeout_sec=0.0)
+            peer.spin_to(time.monotonic() + 0.005)
+        executor.shutdown()
+        node.destroy_node()
+        return heard
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+def _report(result: Result) -> None:
+    print('fuzz campaign:', dict(result.timings))
+    print('messages sent per topic:', dict(result.sent))
+    print('publish errors (rmw refused):', dict(result.peer.publish_errors))
+    for node in (DRIVER, CONTROL, ENV):
+        before, after = _reasons(result.before[node], node), _reasons(result.after[node], node)
+        delta = {k: v - before.get(k, 0) for k, v in after.items() if v - before.get(k, 0)}
+        print(f'{node}: rejections during the fuzzing:', delta)
+    keys = {DRIVER: ('rate_hz', 'cycles', 'commands_accepted', 'commands_rejected',
+                     'watchdog_trips', 'engagement', 'values_clamped', 'tcp_wrench_limited',
+                     'hand_targets_accepted', 'hand_targets_rejected', 'hand_targets_clamped'),
+            CONTROL: ('loop_rate_hz', 'rejected_leg_states', 'rejected_servo_cf',
+                      'driver_engagement', 'zero_current_cycles'),
+            ENV: ('cycles', 'rejected_inputs', 'start_state', 'start_events')}
+    for node, names in keys.items():
+        print(node, {k: (result.before[node].get(k), result.after[node].get(k),
+                         result.final[node].get(k)) for k in names})
+    print('received by the monitor:', {t: len(v) for t, v in result.peer.received.items()})
+
+
+# -- the checks ---------------------------------------------------------------------------------
+
+def _floats(msg) -> list[float]:
+    if isinstance(msg, JointState):
+        return [*msg.position, *msg.velocity, *msg.effort]
+    if isinstance(msg, WrenchStamped):
+        f, t = msg.wrench.force, msg.wrench.torque
+        return [f.x, f.y, f.z, t.x, t.y, t.z]
+    if isinstance(msg, TwistStamped):
+        v, w = msg.twist.linear, msg.twist.angular
+        return [v.x, v.y, v.z, w.x, w.y, w.z]
+    p, q = msg.pose.position, msg.pose.orientation
+    return [p.x, p.y, p.z, q.x, q.y, q.z, q.w]
+
+
+def _stamp_ns(msg) -> int:
+    return msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
+
+
+def _decoded(result: Result, topic: str, since: float = -math.inf, until: float = math.inf):
+    """(received, message) of the graph's messages (rclpy's own deserialisation)."""
+    cls = TYPES[topic]
+    return [(t, deserialize_message(d, cls))
+            for t, d in result.peer.graph_messages(topic, since, until)]
+
+
+def test_no_process_crashed(campaign):
+    assert campaign.running == {'driver': True, 'control': True, 'virtual_env': True}, \
+        {k: v[-3000:] for k, v in campaign.logs.items()}
+    # SIGINT after the campaign: a clean exit, and no traceback anywhere in the run
+    assert campaign.codes == {'driver': 0, 'control': 0, 'virtual_env': 0}, \
+        {k: v[-3000:] for k, v in campaign.logs.items()}
+    for name, log in campaign.logs.items():
+        assert 'Traceback' not in log, (name, log[-5000:])
+
+
+def test_every_topic_got_thousands_of_fuzz_messages(campaign):
+    assert set(campaign.sent) == set(FUZZED)
+    assert sum(campaign.sent.values()) >= 0.95 * len(campaign.campaign)
+    assert all(n >= 0.9 * EXAMPLES * PER_EXAMPLE for n in campaign.sent.values()), campaign.sent
+    # the issue's cases are all in: every kind of defect on every topic it applies to
+    kinds = {kind for (_topic, kind) in campaign.kinds}
+    for kind in ('negative_sec', 'bad_nanosec', 'huge_sec', 'future', 'ancient', 'non_finite',
+                 'out_of_range', 'layout_names', 'layout_order', 'layout_positions',
+                 'layout_efforts', 'wrong_length', 'bad_names', 'quaternion_scaled',
+                 'wrong_frame', 'chaos', 'raw_truncated', 'raw_bytes', 'raw_cdr_header'):
+        assert kind in kinds, kind
+
+
+def test_no_non_finite_value_on_any_output(campaign):
+    seen = {}
+    for topic in OUTPUTS:
+        messages = _decoded(campaign, topic, campaign.fuzz_start)
+        seen[topic] = len(messages)
+        bad = [(t, m) for t, m in messages if not all(map(math.isfinite, _floats(m)))]
+        assert not bad, (topic, len(bad), bad[:3])
+    print('graph messages checked from the fuzzing start on:', seen)
+    # the monitor really saw the streams (1 kHz each over the fuzzing and the recovery)
+    duration = campaign.fuzz_end + RECOVERY_S - campaign.fuzz_start
+    assert all(n > 0.3 * 1000 * duration for n in seen.values()), seen
+
+
+def test_measured_currents_never_above_the_device_ceiling(campaign, device):
+    """The driver's leg_states efforts are the measured currents: within the amplifier's
+    max_current of the device file, plus what the simulated sensor adds (its offsets and
+    6 sigma of its noise, driver.yaml)."""
+    sim = yaml.safe_load(package_file('haptic_driver', 'config', 'driver.yaml').read_text())['sim']
+    sensor = max(abs(v) for v in sim['current_offset_a']) + 6.0 * sim['current_noise_std_a']
+    ceiling = device.amplifier.max_current
+    samples = _decoded(campaign, contract.LEG_STATES)
+    efforts = np.array([m.effort for _t, m in samples if len(m.effort) == 6])
+    assert len(efforts) > 10000
+    peak = float(np.abs(efforts).max())
+    print(f'largest measured current {peak:.4f} A (ceiling {ceiling} A + sensor {sensor:.3f} A) '
+          f'in {len(efforts)} samples')
+    assert peak <= ceiling + sensor
+    # the limits did work: set-points of 1e308 were clamped and the TCP force was limited
+    before, after = campaign.before[DRIVER], campaign.after[DRIVER]
+    assert float(after['max_current']) <= ceiling
+    for key in ('values_clamped', 'tcp_wrench_limited'):
+        assert int(after[key]) > int(before[key]), (key, before[key], after[key])
+
+
+def _unexplained(expected: Counter, reported: dict[str, int]) -> list:
+    """Hall's condition: for every set E of reasons (those of the messages sent, and all of
+    them), the rejections reported with a reason in E are at least the messages sent that
+    had to be rejected with a reason in E."""
+    problems = []
+    sets = set(expected) | {frozenset().union(*expected)}
+    for reasons in sets:
+        need = sum(n for s, n in expected.items() if s <= reasons)
+        have = sum(reported.get(r, 0) for r in reasons)
+        if have < need:
+            problems.append((sorted(reasons), f'sent {need}', f'counted {have}'))
+    return problems
+
+
+@pytest.mark.parametrize('topic', FUZZED)
+def test_every_rejection_is_counted_with_its_reason(campaign, topic):
+    node = (CONTROL if topic in CONTROL_TOPICS else ENV if topic in ENV_TOPICS else DRIVER)
+    before = _reasons(campaign.before[node], node)
+    after = _reasons(campaign.after[node], node)
+    prefix = f'{topic}.'
+    delta = {k[len(prefix):]: v - before.get(k, 0) for k, v in after.items()
+             if k.startswith(prefix)}
+    expected = campaign.expected[topic]
+    print(topic, 'must be rejected:', {tuple(sorted(k)): v for k, v in expected.items()},
+          'counted:', {k: v for k, v in delta.items() if v})
+    assert not _unexplained(expected, delta), (_unexplained(expected, delta), delta)
+    # every reason of a single-defect message is named
+    for reasons in expected:
+        if len(reasons) == 1:
+            (reason,) = reasons
+            assert delta.get(reason, 0) > 0, (reason, delta)
+
+
+def test_nothing_latched_after_the_fuzzing(campaign):
+    """Within RECOVERY_S of the last fuzz message the graph works as before: the driver's
+    engagement is 'engaged' again (its diagnostics, and as control_node heard it on the
+    engagement topic), control answers the driver's leg_states with finite commands,
+    virtual_env answers control's poses, in free space at home with no force."""
+    end = campaign.fuzz_end
+    driver, control, env = (campaign.final[n] for n in (DRIVER, CONTROL, ENV))
+    assert driver['engagement'] == ENGAGED and driver['watchdog_state'] == 'ok', driver
+    assert control['driver_engagement'] == ENGAGED, control
+    assert control['integrator_held'] == 'False', control
+    assert env['start_state'] == 'tracking', env
+    window = (end + SETTLE_S, end + RECOVERY_S)
+    legs = {_stamp_ns(m) for _t, m in _decoded(campaign, contract.LEG_STATES, *window)}
+    commands = _decoded(campaign, contract.CURRENT_COMMAND, *window)
+    answered = [m for _t, m in commands if _stamp_ns(m) in legs]
+    assert len(answered) >= 0.5 * len(legs) > 0, (len(answered), len(legs))
+    assert all(len(m.effort) == 6 and all(map(math.isfinite, m.effort)) for m in answered)
+    poses = {_stamp_ns(m) for _t, m in _decoded(campaign, contract.MEASURED_CP, *window)}
+    wrenches = _decoded(campaign, contract.SERVO_CF, *window)
+    answers = [m for _t, m in wrenches if _stamp_ns(m) in poses]
+    assert len(answers) >= 0.5 * len(poses) > 0, (len(answers), len(poses))
+    force = max(math.hypot(*_floats(m)[:3]) for m in answers[-200:])
+    assert force < 1.0, force  # free space at home: no proxy left behind in the wall
+    # the driver's engagement topic, as a late joiner hears it (latched): engaged
+    assert campaign.late_engagement == [ENGAGED], campaign.late_engagement
