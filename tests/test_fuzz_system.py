@@ -35,6 +35,7 @@ from collections import Counter, defaultdict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 import math
+import re
 import struct
 import time
 
@@ -55,7 +56,7 @@ from std_msgs.msg import String as StringMsg
 import yaml
 
 from haptic_common import contract
-from haptic_common.engagement import ENGAGED, STATES
+from haptic_common.engagement import ENGAGED, FADING, STATES
 from haptic_common.paths import package_file
 from haptic_common.qos import INPUT_QOS, LATCHED_QOS, STREAM_QOS
 
@@ -148,7 +149,7 @@ STAMP_DEFECTS = {
     'negative_sec': (_absolute(st.integers(-2**31, -1)),
                      {contract.LEG_STATES: 'bad_stamp', contract.SERVO_CF: 'bad_stamp',
                       contract.MEASURED_CP: 'bad_stamp', contract.MEASURED_CV: 'bad_stamp',
-                      contract.CURRENT_COMMAND: 'stale'}),
+                      contract.CURRENT_COMMAND: 'bad_stamp'}),
     'bad_nanosec': (st.builds(Stamp, st.just('bad_nanosec'), st.just(0.0), st.just(0),
                               st.integers(NS_PER_S, 2**32 - 1)),
                     {contract.LEG_STATES: 'bad_stamp', contract.SERVO_CF: 'bad_stamp',
@@ -248,6 +249,10 @@ def _stamp_defect(draw, topic: str) -> tuple[str, Stamp, set[str]]:
     return defect, draw(strategy), {reasons[topic]}
 
 
+RACED = frozenset({'out_of_order'})
+"""leg_states and measured_cp are checked for order before their values: a message stamped now
+that arrives after a newer sample of the graph's own stream is rejected as out of order."""
+
 LEG_KINDS = st.sampled_from(['valid', 'stamp', 'non_finite', 'out_of_range', 'layout', 'chaos',
                              'raw'])
 LAYOUT_DEFECTS = st.sampled_from(['names', 'order', 'positions', 'efforts'])
@@ -266,13 +271,13 @@ def leg_states(draw, home_legs: tuple[float, ...]) -> Fuzz:
         kind, stamp, expect = _stamp_defect(draw, topic)
     elif kind == 'non_finite':
         draw(st.sampled_from([positions, efforts]))[draw(INDEX6)] = draw(NON_FINITE)
-        expect = {kind}
+        expect = {kind, *RACED}
     elif kind == 'out_of_range':  # beyond the stroke by more than 2 cm, or no current
         if draw(st.booleans()):
             positions[draw(INDEX6)] = draw(OUTSIDE_STROKE)
         else:
             efforts[draw(INDEX6)] = draw(NOT_A_CURRENT)
-        expect = {kind}
+        expect = {kind, *RACED}
     elif kind == 'layout':
         defect = draw(LAYOUT_DEFECTS)
         if defect == 'names':
@@ -403,6 +408,9 @@ def geometry(draw, topic: str, home_tcp: tuple[float, float, float]) -> Fuzz:
     _set_values(msg, values)
     if topic == contract.SIM_HAND_TARGET:
         expect = _hand_target_expect(kind, values)
+    elif topic == contract.MEASURED_CP and kind in ('non_finite', 'out_of_range',
+                                                     'quaternion_scaled'):
+        expect |= RACED
     return Fuzz(topic, kind, frozenset(expect), _stamped(msg, stamp))
 
 
@@ -515,6 +523,10 @@ def generate_campaign(home_legs, home_tcp) -> list[Fuzz]:
         campaign.extend(example)  # whole examples only (one may be abandoned half-drawn)
 
     draw()
+    # the last word on the engagement topic is a foreign one: control must follow the
+    # driver's own state again after the fuzzing
+    campaign.append(Fuzz(contract.ENGAGEMENT, 'spoofed_last', frozenset(),
+                         _const(serialize_message(StringMsg(data=FADING)))))
     return campaign
 
 
@@ -624,20 +636,14 @@ DRIVER, CONTROL, ENV = f'{NS}/driver_node: device', 'control_node: control loop'
 
 def _reasons(values: dict[str, str], node: str) -> dict[str, int]:
     """Rejections by 'topic.reason' from one node's diagnostics values."""
+    out = {}
     if node == DRIVER:
         out = {f'{contract.CURRENT_COMMAND}.{k.split(".", 1)[1]}': int(v)
                for k, v in values.items() if k.startswith('commands_rejected.')}
-        for topic, key in ((contract.SIM_HAND_TARGET, 'hand_target_rejected.'),
-                           (contract.SIM_HAND_GRIP, 'hand_grip_rejected.')):
-            out.update({f'{topic}.{k[len(key):]}': int(v) for k, v in values.items()
-                        if k.startswith(key)})
-        return out
-    text = values.get('rejected_by_reason', '')
-    out = {}
+    text = values.get('hand_targets_rejected_by_reason' if node == DRIVER
+                      else 'rejected_by_reason', '')
     for item in filter(None, text.split(',')):
         key, value = item.rsplit('=', 1)
-        if key.startswith('engagement_'):  # control's name of its engagement rejections
-            key = f'{contract.ENGAGEMENT}.{key[len("engagement_"):]}'
         out[key] = int(value)
     return out
 
@@ -832,7 +838,7 @@ def test_no_process_crashed(campaign):
 
 def test_every_topic_got_thousands_of_fuzz_messages(campaign):
     assert set(campaign.sent) == set(FUZZED)
-    assert sum(campaign.sent.values()) >= 0.95 * len(campaign.campaign)
+    assert sum(campaign.sent.values()) == len(campaign.campaign)
     assert all(n >= 0.9 * EXAMPLES * PER_EXAMPLE for n in campaign.sent.values()), campaign.sent
     # the issue's cases are all in: every kind of defect on every topic it applies to
     kinds = {kind for (_topic, kind) in campaign.kinds}
@@ -872,7 +878,8 @@ def test_measured_currents_never_above_the_device_ceiling(campaign, device):
     assert peak <= ceiling + sensor
     # the limits did work: set-points of 1e308 were clamped and the TCP force was limited
     before, after = campaign.before[DRIVER], campaign.after[DRIVER]
-    assert float(after['max_current']) <= ceiling
+    configured = re.search(r'max_current=([0-9.]+) A', campaign.logs['driver'])
+    assert configured and float(configured.group(1)) <= ceiling
     for key in ('values_clamped', 'tcp_wrench_limited'):
         assert int(after[key]) > int(before[key]), (key, before[key], after[key])
 

@@ -19,7 +19,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
 import numpy as np
 from rclpy.node import Node
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String as StringMsg
 
@@ -120,9 +120,11 @@ class ControlNode(Node):
                                  stream_input_qos(), raw=True,
                                  qos_overriding_options=STREAM_INPUT_OVERRIDES)
         # The driver's engagement state: the integrator holds unless the commands are applied.
+        # Raw, read here: bytes that are no String are counted (the middleware would drop them
+        # uncounted).
         self._engagement = 'unknown'
         self.create_subscription(StringMsg, contract.ENGAGEMENT, self._on_engagement,
-                                 LATCHED_QOS)
+                                 LATCHED_QOS, raw=True)
 
         cmd = JointState()
         cmd.name = list(_NAMES)
@@ -230,10 +232,14 @@ class ControlNode(Node):
             self._pending = None
             self._cycle(pending)
 
-    def _on_engagement(self, msg: StringMsg) -> None:
-        state = msg.data
+    def _on_engagement(self, data: bytes) -> None:
+        try:
+            state = deserialize_message(data, StringMsg).data
+        except Exception:  # noqa: BLE001 - rclpy raises several types for bad bytes
+            self.controller.stats.reject('engagement.malformed')
+            return
         if state not in ENGAGEMENT_STATES:
-            self.controller.stats.reject('engagement_unknown_state')
+            self.controller.stats.reject('engagement.unknown_state')
             return
         if state != self._engagement:
             # debug: a loaded machine trips (and re-engages) the driver many times a minute

@@ -204,6 +204,32 @@ def test_bad_inputs_are_rejected_counted_and_change_nothing(graph):
         assert key in values
 
 
+def test_engagement_is_followed_and_bad_ones_are_counted(graph):
+    """The driver's engagement holds the integrator unless 'engaged'; another string, or bytes
+    that are no String (issue 13: dropped by the middleware before, uncounted), are counted
+    with their reason and change nothing."""
+    from std_msgs.msg import String
+
+    from haptic_common.qos import LATCHED_QOS
+
+    pub = graph.peer.create_publisher(String, 'engagement', LATCHED_QOS)
+    assert graph.spin_until(lambda: pub.get_subscription_count() > 0, 5.0)
+    rejected = graph.node.controller.stats.rejected
+    pub.publish(String(data='engaged'))
+    assert graph.spin_until(lambda: graph.node._engagement == 'engaged')
+    assert not graph.node.controller.integrator_held
+    # one at a time: the topic keeps the newest state only (depth 1)
+    for bad, reason, n in ((String(data='ENGAGED'), 'unknown_state', 1),
+                           (b'\x00\x01\x00\x00\xff\xff\xff\x7fab', 'malformed', 1),  # 2 GB
+                           (b'\x00\x01', 'malformed', 2)):
+        pub.publish(bad)
+        assert graph.spin_until(lambda r=reason, n=n: rejected.get(f'engagement.{r}', 0) == n), \
+            rejected
+    assert graph.node._engagement == 'engaged' and not graph.node.controller.integrator_held
+    pub.publish(String(data='fading'))
+    assert graph.spin_until(lambda: graph.node.controller.integrator_held)
+
+
 def test_strategy_parameter_switches_at_run_time(graph):
     assert graph.node.controller.config.strategy == 'computed_torque_pi'
     result = graph.node.set_parameters([Parameter('strategy', value='open_loop')])

@@ -39,6 +39,10 @@ from .timing import LoopPacer, PeriodMonitor
 
 FINISH_ACK_TIMEOUT_S = 5.0  # at max_steps/duration: wait this long for subscribers to catch up
 BACKEND_ERROR_LOG_PERIOD_S = 1.0  # a failing backend is logged at most once a second
+ENGAGEMENT_REPUBLISH_S = 0.5
+"""s (wall): the engagement state is published again this often while it does not change, so
+that a controller which heard another publisher's state (or lost one) follows the driver's
+again within this time rather than never (issue 13)."""
 
 
 class Logger(Protocol):
@@ -64,7 +68,8 @@ class LoopOutputs(Protocol):
         """Wait until subscribers acknowledged everything; the topics that did not."""
 
     def publish_engagement(self, state: str) -> None:
-        """The engagement state (haptic_common.engagement), on every change."""
+        """The engagement state (haptic_common.engagement), on every change and again every
+        ENGAGEMENT_REPUBLISH_S."""
 
 
 TakeCommands = Callable[[float], int]
@@ -110,6 +115,7 @@ class DeviceLoop:
                                 clock_skew_s=config.clock_skew_tolerance,
                                 ramp_time_s=config.engagement_ramp_time)
         self._engagement_published = ''
+        self._engagement_published_at = -float('inf')
         self.guard = TcpGuard(DeviceModel.from_yaml(config.device_config_path),
                               config.max_tcp_force, config.max_tcp_torque, config.max_tcp_speed)
         self._guard_sample: LegSample | None = None  # the newest sample: legs and rates
@@ -174,12 +180,13 @@ class DeviceLoop:
 
     # -- commands (executor thread) ---------------------------------------------------------
 
-    def submit_command(self, names: Sequence[str], efforts: Sequence[float], stamp_s: float,
-                       received_s: float) -> None:
+    def submit_command(self, names: Sequence[str], efforts: Sequence[float],
+                       stamp_s: float | None, received_s: float) -> None:
+        """A command stamped ``stamp_s`` (None: its stamp is no valid time, rejected)."""
         self.gate.submit(names, efforts, stamp_s, received_s)
         if self._take_commands is None:
             self._answer.set()  # wake the loop; it checks the gate itself
-        if not self.config.lockstep:
+        if not self.config.lockstep and stamp_s is not None:
             self.command_latency.add(received_s - stamp_s)
 
     def reject_malformed(self) -> None:
@@ -352,10 +359,14 @@ class DeviceLoop:
         return self.guard.limit(setpoints, sample.positions_m, sample.velocities_m_s)
 
     def _publish_engagement(self) -> None:
-        """Tell the controller (topic ``engagement``) when the engagement state changed."""
+        """Tell the controller (topic ``engagement``) when the engagement state changed, and
+        again every ENGAGEMENT_REPUBLISH_S."""
         state = self.gate.engagement
-        if state != self._engagement_published:
+        now = time.monotonic()
+        if (state != self._engagement_published
+                or now - self._engagement_published_at >= ENGAGEMENT_REPUBLISH_S):
             self._engagement_published = state
+            self._engagement_published_at = now
             publish = getattr(self._outputs, 'publish_engagement', None)
             if publish is not None:
                 publish(state)

@@ -18,7 +18,8 @@ Topics (see docs/interfaces.md):
 * publishes ``engagement`` (std_msgs/String, latched) on every change of the engagement state
   (:mod:`haptic_common.engagement`: the set-points are ramped in over
   ``engagement_ramp_time`` after a start or a trip; the controller holds its integrator
-  unless ``engaged``);
+  unless ``engaged``), and again every 0.5 s (a controller that heard another publisher's
+  state follows the driver's again);
 * publishes ``/clock`` (rosgraph_msgs/Clock) in lockstep mode;
 * publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) every ``diagnostics_period``.
 
@@ -37,8 +38,8 @@ after its answer arrived, or 1 s) the node sets :attr:`DriverNode.finished` and 
 exits with status 0.
 
 Safety (module :mod:`haptic_driver.safety`): commands are validated (length, names, finite,
-stamp not stale or from the future: the stamp of the sample it answers, or in real time the
-client's own clock within ``clock_skew_tolerance``) and clamped to ``max_current``; a
+a valid stamp, not stale or from the future: the stamp of the sample it answers, or in real
+time the client's own clock within ``clock_skew_tolerance``) and clamped to ``max_current``; a
 watchdog fades the currents linearly to zero over ``fade_time`` when no valid command arrived for
 ``command_timeout``, so zero is reached ``command_timeout + fade_time`` after the last valid
 command's sample at the latest.
@@ -349,7 +350,12 @@ class DriverNode(rclpy.lifecycle.Node):
                 return
             sec, nanosec = msg.header.stamp.sec, msg.header.stamp.nanosec
             names, efforts = msg.name, msg.effort
-        loop.submit_command(names, efforts, (sec * NS_PER_S + nanosec) / NS_PER_S, received_s)
+        # a builtin_interfaces/Time has sec >= 0 and nanosec < 1e9; anything else is no time
+        # (rejected as bad_stamp). Exact seconds (an integer number of ns over 1e9): lockstep
+        # compares them with the samples' stamps.
+        valid = sec >= 0 and 0 <= nanosec < NS_PER_S
+        loop.submit_command(names, efforts, (sec * NS_PER_S + nanosec) / NS_PER_S if valid
+                            else None, received_s)
 
     # -- the loop's outputs (device loop thread) --------------------------------------------
 

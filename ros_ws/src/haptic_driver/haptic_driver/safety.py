@@ -11,6 +11,8 @@ command passes three stages before it reaches the backend:
      (a correctly named command in another order is re-ordered, an unnamed one is taken in
      leg order);
    * ``non_finite``: an effort is NaN or infinite;
+   * ``bad_stamp``: its stamp is no valid time (a negative ``sec``, ``nanosec`` >= 1e9; the
+     node passes None for it);
    * ``future``: no sample published yet, or its stamp is later than the local clock at its
      arrival plus ``clock_skew_tolerance`` (real time), or newer than the newest sample
      (lockstep, where stamps are the simulation's steps);
@@ -61,6 +63,7 @@ REJECTION_REASONS = (
     'wrong_length',
     'bad_names',
     'non_finite',
+    'bad_stamp',
     'future',
     'stale',
     'out_of_order',
@@ -87,7 +90,7 @@ class Validation:
 def validate_command(
     names: Sequence[str],
     efforts: Sequence[float],
-    stamp_s: float,
+    stamp_s: float | None,
     sample_stamp_s: float | None,
     *,
     command_timeout_s: float,
@@ -99,6 +102,7 @@ def validate_command(
 ) -> Validation:
     """Check one command (pure function; see the module docstring for the reasons).
 
+    ``stamp_s`` is None when the command's stamp is no valid time (``bad_stamp``).
     ``sample_stamp_s`` is the stamp of the newest published sample (None before the first:
     every command is then ``future``). With ``exact_stamp`` (lockstep) only a command whose
     stamp equals the newest sample's is accepted: older ones are ``not_current_step`` (or
@@ -121,6 +125,8 @@ def validate_command(
             values = values[[order[name] for name in leg_names]]
     if not all(map(math.isfinite, values.tolist())):
         return Validation(False, 'non_finite', None)
+    if stamp_s is None:
+        return Validation(False, 'bad_stamp', None)
     if not math.isfinite(stamp_s) or sample_stamp_s is None:
         return Validation(False, 'future', None)
     if exact_stamp or received_s is None:
@@ -187,7 +193,7 @@ class CommandValidator:
         self,
         names: Sequence[str],
         efforts: Sequence[float],
-        stamp_s: float,
+        stamp_s: float | None,
         sample_stamp_s: float | None,
         received_s: float | None = None,
     ) -> Validation:
@@ -371,10 +377,11 @@ class CommandGate:
         self,
         names: Sequence[str],
         efforts: Sequence[float],
-        stamp_s: float,
+        stamp_s: float | None,
         received_s: float | None = None,
     ) -> Validation:
-        """Check a command stamped ``stamp_s`` (received at ``received_s``, same clock)."""
+        """Check a command stamped ``stamp_s`` (received at ``received_s``, same clock; None:
+        its stamp is no valid time)."""
         with self._lock:
             sample_s = self._sample_stamp_s
             result = self.validator.check(names, efforts, stamp_s, sample_s, received_s)

@@ -138,7 +138,32 @@ def test_lockstep_ramps_the_commands_in_and_publishes_the_engagement():
     steps = np.diff(applied)
     assert np.all(steps >= -1e-12) and np.all(steps <= 2.0 * 0.05 + 1e-9)
     np.testing.assert_allclose(applied[-10:], 2.0)
-    assert outputs.engagement == ['disengaged', 'engaging', 'engaged']
+    # (a loaded machine may take longer than the republish period: the same state again)
+    changes = [s for i, s in enumerate(outputs.engagement)
+               if i == 0 or s != outputs.engagement[i - 1]]
+    assert changes == ['disengaged', 'engaging', 'engaged']
+
+
+def test_the_engagement_is_published_again_while_it_does_not_change(monkeypatch):
+    """Issue 13: published only on a change, a state another publisher put on the topic (or a
+    lost message) stayed with the controller for good; now the driver's own follows within
+    ENGAGEMENT_REPUBLISH_S."""
+    from haptic_driver import device_loop
+
+    monkeypatch.setattr(device_loop, 'ENGAGEMENT_REPUBLISH_S', 0.05)
+    loop, outputs, _ = make(rate_hz=500.0, command_timeout=0.05, max_steps=200,
+                            engagement_ramp_time=0.0)
+    loop.set_active(True)
+    outputs.answer = lambda t_ns: loop.submit_command(LEGS, [0.1] * 6, t_ns / 1e9, time.time())
+    started = time.monotonic()
+    loop.start()
+    assert loop.finished.wait(10.0)
+    loop.stop()
+    elapsed = time.monotonic() - started
+    assert outputs.engagement[-1] == 'engaged'
+    engaged = outputs.engagement.count('engaged')
+    assert engaged >= 3 and engaged >= 0.5 * elapsed / 0.05, (engaged, elapsed)
+    assert engaged <= elapsed / 0.05 + 2  # not every cycle
 
 
 def test_lockstep_republishes_an_unanswered_step():

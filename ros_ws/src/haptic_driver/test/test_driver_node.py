@@ -11,6 +11,7 @@ import math
 import threading
 import time
 
+from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import numpy as np
 import pytest
@@ -353,9 +354,11 @@ def test_sim_backend_ground_truth(harness_factory):
 
 
 def test_sim_hand_follows_sim_hand_target(harness_factory):
-    """sim/hand_target moves the simulated hand (FollowedTarget); bad ones are counted."""
+    """sim/hand_target moves the simulated hand (FollowedTarget); bad ones are counted by
+    topic and reason."""
     pytest.importorskip('haptic_driver.sim_backend')
     from geometry_msgs.msg import PoseStamped
+    from std_msgs.msg import Float64
 
     h = harness_factory({'mode': 'lockstep', 'max_steps': 700, 'diagnostics_period': 0.1},
                         backend=None, autostart=False)
@@ -375,6 +378,15 @@ def test_sim_hand_follows_sim_hand_target(harness_factory):
     bad.header.frame_id = 'world'
     bad.pose.orientation.w = 1.0
     target_pub.publish(bad)
+    # bytes that are no PoseStamped (were dropped by the middleware, uncounted: issue 13),
+    # a quaternion whose norm overflows, a grip of NaN
+    target_pub.publish(b'\x00\x01\x00\x00\xff\xff\xff\x7f')
+    huge = PoseStamped()
+    huge.pose.orientation.x, huge.pose.orientation.w = 1e200, 1.0
+    target_pub.publish(huge)
+    grip_pub = h.peer.create_publisher(Float64, 'sim/hand_grip', 10)
+    assert h.spin_until(lambda: grip_pub.get_subscription_count() > 0)
+    grip_pub.publish(Float64(data=math.nan))
     assert h.spin_until(lambda: h.node._loop.backend.followed_target.accepted == 1)
     _answer_every_state(h, [0.0] * 6)
     assert h.spin_until(h.node.finished.is_set, timeout=60.0)
@@ -383,8 +395,11 @@ def test_sim_hand_follows_sim_hand_target(harness_factory):
     assert poses[-1].pose.position.x - home[0] == pytest.approx(0.004, abs=5e-4)
     assert abs(poses[0].pose.position.x - home[0]) < 1e-4
     assert h.spin_until(lambda: h.diagnostics and h.diag_values().get(
-        'hand_targets_rejected') == '1')
+        'hand_targets_rejected') == '4')
     assert h.diag_values()['hand_targets_accepted'] == '1'
+    assert h.diag_values()['hand_targets_rejected_by_reason'] == (
+        'sim/hand_grip.non_finite=1,sim/hand_target.bad_quaternion=1,'
+        'sim/hand_target.malformed=1,sim/hand_target.wrong_frame=1')
 
 
 class PlantToyBackend(ToyBackend):
@@ -449,6 +464,22 @@ def test_malformed_and_reordered_commands_over_the_wire(harness_factory):
         np.allclose(sp, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
         for sp, _ in h.backend.last_calls(10**9)[sent_at:])
     )
+
+
+def test_commands_without_a_valid_stamp_are_rejected_as_bad_stamp(harness_factory):
+    """Issue 13: a stamp with nanosec >= 1e9 was read as a later time (accepted when that fell
+    within the clock skew), a negative sec was called stale: neither is a time at all."""
+    h = harness_factory(REALTIME)
+    assert h.spin_until(lambda: len(h.states) >= 20)
+    sample = h.states[-1].header.stamp
+    h.command([1.0] * 6, TimeMsg(sec=sample.sec, nanosec=1_000_000_000))
+    h.command([1.0] * 6, TimeMsg(sec=sample.sec - 1, nanosec=4_294_967_295))
+    h.command([1.0] * 6, TimeMsg(sec=-1, nanosec=sample.nanosec))
+    assert h.spin_until(lambda: h.diagnostics and int(
+        h.diag_values().get('commands_rejected.bad_stamp', 0)) == 3), h.diag_values()
+    values = h.diag_values()
+    assert int(values['commands_accepted']) == 0
+    assert all(not en or not np.any(sp) for sp, en in h.backend.last_calls(10**9))
 
 
 def test_max_current_above_the_motor_rating_is_refused(harness_factory):

@@ -56,6 +56,7 @@ def test_permuted_names_are_reordered():
         ({'efforts': [0, 0, math.nan, 0, 0, 0]}, 'non_finite'),
         ({'efforts': [0, 0, 0, 0, 0, math.inf]}, 'non_finite'),
         ({'efforts': [-math.inf, 0, 0, 0, 0, 0]}, 'non_finite'),
+        ({'stamp': None}, 'bad_stamp'),  # no valid time (the node's reading of the stamp)
         ({'stamp': 1.001}, 'future'),
         ({'sample': None}, 'future'),
         ({'stamp': 1.0 - TIMEOUT - 1e-6}, 'stale'),

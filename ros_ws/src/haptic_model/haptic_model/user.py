@@ -414,7 +414,16 @@ def felt_wrench(params: HandParameters, grip: float, applied: np.ndarray,
 
 
 class HandTargetError(UserModelError):
-    """A live hand target (pose or grip) is not finite, not a rotation, or out of range."""
+    """A live hand target (pose or grip) is not finite, not a rotation, or out of range.
+
+    ``reason`` names the problem for counting (haptic_common.validation's words):
+    ``not_numbers``, ``non_finite`` (the position, or the grip), ``bad_quaternion`` (not a
+    finite non-zero quaternion), ``out_of_range`` (a grip outside [0, 1]), ``bad_limits``.
+    """
+
+    def __init__(self, message: str, reason: str = 'bad_limits') -> None:
+        super().__init__(message)
+        self.reason = reason
 
 
 @dataclass(frozen=True)
@@ -509,10 +518,11 @@ class FollowedTarget:
             g = None if grip is None else float(grip)
         except (TypeError, ValueError) as exc:
             self.rejected += 1
-            raise HandTargetError(f'hand target must be numbers: {exc}') from exc
+            raise HandTargetError(f'hand target must be numbers: {exc}', 'not_numbers') from exc
         if len(p) != 3 or not all(math.isfinite(v) for v in p):
             self.rejected += 1
-            raise HandTargetError(f'target position must be 3 finite numbers [m], got {p!r}')
+            raise HandTargetError(f'target position must be 3 finite numbers [m], got {p!r}',
+                                  'non_finite')
         _, R_old, g_old = self._target
         if q is None:
             R = R_old
@@ -521,13 +531,14 @@ class FollowedTarget:
             if not math.isfinite(norm) or norm < 1e-6:
                 self.rejected += 1
                 raise HandTargetError('target orientation must be a finite non-zero quaternion '
-                                      f'(x, y, z, w), got {q!r}')
+                                      f'(x, y, z, w), got {q!r}', 'bad_quaternion')
             R = _quat_matrix([v / norm for v in q])
         if g is None:
             g = g_old
         elif not (math.isfinite(g) and 0.0 <= g <= 1.0):
             self.rejected += 1
-            raise HandTargetError(f'grip must be in [0, 1], got {g!r}')
+            raise HandTargetError(f'grip must be in [0, 1], got {g!r}',
+                                  'out_of_range' if math.isfinite(g) else 'non_finite')
         lim = self.limits
         h = self._home_list
         d = [p[0] - h[0], p[1] - h[1], p[2] - h[2]]

@@ -93,20 +93,23 @@ def test_tilt_beyond_the_limit_is_reduced_to_the_limit_about_the_same_axis():
     assert np.allclose(end.R @ end.R.T, np.eye(3), atol=1e-12)
 
 
-@pytest.mark.parametrize(('position', 'quat', 'grip', 'what'), [
-    ([math.nan, 0, 0], None, None, 'position'),
-    ([0, 0], None, None, 'position'),
-    (HOME, [0, 0, 0, 0], None, 'quaternion'),
-    (HOME, [0, 0, math.inf, 1], None, 'quaternion'),
-    (HOME, None, 1.5, 'grip'),
-    (HOME, None, -0.1, 'grip'),
-    (['a', 0, 0], None, None, 'numbers'),
+@pytest.mark.parametrize(('position', 'quat', 'grip', 'what', 'reason'), [
+    ([math.nan, 0, 0], None, None, 'position', 'non_finite'),
+    ([0, 0], None, None, 'position', 'non_finite'),
+    (HOME, [0, 0, 0, 0], None, 'quaternion', 'bad_quaternion'),
+    (HOME, [0, 0, math.inf, 1], None, 'quaternion', 'bad_quaternion'),
+    (HOME, [1e200, 0, 0, 1], None, 'quaternion', 'bad_quaternion'),  # its norm overflows
+    (HOME, None, 1.5, 'grip', 'out_of_range'),
+    (HOME, None, -0.1, 'grip', 'out_of_range'),
+    (HOME, None, math.nan, 'grip', 'non_finite'),
+    (['a', 0, 0], None, None, 'numbers', 'not_numbers'),
 ])
-def test_bad_targets_are_refused_and_change_nothing(position, quat, grip, what):
+def test_bad_targets_are_refused_and_change_nothing(position, quat, grip, what, reason):
     f = FollowedTarget(HOME)
     f.set_target(HOME + [0.005, 0, 0])
-    with pytest.raises(HandTargetError, match=what):
+    with pytest.raises(HandTargetError, match=what) as raised:
         f.set_target(position, quat, grip)
+    assert raised.value.reason == reason
     assert f.rejected == 1 and f.accepted == 1
     p, _, g = f.target
     assert np.allclose(p, HOME + [0.005, 0, 0]) and g == 1.0

@@ -106,11 +106,16 @@ def test_bad_pose_is_rejected_with_its_reason_and_not_answered(ros, bad, reason)
 def test_bad_twist_is_rejected(ros):
     node, ex, _poses, twists, _got = ros
     for values, reason in (((math.nan, 0.0, 0.0), 'non_finite'),
-                           ((1e6, 0.0, 0.0), 'out_of_range')):
+                           ((1e6, 0.0, 0.0), 'out_of_range'),
+                           # the angular part too (it was not checked)
+                           ((0.0, 0.0, 0.0, 0.0, math.inf, 0.0), 'non_finite'),
+                           ((0.0, 0.0, 0.0, 0.0, 0.0, -1e200), 'out_of_range')):
         before = node.rejections.count('measured_cv', reason)
         m = TwistStamped()
         m.header.frame_id = 'base'
-        m.twist.linear.x, m.twist.linear.y, m.twist.linear.z = values
+        m.twist.linear.x, m.twist.linear.y, m.twist.linear.z = values[:3]
+        if len(values) == 6:
+            m.twist.angular.x, m.twist.angular.y, m.twist.angular.z = values[3:]
         twists.publish(m)
         assert settle(ex, lambda r=reason, b=before: node.rejections.count(
             'measured_cv', r) > b, 5.0)

@@ -71,6 +71,8 @@ MAX_DISTANCE_M = 1.0
 """A TCP position further than this from the base is no measurement of the device."""
 MAX_SPEED_M_S = 10.0
 """A TCP speed above this (per axis) is no measurement of a hand-held tool."""
+MAX_ANGULAR_SPEED_RAD_S = 100.0
+"""An angular speed above this (per axis, 16 turns a second) is no measurement either."""
 
 TOOL_PARAMS = ('burr_radius', 'shaft_radius', 'shaft_length')
 SETTING_PARAMS = ('max_force', 'max_torque', 'passivity', 'max_passivity_damping',
@@ -228,7 +230,9 @@ class VirtualEnvNode(Node):
         if reason is None:
             reason = stamp_problem(sec, nanosec, self._now(), STAMP_TOLERANCE_S)
         if reason is None:
-            reason = values_problem(twist[:3], MAX_SPEED_M_S)
+            # the angular part is not rendered, but a twist with a bad one is no measurement
+            reason = (values_problem(twist[:3], MAX_SPEED_M_S)
+                      or values_problem(twist[3:], MAX_ANGULAR_SPEED_RAD_S))
         if reason is not None:
             self._reject('measured_cv', reason)
             return
