@@ -18,7 +18,10 @@ names and order of the joints, non-unit and 1e200 quaternions, wrong frame_id, +
 waves, efforts of 1e308), a message with random values everywhere, random bytes or a truncated
 message (raw CDR, ``Publisher.publish(bytes)``). Every message is published as bytes, so the
 peer's monitor, which records every output topic of the graph, can tell the graph's messages
-from its own.
+from its own. The nodes' 1 kHz inputs are made reliable and deep for this test (the
+documented QoS overrides, :func:`_deep_inputs`): with the default best-effort, keep-10
+inputs a node held up by a loaded machine loses samples in the middleware, which no sender
+can account for; the checks the samples go through are the same.
 
 One graph, one campaign (module fixture :func:`campaign`); the tests then check, against the
 real processes: no crash (every process running, exit status 0 on SIGINT, no traceback), no
@@ -206,7 +209,10 @@ UNIT_BOX = st.lists(st.floats(-1.0, 1.0), min_size=4, max_size=4).filter(
 QUATERNION_SCALE = st.one_of(st.sampled_from([0.0, 1e200, -1e200, 2.0, 0.5, 1e-200]),
                              st.floats(1.01, 1e300), st.floats(0.0, 0.99))
 FRACTION = st.floats(0.0, 1.0, exclude_max=True)
-BYTES = st.binary(max_size=300)
+# Never 0 bytes: no message at all, which the middleware drops (best effort) or, from a
+# reliable writer, holds up that writer's own channel until its history lets go of it (Fast
+# DDS: nothing the writer sends after it arrives meanwhile); 1 byte and more reach the node.
+BYTES = st.binary(min_size=1, max_size=300)
 
 
 def _stamped(msg, stamp: Stamp):
@@ -239,7 +245,7 @@ def _raw(draw, topic: str, template) -> Fuzz:
     kind = draw(RAW_KINDS)
     if kind == 'truncated':
         full = serialize_message(template)
-        data = full[:int(draw(FRACTION) * len(full))]
+        data = full[:max(1, int(draw(FRACTION) * len(full)))]
     elif kind == 'cdr_header':
         data = b'\x00\x01\x00\x00' + draw(BYTES)
     else:
@@ -444,8 +450,8 @@ NOT_A_GRIP = st.one_of(st.floats(max_value=-1e-9, allow_infinity=False),
                        st.floats(min_value=1.0 + 1e-9, allow_infinity=False), HUGE)
 FLOAT64_BYTES = serialize_message(Float64(data=1.0))
 # Float64 has a bounded size: rmw refuses more than its 12 bytes
-GRIP_GARBAGE = st.one_of(st.binary(max_size=len(FLOAT64_BYTES)),
-                         st.integers(0, len(FLOAT64_BYTES) - 1).map(
+GRIP_GARBAGE = st.one_of(st.binary(min_size=1, max_size=len(FLOAT64_BYTES)),
+                         st.integers(1, len(FLOAT64_BYTES) - 1).map(
                              lambda n: FLOAT64_BYTES[:n]))
 
 
@@ -559,9 +565,10 @@ class Peer:
         self.received: dict[str, list[tuple[float, bytes]]] = defaultdict(list)
         self.diagnostics: list[tuple[float, DiagnosticArray]] = []
         self.sample = (0, 0)  # stamp of the driver's newest leg_states
-        # Best effort, both ways: a reliable reader that lags (this Python process, seven 1 kHz
-        # streams, a loaded machine) would hold up the graph's writers with its
-        # acknowledgements, and a reliable writer would wait for its own slow readers.
+        # The monitor is best effort: a reliable reader that lags (this Python process, seven
+        # 1 kHz streams, a loaded machine) would hold up the writers with its acknowledgements,
+        # the graph's and this peer's own (it hears its own fuzz messages). The fuzz writers
+        # are reliable (the nodes' inputs are here, _deep_inputs).
         deep = QoSProfile(depth=STREAM_QOS.depth, reliability=ReliabilityPolicy.BEST_EFFORT)
         for topic in OUTPUTS:
             self.node.create_subscription(TYPES[topic], topic, self._recorder(topic), deep,
@@ -570,10 +577,10 @@ class Peer:
                                       self._recorder(contract.ENGAGEMENT), LATCHED_QOS, raw=True)
         self.node.create_subscription(DiagnosticArray, contract.DIAGNOSTICS,
                                       self._on_diagnostics, QoSProfile(depth=100))
-        # the streams' subscriptions are best effort, the others reliable (haptic_common.qos)
         qos = {contract.ENGAGEMENT: LATCHED_QOS, contract.SIM_HAND_TARGET: INPUT_QOS,
                contract.SIM_HAND_GRIP: LATCHED_QOS}
-        self.pubs = {topic: self.node.create_publisher(TYPES[topic], topic, qos.get(topic, deep))
+        self.pubs = {topic: self.node.create_publisher(TYPES[topic], topic,
+                                                       qos.get(topic, STREAM_QOS))
                      for topic in FUZZED}
         self.publish_errors: Counter[str] = Counter()
         self.engagement_heard: list[tuple[float, str]] = []
@@ -689,21 +696,45 @@ def _latest(peer: Peer, node: str, since: float) -> dict | None:
     return found[-1][1] if found else None
 
 
+def _settled(peer: Peer, node: str, since: float) -> dict | None:
+    """The node's first diagnostics since ``since`` whose rejection counts the next one
+    repeats, except for the reasons of the graph's own streams (a node that fell behind
+    under load is still working off its queue until then)."""
+    found = [_content_reasons(values, node) for _t, values in peer.status(node, since)]
+    for k in range(len(found) - 1):
+        if found[k] == found[k + 1]:
+            return peer.status(node, since)[k][1]
+    return None
+
+
+TIMING_REASONS = ('out_of_order', 'stale', 'future', 'bad_period')
+"""Reasons the graph's own streams give too (a time base that moved, a late answer)."""
+
+
+def _content_reasons(values: dict[str, str], node: str) -> dict[str, int]:
+    return {k: v for k, v in _reasons(values, node).items()
+            if not k.endswith(TIMING_REASONS)}
+
+
 INPUT_DEPTH = 1000
-"""The nodes' 1 kHz inputs keep this many samples here (default 10; best effort either way)."""
+"""The nodes' 1 kHz inputs are reliable and keep this many samples here (the default: best
+effort, the newest 10)."""
 
 
 def _deep_inputs(*topics: str) -> list[str]:
-    """ROS arguments: the stream subscriptions of ``topics`` keep INPUT_DEPTH samples.
+    """ROS arguments: the stream subscriptions of ``topics`` reliable, INPUT_DEPTH deep (the
+    documented ``qos_overrides``, haptic_common.qos).
 
-    By default a node's 1 kHz input keeps the newest 10 samples: a node held up for 10 ms
-    (a loaded machine) drops the older ones in the middleware, unseen by the node and
-    uncountable by a sender. Deeper, every fuzz message reaches the node's checks, so what it
-    counts can be compared with what was sent; the checks themselves are the same.
+    By default a node's 1 kHz input is best effort and keeps the newest 10 samples: a node
+    held up for 10 ms (a loaded machine) loses the older ones in the middleware, unseen by the
+    node and uncountable by a sender. Reliable and deep, every fuzz message reaches the node's
+    checks, so that what it counts can be compared with what was sent; the checks are the
+    same.
     """
     args = []
     for topic in topics:
-        args += ['-p', f'qos_overrides.{NS}/{topic}.subscription.depth:={INPUT_DEPTH}']
+        prefix = f'qos_overrides.{NS}/{topic}.subscription'
+        args += ['-p', f'{prefix}.depth:={INPUT_DEPTH}', '-p', f'{prefix}.reliability:=reliable']
     return args
 
 
@@ -780,8 +811,8 @@ def campaign(start_module_node, module_ros_domain_id, device):
         # fresh diagnostics of every node (published after every fuzz message was taken), and
         # at the end of the recovery (a node that reports no more: None, the tests say so)
         nodes = (DRIVER, CONTROL, ENV)
-        peer.spin_until(lambda: all(_latest(peer, n, end + 1.2) for n in nodes), 20.0)
-        result.after = {n: _latest(peer, n, end + 1.2) for n in nodes}
+        peer.spin_until(lambda: all(_settled(peer, n, end + 1.2) for n in nodes), 60.0)
+        result.after = {n: _settled(peer, n, end + 1.2) for n in nodes}
         peer.spin_to(time.monotonic() + end + RECOVERY_S - time.time())
         peer.spin_until(lambda: all(_latest(peer, n, end + RECOVERY_S) for n in nodes), 20.0)
         result.final = {n: _latest(peer, n, end + RECOVERY_S) for n in nodes}
