@@ -267,14 +267,14 @@ class ControlNode(Node):
         try:
             state = deserialize_message(data, StringMsg).data
         except Exception:  # noqa: BLE001 - rclpy raises several types for bad bytes
-            self.controller.stats.reject('engagement_malformed')
+            self.controller.stats.reject('engagement.malformed')
             return
         with self._lock:
             self._engagement_changed(state)
 
     def _engagement_changed(self, state: str) -> None:
         if state not in ENGAGEMENT_STATES:
-            self.controller.stats.reject('engagement_unknown_state')
+            self.controller.stats.reject('engagement.unknown_state')
             return
         if state != self._engagement:
             # debug: a loaded machine trips (and re-engages) the driver many times a minute
