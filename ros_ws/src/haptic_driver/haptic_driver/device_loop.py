@@ -43,6 +43,9 @@ ENGAGEMENT_REPUBLISH_S = 0.5
 """s (wall): the engagement state is published again this often while it does not change, so
 that a controller which heard another publisher's state (or lost one) follows the driver's
 again within this time rather than never (issue 13)."""
+WATCHDOG_MAX_STEP_PERIODS = 2.0
+"""The engagement ramp and the watchdog's fade advance at most this many periods per output
+(haptic_driver.safety: a stalled loop resumes them where they were)."""
 
 
 class Logger(Protocol):
@@ -113,7 +116,8 @@ class DeviceLoop:
         self.gate = CommandGate(LEG_NAMES, config.command_timeout, config.fade_time,
                                 config.max_current, exact_stamp=config.lockstep,
                                 clock_skew_s=config.clock_skew_tolerance,
-                                ramp_time_s=config.engagement_ramp_time)
+                                ramp_time_s=config.engagement_ramp_time,
+                                max_step_s=WATCHDOG_MAX_STEP_PERIODS * config.period_s)
         self._engagement_published = ''
         self._engagement_published_at = -float('inf')
         self.guard = TcpGuard(DeviceModel.from_yaml(config.device_config_path),

@@ -30,10 +30,14 @@ command passes three stages before it reaches the backend:
    older than the time the set-points are applied. After that the watchdog *trips* (counted
    once per episode): the currents fall linearly from the last applied values to zero over
    ``fade_time`` and then stay at zero. Zero is thus reached at most
-   ``command_timeout + fade_time`` after the sample the last valid command answered. The
-   first valid command after a trip ends the episode and is ramped in from the fraction still
-   applied. Before any command (and after :meth:`CurrentWatchdog.reset`, e.g. on lifecycle
-   activation) the output is zero.
+   ``command_timeout + fade_time`` after the sample the last valid command answered, in a
+   loop that outputs every period. The ramp and the fade advance at most ``max_step_s`` (the
+   driver: two periods) per output: a loop held up between two outputs (the middleware has
+   blocked a publish for 0.5-2 s after another node was killed) goes on ramping or fading from
+   where it was, instead of stepping by the stall's length (to zero, or to the full command).
+   The first valid command after a trip ends the episode and is ramped in from the fraction
+   still applied. Before any command (and after :meth:`CurrentWatchdog.reset`, e.g. on
+   lifecycle activation) the output is zero.
 
 Stamp policy (docs/interfaces.md). A command stamped with the stamp of a published sample
 answers that sample (what control_node does; lockstep accepts nothing else). In real time a
@@ -251,17 +255,22 @@ class CurrentWatchdog:
     0 after a reset or a completed fade, so the first command after a start, a restart or a
     trip is ramped in, never applied at once) and falls linearly over ``fade_time_s`` from a
     trip. With ``ramp_time_s == 0`` a fresh command is applied at once (the gain is 1).
+    Between two outputs the ramp and the fade advance by the time between them, at most
+    ``max_step_s`` (module docstring).
     """
 
     def __init__(self, n_legs: int, command_timeout_s: float, fade_time_s: float,
-                 ramp_time_s: float = 0.0) -> None:
+                 ramp_time_s: float = 0.0, max_step_s: float = math.inf) -> None:
         if not (math.isfinite(command_timeout_s) and command_timeout_s > 0):
             raise ValueError('command_timeout_s must be finite and > 0')
         if not (math.isfinite(fade_time_s) and fade_time_s >= 0):
             raise ValueError('fade_time_s must be finite and >= 0')
         if not (math.isfinite(ramp_time_s) and ramp_time_s >= 0):
             raise ValueError('ramp_time_s must be finite and >= 0')
+        if not max_step_s > 0:  # also refuses NaN
+            raise ValueError('max_step_s must be > 0')
         self.n_legs = n_legs
+        self.max_step_s = float(max_step_s)
         self.command_timeout_s = float(command_timeout_s)
         self.fade_time_s = float(fade_time_s)
         self.trips = 0
@@ -279,6 +288,7 @@ class CurrentWatchdog:
         self._last_output = self._zeros.copy()
         self._trip_time_s: float | None = None
         self._trip_gain = 0.0
+        self._fade_elapsed_s = 0.0
         self._last_t_s: float | None = None
         self._ramp.set(0.0)
         self.state = 'idle'
@@ -297,7 +307,7 @@ class CurrentWatchdog:
     def output(self, t_s: float) -> np.ndarray:
         """Set-points to apply at time ``t_s`` (same time base as the command stamps)."""
         last = self._last_t_s
-        dt = 0.0 if last is None else max(0.0, t_s - last)
+        dt = 0.0 if last is None else min(max(0.0, t_s - last), self.max_step_s)
         self._last_t_s = t_s
         ramp = self._ramp
         if self._command is None:
@@ -319,7 +329,11 @@ class CurrentWatchdog:
                 self.trips += 1
                 self._trip_time_s = self._command_stamp_s + self.command_timeout_s
                 self._trip_gain = ramp.gain
-            elapsed = t_s - self._trip_time_s
+                self._fade_elapsed_s = min(max(0.0, t_s - self._trip_time_s),
+                                           self.max_step_s)
+            else:
+                self._fade_elapsed_s += dt
+            elapsed = self._fade_elapsed_s
             if self._trip_gain > 0.0 and elapsed < self.fade_time_s - TIME_TOLERANCE_S:
                 self.state = 'fading'
                 self.engagement = FADING
@@ -356,6 +370,7 @@ class CommandGate:
         exact_stamp: bool = False,
         clock_skew_s: float = 0.0,
         ramp_time_s: float = 0.0,
+        max_step_s: float = math.inf,
     ) -> None:
         self.validator = CommandValidator(
             leg_names, command_timeout_s, max_current_a, exact_stamp=exact_stamp,
@@ -363,7 +378,7 @@ class CommandGate:
         )
         self.exact_stamp = exact_stamp
         self.watchdog = CurrentWatchdog(len(leg_names), command_timeout_s, fade_time_s,
-                                        ramp_time_s)
+                                        ramp_time_s, max_step_s)
         self._lock = threading.Lock()
         self._sample_stamp_s: float | None = None
         self._answered_stamp_s: float | None = None

@@ -348,6 +348,45 @@ def test_watchdog_after_a_complete_fade_starts_from_zero():
     assert w.engagement == 'engaging'
 
 
+MAX_STEP = 0.002  # the driver's: two 1 ms periods
+
+
+@pytest.mark.parametrize('last_command_s', [0.2, 1.0])  # trips before / during the stall
+def test_a_stalled_loop_resumes_the_fade_where_it_was(last_command_s):
+    """0.5-2 s without an output (a publish blocked by the middleware): the fade goes on
+    from where it was, at most MAX_STEP per output, instead of ending at once."""
+    fade = 0.05
+    w = CurrentWatchdog(6, TIMEOUT, fade, RAMP, max_step_s=MAX_STEP)
+    cmd = np.full(6, 4.0)
+    before = _run(w, cmd, np.arange(0, 0.216, 0.001), fresh_until=min(last_command_s, 0.215))
+    after = _run(w, cmd, 1.2 + np.arange(0, 0.1, 0.001), fresh_until=last_command_s)
+    out = np.concatenate([before, after])
+    largest = 4.0 * MAX_STEP / fade + 1e-9  # 0.16 A
+    assert np.all(np.abs(np.diff(out)) <= largest), np.abs(np.diff(out)).max()
+    assert after[0] > 3.0  # not ended by the stall's length
+    assert after[-1] == 0.0 and w.state == 'zero' and w.trips == 1
+    # without the bound the stall ends the fade in one output: what this guards against
+    w = CurrentWatchdog(6, TIMEOUT, fade, RAMP)
+    _run(w, cmd, np.arange(0, 0.216, 0.001), fresh_until=min(last_command_s, 0.215))
+    assert _run(w, cmd, [1.2], fresh_until=last_command_s)[0] == 0.0
+
+
+def test_a_stalled_loop_resumes_the_ramp_where_it_was():
+    w = CurrentWatchdog(6, TIMEOUT, FADE, RAMP, max_step_s=MAX_STEP)
+    cmd = np.full(6, 5.0)
+    ramping = _run(w, cmd, np.arange(0, 0.02, 0.001))
+    stalled = _run(w, cmd, [0.8, 0.801])
+    assert w.engagement == 'engaging'
+    assert stalled[0] - ramping[-1] <= 5.0 * MAX_STEP / RAMP + 1e-9
+    assert stalled[0] < 2.0
+
+
+def test_watchdog_refuses_a_max_step_that_is_not_positive():
+    for bad in (0.0, -1.0, math.nan):
+        with pytest.raises(ValueError, match='max_step_s'):
+            CurrentWatchdog(6, TIMEOUT, FADE, RAMP, max_step_s=bad)
+
+
 @pytest.mark.parametrize('values', [
     [0.5, -1.9, 2.0, -2.0, 0.0, 1.0],       # at the limit: nothing clamped
     [math.nan, 3.0, 0.0, 0.0, 0.0, 0.0],    # NaN first, then one over
