@@ -41,6 +41,9 @@ $(BUILD_STAMP): $(VENV_STAMP) $(WEB_STAMP) $(SOURCES)
 	source $(VENV)/bin/activate && cd ros_ws && \
 	  colcon --log-base log build --build-base build --install-base install \
 	    --event-handlers console_direct-
+	# byte-code of the installed modules (setuptools writes none when PYTHONDONTWRITEBYTECODE
+	# is set, and every node start then compiles its ~50 modules again: ~0.1-0.2 s of CPU)
+	$(PY) -m compileall -q ros_ws/install
 	$(RUN) python -m haptic_bringup.warmup
 	touch $@
 

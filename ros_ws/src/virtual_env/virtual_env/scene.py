@@ -49,6 +49,8 @@ import yaml
 
 from haptic_common.rotations import matrix_from_quaternion, matrix_from_rpy
 
+from .mesh_cache import load_cached
+
 
 class SceneError(ValueError):
     """Base class of every scene problem; the message names the file and the problem."""
@@ -224,9 +226,10 @@ def _pose(src: str, where: str, value) -> Pose:
 
 
 def load_mesh_file(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """Load a triangle mesh (STL/OBJ/PLY) with trimesh; check it is non-empty and watertight."""
-    import trimesh  # heavy import, only when a scene has meshes
+    """Load a triangle mesh (STL/OBJ/PLY) with trimesh; check it is non-empty and watertight.
 
+    A mesh that passed the checks before is read back from :mod:`virtual_env.mesh_cache`
+    (same bytes, same arrays) without importing trimesh."""
     if path.suffix.lower() not in MESH_SUFFIXES:
         raise MeshFileError(
             f'{path}: unsupported mesh format {path.suffix!r} '
@@ -237,9 +240,16 @@ def load_mesh_file(path: Path) -> tuple[np.ndarray, np.ndarray]:
     try:
         if path.stat().st_size == 0:
             raise MeshFileError(f'{path}: mesh file is empty')
+        return load_cached(path, _load_checked_mesh)
+    except OSError as exc:
+        raise MeshFileError(f'{path}: cannot read mesh: {exc}') from exc
+
+
+def _load_checked_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    import trimesh  # heavy import, only when a mesh is not in the cache
+
+    try:
         mesh = trimesh.load(str(path), force='mesh', process=True)
-    except MeshFileError:
-        raise
     except ImportError as exc:
         # trimesh guesses a text encoding (with an optional module) for bytes that are no
         # binary mesh: the file is not a mesh, whatever the missing module

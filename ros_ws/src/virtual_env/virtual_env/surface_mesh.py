@@ -21,7 +21,6 @@ import threading
 import time
 
 import numpy as np
-from scipy.ndimage import convolve1d
 
 from ._voxel_kernels import MESH_CHUNK
 from .drilling import ToothState
@@ -107,6 +106,9 @@ class SurfaceMesher:
         return region_labels
 
     def _mesh_region(self, chunk, version: int, region_labels: np.ndarray) -> ChunkMesh:
+        # imported here, like marching_cubes: only a scene with a voxel tooth meshes, and
+        # scipy.ndimage costs every virtual_env start ~0.2 s of CPU (issue 13: restart time)
+        from scipy.ndimage import convolve1d
         from skimage.measure import marching_cubes
 
         t = self.tooth

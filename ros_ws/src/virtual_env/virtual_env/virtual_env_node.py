@@ -390,9 +390,9 @@ class VirtualEnvNode(Node):
         self.pub_contacts.publish(MarkerArray(markers=markers))
 
     def _publish_scene(self) -> None:
-        self.pub_scene.publish(
-            scene_markers(self.renderer.scene, self.frame_id, self.get_clock().now().to_msg())
-        )
+        t = self.get_clock().now().to_msg()
+        self.pub_scene.publish(marker_array_cdr(
+            scene_markers(self.renderer.scene, self.frame_id, (t.sec, t.nanosec))))
 
     # ------------------------------------------------------------------ drilling
     # Everything of the drill lives below and in _init_drilling; the renderer does the work
@@ -592,66 +592,55 @@ for _label, _rgb in TISSUE_COLORS.items():
     _TISSUE_RGBA[_label, :3] = _rgb
 
 
-def scene_markers(scene: Scene, frame_id: str, stamp) -> MarkerArray:
-    """Markers of the scene objects (meshes as triangle lists)."""
-    markers = [Marker(action=Marker.DELETEALL)]
+def scene_markers(scene: Scene, frame_id: str, stamp: tuple[int, int]) -> list[MarkerData]:
+    """Markers of the scene objects (meshes as triangle lists), first a DELETEALL; published
+    as raw CDR (:func:`haptic_common.marker_cdr.marker_array_cdr`): the shipped molar's 61 440
+    points as rclpy Point objects cost every start (and scene change) ~0.2 s."""
+    # the fields of a default-constructed Marker(action=DELETEALL)
+    markers = [MarkerData(ns='', id=0, type=Marker.ARROW, action=Marker.DELETEALL,
+                          scale=(0.0, 0.0, 0.0), color=(0.0, 0.0, 0.0, 0.0))]
     for i, o in enumerate(scene.objects):
-        m = Marker(ns=o.name, id=i, action=Marker.ADD)
-        m.header.frame_id = frame_id
-        m.header.stamp = stamp
-        m.color.r, m.color.g, m.color.b, m.color.a = o.color
-        m.pose.orientation.w = 1.0
+        common = {'ns': o.name, 'id': i, 'action': Marker.ADD, 'frame_id': frame_id,
+                  'stamp': stamp, 'color': tuple(o.color)}
         if isinstance(o, HalfSpace):
-            m.type = Marker.CUBE
             # a 0.3 m square slab, 2 mm thick, its top face on the surface
             p = o.normal * (o.offset - 0.001)
-            m.pose.position = Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
-            _set_orientation_z_to(m, o.normal)
-            m.scale.x, m.scale.y, m.scale.z = 0.3, 0.3, 0.002
+            markers.append(MarkerData(**common, type=Marker.CUBE, position=_xyz(p),
+                                      orientation=_orientation_z_to(o.normal),
+                                      scale=(0.3, 0.3, 0.002)))
         elif isinstance(o, Box):
-            m.type = Marker.CUBE
-            p = o.pose.position
-            m.pose.position = Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
-            _set_orientation(m, o.pose.rotation)
-            m.scale.x, m.scale.y, m.scale.z = (float(v) for v in o.size)
+            markers.append(MarkerData(**common, type=Marker.CUBE, position=_xyz(o.pose.position),
+                                      orientation=tuple(quaternion_from_matrix(
+                                          o.pose.rotation).tolist()),
+                                      scale=_xyz(o.size)))
         elif isinstance(o, Sphere):
-            m.type = Marker.SPHERE
-            p = o.center
-            m.pose.position = Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
-            m.scale.x = m.scale.y = m.scale.z = 2.0 * o.radius
+            d = 2.0 * o.radius
+            markers.append(MarkerData(**common, type=Marker.SPHERE, position=_xyz(o.center),
+                                      scale=(d, d, d)))
         elif isinstance(o, VolumeObject):
             continue  # the node adds the voxel tooth's chunk meshes (ns 'tooth')
         elif isinstance(o, Mesh):
-            m.type = Marker.TRIANGLE_LIST
-            m.scale.x = m.scale.y = m.scale.z = 1.0
-            v = o.vertices[o.faces].reshape(-1, 3).tolist()
-            m.points = [Point(x=a, y=b, z=c) for a, b, c in v]
-        markers.append(m)
-    return MarkerArray(markers=markers)
+            markers.append(MarkerData(**common, type=Marker.TRIANGLE_LIST,
+                                      points=o.vertices[o.faces].reshape(-1, 3)))
+    return markers
 
 
-def _set_orientation(m: Marker, R: np.ndarray) -> None:
-    x, y, z, w = quaternion_from_matrix(R).tolist()
-    m.pose.orientation.x, m.pose.orientation.y = x, y
-    m.pose.orientation.z, m.pose.orientation.w = z, w
+def _xyz(v: np.ndarray) -> tuple[float, float, float]:
+    return float(v[0]), float(v[1]), float(v[2])
 
 
-def _set_orientation_z_to(m: Marker, n: np.ndarray) -> None:
-    """Orientation whose z axis is ``n`` (shortest rotation from +z)."""
+def _orientation_z_to(n: np.ndarray) -> tuple[float, float, float, float]:
+    """Orientation (x, y, z, w) whose z axis is ``n`` (shortest rotation from +z)."""
     z = np.array([0.0, 0.0, 1.0])
     axis = np.cross(z, n)
     s = float(np.linalg.norm(axis))
     c = float(np.dot(z, n))
     if s < 1e-12:
-        m.pose.orientation.w = 1.0 if c > 0 else 0.0
-        m.pose.orientation.x = 0.0 if c > 0 else 1.0
-        return
+        return (0.0, 0.0, 0.0, 1.0) if c > 0 else (1.0, 0.0, 0.0, 0.0)
     angle = math.atan2(s, c)
     axis /= s
-    m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z = (
-        float(v) * math.sin(angle / 2) for v in axis
-    )
-    m.pose.orientation.w = math.cos(angle / 2)
+    x, y, z = (float(v) * math.sin(angle / 2) for v in axis)
+    return x, y, z, math.cos(angle / 2)
 
 
 def main(args=None) -> int:
