@@ -20,16 +20,31 @@ def _on_sigterm(*_: Any) -> None:
     raise KeyboardInterrupt  # what SIGINT raises: one way out of the import for both
 
 
-def run(target: str) -> int:
-    """Import ``'package.module:function'`` and return what the function returns."""
+def run(target: str, *, early_participant: bool = False) -> int:
+    """Import ``'package.module:function'`` and return what the function returns.
+
+    ``early_participant``: the function runs its node with :func:`haptic_common.node.run_node`
+    (``args=None``), whose DDS participant is then created before the import
+    (:func:`haptic_common.node.start_participant`), so that discovery overlaps it.
+    """
     module_name, _, function = target.partition(':')
     try:
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
     except ValueError:  # not the main thread
         previous = None
+    started = False
     try:
+        if early_participant:
+            from .node import start_participant
+
+            start_participant()
+            started = True
         module = importlib.import_module(module_name)
     except KeyboardInterrupt:
+        if started:
+            from .node import stop_participant
+
+            stop_participant()
         print(f'{module_name}: stopped while starting', file=sys.stderr, flush=True)
         return 0
     finally:

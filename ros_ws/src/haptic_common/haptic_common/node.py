@@ -13,6 +13,7 @@ shuts the context down at once instead, under a running callback, whose next pub
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+import os
 import signal
 import threading
 from typing import Any
@@ -20,6 +21,7 @@ from typing import Any
 import rclpy
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 from .gc_pauses import freeze_heap, process_gc_pauses
@@ -42,6 +44,43 @@ def make_executor(kind: str = 'events', context: rclpy.context.Context | None = 
 
 
 _STOP = threading.Event()
+
+_EARLY_NODE: Node | None = None
+"""The hidden node of :func:`start_participant` until :func:`run_node` takes over."""
+
+
+def start_participant() -> None:
+    """Initialise rclpy (``sys.argv``, as ``run_node(args=None)`` would) and create the
+    process's DDS participant now, with a hidden helper node, before the node's own modules
+    are imported (``haptic_common.entry.run``).
+
+    A restarted node's output waits for DDS discovery: the new participant and those of the
+    running graph must exchange every endpoint they have (a driver has ~50) before a sample
+    can flow, and here that took 0-2.5 s (README, issue 13: restart). Started first, it runs
+    in Fast DDS's own threads while Python imports numba, loads the kernels and builds the
+    node (~1 s); the node's endpoints then match in tens of ms. rclpy makes the participant
+    with the first node of a context, hence the helper: ``_startup_<pid>`` (hidden: a leading
+    underscore), no global arguments (no remapping onto the real node's name), no rosout, no
+    parameter or type-description services. :func:`run_node` builds the real node in this
+    context and destroys the helper.
+    """
+    global _EARLY_NODE
+    if _EARLY_NODE is not None:
+        return
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)  # run_node installs its own
+    _EARLY_NODE = rclpy.create_node(
+        f'_startup_{os.getpid()}', use_global_arguments=False, enable_rosout=False,
+        start_parameter_services=False,
+        parameter_overrides=[Parameter('start_type_description_service', value=False)])
+
+
+def stop_participant() -> None:
+    """Undo :func:`start_participant` (a stop while the node's modules were importing)."""
+    global _EARLY_NODE
+    node, _EARLY_NODE = _EARLY_NODE, None
+    if node is not None:
+        node.destroy_node()
+        rclpy.try_shutdown()
 
 
 def request_stop(*_: Any) -> None:
@@ -93,10 +132,17 @@ def run_node(
     of a callback cut short by the shutdown is not a failure). The heap of the built node is
     frozen (:func:`~haptic_common.gc_pauses.freeze_heap`) before it spins.
     """
+    global _EARLY_NODE
     _STOP.clear()
     handlers = _stop_on_signals()
-    rclpy.init(args=args,
-               signal_handler_options=SignalHandlerOptions.NO if handlers else None)
+    early, _EARLY_NODE = _EARLY_NODE, None
+    if early is not None and args is not None:  # not the arguments it was started with
+        early.destroy_node()
+        rclpy.try_shutdown()
+        early = None
+    if early is None:
+        rclpy.init(args=args,
+                   signal_handler_options=SignalHandlerOptions.NO if handlers else None)
     node: Node | None = None
     spinner: Executor | None = None
     try:
@@ -106,6 +152,9 @@ def run_node(
             rclpy.logging.get_logger(name).fatal(f'cannot start: {exc}')
             return next(status for kind, status in startup_errors.items()
                         if isinstance(exc, kind))
+        if early is not None:  # the participant is the node's now
+            early.destroy_node()
+            early = None
         spinner = executor(node) if callable(executor) else make_executor(executor)
         spinner.add_node(node)
         # What start-up built lives as long as the process: out of the collector's reach, so
@@ -131,6 +180,8 @@ def run_node(
                 spinner.shutdown()
             if node is not None:
                 node.destroy_node()
+            if early is not None:
+                early.destroy_node()
             rclpy.try_shutdown()
         finally:
             if previous is not None:

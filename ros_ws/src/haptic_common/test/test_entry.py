@@ -43,3 +43,14 @@ def test_an_import_error_is_not_swallowed(fake_module):
     name = fake_module('entry_probe_bad', 'import no_such_module_here\n')
     with pytest.raises(ModuleNotFoundError):
         run(f'{name}:main')
+
+
+def test_ctrl_c_while_importing_after_an_early_participant_shuts_it_down(fake_module):
+    import rclpy
+
+    from haptic_common import node as node_module
+
+    name = fake_module('entry_probe_early', 'import rclpy\nassert rclpy.ok()\n'
+                       'raise KeyboardInterrupt\n')
+    assert run(f'{name}:main', early_participant=True) == 0
+    assert node_module._EARLY_NODE is None and not rclpy.ok()

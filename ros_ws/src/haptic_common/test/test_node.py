@@ -131,3 +131,47 @@ def test_a_signal_ends_the_run_between_callbacks(executor, signum, tmp_path):
     assert 'context ok True' in out, out
     for bad in ('FATAL', 'Traceback', 'ERROR', 'context is invalid'):
         assert bad not in out, out
+
+
+def test_an_early_participant_becomes_the_nodes_and_its_helper_goes():
+    """start_participant (entry.run, before the node's modules import): run_node builds the
+    node in that context (one DDS participant, discovery already under way) and destroys the
+    hidden helper node before it spins; the graph then shows only the real node."""
+    from haptic_common import node as node_module
+
+    node_module.start_participant()
+    assert rclpy.ok()
+    helper = node_module._EARLY_NODE
+    assert helper.get_name().startswith('_startup_')  # hidden from ros2 node list
+    context = helper.context
+    seen = {}
+
+    def spin(node, ex):
+        seen['context'] = node.context
+        seen['names'] = node.get_node_names()
+        return 4
+
+    assert run_node(_Probe, spin=spin) == 4
+    assert seen['context'] is context
+    assert 'run_node_probe' in seen['names']
+    assert not any(n.startswith('_startup_') for n in seen['names'])
+    assert node_module._EARLY_NODE is None and _Probe.destroyed == 1
+
+
+def test_an_early_participant_is_shut_down_when_the_node_cannot_start():
+    from haptic_common import node as node_module
+
+    def broken():
+        raise ValueError('bad parameter')
+
+    node_module.start_participant()
+    assert run_node(broken, startup_errors={ValueError: 2}) == 2
+    assert node_module._EARLY_NODE is None
+
+
+def test_stop_participant_undoes_it():
+    from haptic_common import node as node_module
+
+    node_module.start_participant()
+    node_module.stop_participant()
+    assert node_module._EARLY_NODE is None and not rclpy.ok()

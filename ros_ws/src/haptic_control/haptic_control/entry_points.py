@@ -1,8 +1,9 @@
 """Console scripts of haptic_control (setup.py): the node's module is imported inside
-:func:`haptic_common.entry.run`, so Ctrl-C while it is still importing ends quietly."""
+:func:`haptic_common.entry.run`, so Ctrl-C while it is still importing ends quietly, and
+the DDS participant is created first, so that discovery overlaps the import."""
 
 from haptic_common.entry import run
 
 
 def control_node() -> int:
-    return run('haptic_control.control_node:main')
+    return run('haptic_control.control_node:main', early_participant=True)
