@@ -209,6 +209,13 @@ class Graph:
             raise RuntimeError(f'{scenario} did not come up:\n{proc.log[-3000:]}')
         self.executor.spin_once(timeout_sec=1.0)  # its stream flowing
 
+    def keep_only(self, scenarios) -> None:
+        """Stop the running nodes that a scenario does not need (a driver scenario times a
+        driver, not one already running)."""
+        for name in [n for n in self.running if n not in scenarios]:
+            self.running.pop(name).stop()
+        self.executor.spin_once(timeout_sec=0.5)
+
     def close(self) -> None:
         import rclpy
 
@@ -255,6 +262,7 @@ def measure(scenarios: list[str], starts: int) -> dict:
         graph = Graph(reservation.domain_id, Path(logs))
         try:
             for scenario in scenarios:
+                graph.keep_only(NEEDS[scenario])
                 for need in NEEDS[scenario]:
                     graph.keep_running(need)
                 samples = []
