@@ -9,6 +9,8 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        # the nodes' Fast DDS participant profile (haptic_common.dds_profile)
+        ('share/' + package_name + '/config', ['config/fastdds_profiles.xml']),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -24,6 +24,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
+from .dds_profile import use_shipped_profile
 from .gc_pauses import freeze_heap, process_gc_pauses
 
 EXECUTORS = ('events', 'single_threaded')
@@ -67,6 +68,7 @@ def start_participant() -> None:
     global _EARLY_NODE
     if _EARLY_NODE is not None:
         return
+    use_shipped_profile()
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)  # run_node installs its own
     _EARLY_NODE = rclpy.create_node(
         f'_startup_{os.getpid()}', use_global_arguments=False, enable_rosout=False,
@@ -130,7 +132,9 @@ def run_node(
     return a status (None = 0). Ctrl-C and an external shutdown end the run with 0; any other
     error while the context is up is logged and gives 1 (once the context is down, an error
     of a callback cut short by the shutdown is not a failure). The heap of the built node is
-    frozen (:func:`~haptic_common.gc_pauses.freeze_heap`) before it spins.
+    frozen (:func:`~haptic_common.gc_pauses.freeze_heap`) before it spins. The participant is
+    the one :func:`start_participant` made (``args`` None), else a new one; either uses the
+    shipped Fast DDS profile unless the user chose one (:mod:`haptic_common.dds_profile`).
     """
     global _EARLY_NODE
     _STOP.clear()
@@ -141,6 +145,7 @@ def run_node(
         rclpy.try_shutdown()
         early = None
     if early is None:
+        use_shipped_profile()
         rclpy.init(args=args,
                    signal_handler_options=SignalHandlerOptions.NO if handlers else None)
     node: Node | None = None
