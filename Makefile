@@ -94,6 +94,13 @@ bench-graph: $(BUILD_STAMP)
 	$(RUN) python benchmarks/bench_graph.py --seconds 20 --observer --tag observer \
 	  $(BENCH_GRAPH_ARGS)
 
+# exec -> first output of each (re)started node with the real-time graph running (issue 13):
+# median and max of BENCH_STARTS starts each; JSON in results/bench_startup.json
+BENCH_STARTS ?= 5
+.PHONY: bench-startup
+bench-startup: $(BUILD_STAMP)
+	$(RUN) python benchmarks/bench_startup.py --starts $(BENCH_STARTS)
+
 # 10 min of the full real-time graph: RSS growth, watchdog trips, late answers, rejections
 soak: $(BUILD_STAMP)
 	$(RUN) python benchmarks/soak.py --seconds $(or $(SOAK_SECONDS),600)

@@ -11,19 +11,24 @@ process receives, with the rest of the graph running in real time:
 * ``wall`` / ``tooth``: ``virtual_env_node`` (``scene:=wall`` / ``scene:=tooth``) with a
   running driver and controller -> first ``servo_cf``;
 * ``floor``: a minimal rclpy publisher (``python -c``, the same interpreter and re-exec): what
-  Python, rclpy and DDS discovery cost before any of the project's code runs.
+  Python, rclpy and DDS discovery cost before any of the project's code runs;
+* ``listen``: discovery alone, a minimal subscriber of the running driver's ``leg_states``
+  (``ready_to_first_input_s``: its subscription made -> the first sample; no Fast DDS profile
+  unless the environment names one).
 
 Each start is split with the node's own log: its "ready" line (the node built, about to spin;
 ROS log stamps are wall time) and, for control and virtual_env, the stamp of the first answer
 (= the stamp of the sample it answers, so: when its input started to arrive). ``exec -> ready``
-is Python, imports and construction; ``ready -> heard`` is mostly discovery and matching of
-the new participant (and the first input's arrival). Each started node is stopped (SIGINT)
-before the next start; the load of the machine (``/proc/loadavg``) is reported, since figures
-of a shared machine are not those of a quiet one.
+is Python, imports and construction; ``ready -> heard`` is what discovery and matching still
+take after that (and the first input's arrival). ``cpu_to_first_output_s`` is the CPU time
+(all threads) the new process used until then: the work of its start-up, which other jobs on
+the machine inflate much less than the wall time. Each started node is stopped (SIGINT) before
+the next start; the load of the machine (``/proc/loadavg``) is reported, since figures of a
+shared machine are not those of a quiet one.
 
-Usage (environment of ``make bench``)::
+Usage (environment of ``make bench``; ``make bench-startup`` runs the default)::
 
-    python benchmarks/bench_startup.py [--starts 5] [--nodes driver control wall tooth floor]
+    python benchmarks/bench_startup.py [--starts 5] [--nodes driver control wall tooth]
         [--out results/bench_startup.json]
     python benchmarks/bench_startup.py profile control|wall|tooth|driver [--lines 30]
         # in-process cProfile of the import and the construction of the node, phases timed
