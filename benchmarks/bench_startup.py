@@ -65,6 +65,10 @@ SCENARIOS = {
 NEEDS = {'driver': (), 'control': ('driver',), 'wall': ('driver', 'control'),
          'tooth': ('driver', 'control'), 'floor': (), 'listen': ('driver',)}
 FIRST_OUTPUT_TIMEOUT_S = 120.0
+
+
+class NoOutputError(RuntimeError):
+    """A started node sent nothing the subscriber heard within the timeout."""
 LOG_STAMP = re.compile(r'\[(\d+\.\d+)\]')
 
 # The floor: rclpy and a publisher, nothing of the project.
@@ -126,10 +130,12 @@ def loadavg() -> list[float]:
 class Graph:
     """The processes of one run and a subscriber that times the first message of a topic."""
 
-    def __init__(self, domain_id: int, logs: Path) -> None:
+    def __init__(self, domain_id: int, logs: Path,
+                 timeout: float = FIRST_OUTPUT_TIMEOUT_S) -> None:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
+        self.timeout = timeout
         self.domain_id = domain_id
         self.logs = logs
         self.context = rclpy.context.Context()
@@ -171,19 +177,21 @@ class Graph:
         msg_type = Header if scenario in ('floor', 'listen') else _topic_type(topic)
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
         sub = self.node.create_subscription(msg_type, topic, on_message, qos, raw=True)
+        proc = None
         try:
             t_exec = time.time()
             proc = self.start(scenario)
-            deadline = time.monotonic() + FIRST_OUTPUT_TIMEOUT_S
+            deadline = time.monotonic() + self.timeout
             while not heard and time.monotonic() < deadline and proc.running():
                 self.executor.spin_once(timeout_sec=0.001)
             if not heard:
-                raise RuntimeError(f'{scenario}: no {topic} (exit {proc.returncode}):\n'
-                                   f'{proc.log[-3000:]}')
+                raise NoOutputError(f'{scenario}: no {topic} in {self.timeout:.0f} s (exit '
+                                    f'{proc.returncode}):\n{proc.log[-3000:]}')
             t_heard, stamp = heard[0]
             cpu = process_cpu_seconds(proc.proc.pid)
-            proc.stop()
         finally:
+            if proc is not None:
+                proc.stop()
             self.node.destroy_subscription(sub)
         t_ready = _log_stamp(proc.log, ready)
         result = {'exec_to_first_output_s': t_heard - t_exec, 'cpu_to_first_output_s': cpu}
@@ -258,25 +266,30 @@ def summarise(samples: list[dict[str, float]]) -> dict[str, dict[str, float]]:
     return out
 
 
-def measure(scenarios: list[str], starts: int) -> dict:
+def measure(scenarios: list[str], starts: int, timeout: float = FIRST_OUTPUT_TIMEOUT_S) -> dict:
     from haptic_common.domain import reserve_domain_id
 
     results: dict = {'starts': starts, 'cpus': os.cpu_count(), 'loadavg_before': loadavg(),
                      'scenarios': {}}
     with reserve_domain_id() as reservation, tempfile.TemporaryDirectory() as logs:
-        graph = Graph(reservation.domain_id, Path(logs))
+        graph = Graph(reservation.domain_id, Path(logs), timeout)
         try:
             for scenario in scenarios:
                 graph.keep_only(NEEDS[scenario])
                 for need in NEEDS[scenario]:
                     graph.keep_running(need)
-                samples = []
+                samples, silent = [], []
                 for n in range(starts):
-                    samples.append(graph.time_first_output(scenario))
-                    print(f'{scenario} #{n + 1}: ' + ', '.join(
-                        f'{k} {v:.3f}' for k, v in samples[-1].items()), flush=True)
+                    try:
+                        samples.append(graph.time_first_output(scenario))
+                    except NoOutputError as exc:  # counted and reported, the run goes on
+                        silent.append(str(exc))
+                        print(f'{scenario} #{n + 1}: {exc}', flush=True)
+                    else:
+                        print(f'{scenario} #{n + 1}: ' + ', '.join(
+                            f'{k} {v:.3f}' for k, v in samples[-1].items()), flush=True)
                     graph.executor.spin_once(timeout_sec=0.5)  # the graph without it
-                results['scenarios'][scenario] = {'samples': samples,
+                results['scenarios'][scenario] = {'samples': samples, 'no_output': silent,
                                                   'summary': summarise(samples)}
         finally:
             graph.close()
@@ -328,15 +341,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--starts', type=int, default=5)
     parser.add_argument('--nodes', nargs='+', default=['driver', 'control', 'wall', 'tooth'],
                         choices=sorted(SCENARIOS))
+    parser.add_argument('--timeout', type=float, default=FIRST_OUTPUT_TIMEOUT_S,
+                        help='s without output after which a start counts as silent')
     parser.add_argument('--out', type=Path, default=REPO / 'results' / 'bench_startup.json')
     args = parser.parse_args(argv)
     if args.command == 'profile':
         profile(args.scenario, args.lines)
         return 0
-    results = measure(args.nodes, args.starts)
+    results = measure(args.nodes, args.starts, args.timeout)
     print(f"load average before {results['loadavg_before']}, after {results['loadavg_after']} "
           f"({results['cpus']} CPUs)")
     for scenario, data in results['scenarios'].items():
+        if data['no_output']:
+            print(f"{scenario:8s} NO OUTPUT in {len(data['no_output'])} of {args.starts} starts")
         for key, s in data['summary'].items():
             print(f"{scenario:8s} {key:30s} median {s['median']:.3f} s  max {s['max']:.3f} s  "
                   f"min {s['min']:.3f} s  (n={s['n']})")
