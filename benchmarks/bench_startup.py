@@ -42,7 +42,9 @@ import json
 import os
 from pathlib import Path
 import re
+import signal
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -112,7 +114,8 @@ def child_environment(domain_id: int) -> dict[str, str]:
     """A sourced shell's environment: the wheels' bootstrap re-execs Python as it would."""
     env = dict(os.environ)
     env.pop('_ROS_WHEELS_BOOTSTRAP_COMPLETE', None)
-    env.update(ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED='1')
+    # PYTHONFAULTHANDLER: a start that hangs is sent SIGABRT, and its log then shows where
+    env.update(ROS_DOMAIN_ID=str(domain_id), PYTHONUNBUFFERED='1', PYTHONFAULTHANDLER='1')
     return env
 
 
@@ -185,8 +188,14 @@ class Graph:
             while not heard and time.monotonic() < deadline and proc.running():
                 self.executor.spin_once(timeout_sec=0.001)
             if not heard:
+                if proc.running():  # where it hangs: faulthandler's dump of every thread
+                    proc.proc.send_signal(signal.SIGABRT)
+                    try:
+                        proc.wait(timeout=10)
+                    except subprocess.TimeoutExpired:
+                        pass
                 raise NoOutputError(f'{scenario}: no {topic} in {self.timeout:.0f} s (exit '
-                                    f'{proc.returncode}):\n{proc.log[-3000:]}')
+                                    f'{proc.returncode}):\n{proc.log[-6000:]}')
             t_heard, stamp = heard[0]
             cpu = process_cpu_seconds(proc.proc.pid)
         finally:
