@@ -5,7 +5,9 @@
 The kernels are cached on disk next to the installed modules (``cache=True``), so a node's
 first start only loads them. Without this step the first run after a fresh build spends
 30-60 s compiling in every process at once (driver, control, virtual_env), which a demo or a
-system test would otherwise pay. ``make setup`` runs it after ``colcon build``.
+system test would otherwise pay. ``make setup`` runs it after ``colcon build``. Building the
+shipped scenes' renderers also fills the mesh cache (:mod:`virtual_env.mesh_cache`), so that
+a node's first start with the tooth does not import trimesh either.
 """
 
 from __future__ import annotations

@@ -82,7 +82,7 @@ def stop_participant() -> None:
     node, _EARLY_NODE = _EARLY_NODE, None
     if node is not None:
         node.destroy_node()
-        rclpy.try_shutdown()
+    rclpy.try_shutdown()  # also when the stop came between rclpy.init and the helper
 
 
 def request_stop(*_: Any) -> None:

@@ -15,6 +15,8 @@ texture files beside it that change how trimesh merges its vertices).
 The cache directory is ``$XDG_CACHE_HOME/haptic6/meshes`` (``~/.cache/haptic6/meshes``);
 ``make setup`` fills it for the shipped scenes (``haptic_bringup.warmup``). A directory that
 cannot be written only means no caching; an unreadable or inconsistent entry is a miss.
+Entries are never removed (one per distinct mesh file, ~0.7 MB for the 20 480-triangle
+molar): deleting the directory is always safe.
 """
 
 from __future__ import annotations
@@ -38,9 +40,14 @@ MeshArrays = tuple[np.ndarray, np.ndarray]
 """(vertices (n, 3) float64 m, faces (m, 3) int64)."""
 
 
-def cache_directory() -> Path:
-    """Where the meshes are kept (``$XDG_CACHE_HOME/haptic6/meshes``)."""
-    base = os.environ.get('XDG_CACHE_HOME') or str(Path.home() / '.cache')
+def cache_directory() -> Path | None:
+    """Where the meshes are kept (``$XDG_CACHE_HOME/haptic6/meshes``); None without a home."""
+    base = os.environ.get('XDG_CACHE_HOME')
+    if not base:
+        try:
+            base = str(Path.home() / '.cache')
+        except (RuntimeError, KeyError):  # no HOME and no passwd entry: no cache
+            return None
     return Path(base) / 'haptic6' / 'meshes'
 
 
@@ -92,10 +99,11 @@ def load_cached(path: Path, load: Callable[[Path], MeshArrays],
     """``load(path)`` (which loads and checks the mesh, raising on a bad one), or the arrays
     a previous successful ``load`` of the same bytes gave. OSError reading ``path`` propagates
     (the caller reports it)."""
-    if path.suffix.lower() not in CACHED_SUFFIXES:
+    directory = directory or cache_directory()
+    if path.suffix.lower() not in CACHED_SUFFIXES or directory is None:
         return load(path)
     key = cache_key(path.read_bytes(), path.suffix)
-    entry = (directory or cache_directory()) / f'{key}.npz'
+    entry = directory / f'{key}.npz'
     cached = _read(entry) if entry.is_file() else None
     if cached is not None:
         return cached
