@@ -2,6 +2,8 @@
 and ramps the force in, a scene or tool change while pushing never steps the output, and
 /diagnostics names the start state, its reason and the counts."""
 
+import time
+
 from geometry_msgs.msg import WrenchStamped
 import numpy as np
 import pytest
@@ -39,6 +41,11 @@ def feed(node, z, cycles):
         m.header.frame_id = 'base'
         node.stamp_ns += 1_000_000
         t = node.stamp_ns
+        # fed faster than 1 kHz, the stamps would run ahead of the node's clock, and beyond
+        # its stamp tolerance (1 s) it rejects them as from the future: wait for the clock
+        ahead_s = (t - node.get_clock().now().nanoseconds) * 1e-9
+        if ahead_s > 0.5:
+            time.sleep(ahead_s - 0.5)
         m.header.stamp.sec, m.header.stamp.nanosec = t // 1_000_000_000, t % 1_000_000_000
         m.pose.position.z = z
         m.pose.orientation.w = 1.0
