@@ -41,6 +41,9 @@ $(BUILD_STAMP): $(VENV_STAMP) $(WEB_STAMP) $(SOURCES)
 	source $(VENV)/bin/activate && cd ros_ws && \
 	  colcon --log-base log build --build-base build --install-base install \
 	    --event-handlers console_direct-
+	# byte-code of the installed modules (setuptools writes none when PYTHONDONTWRITEBYTECODE
+	# is set, and every node start then compiles its ~50 modules again: ~0.1-0.2 s of CPU)
+	$(PY) -m compileall -q ros_ws/install
 	$(RUN) python -m haptic_bringup.warmup
 	touch $@
 
@@ -90,6 +93,13 @@ bench-graph: $(BUILD_STAMP)
 	  $(BENCH_GRAPH_ARGS); \
 	$(RUN) python benchmarks/bench_graph.py --seconds 20 --observer --tag observer \
 	  $(BENCH_GRAPH_ARGS)
+
+# exec -> first output of each (re)started node with the real-time graph running (issue 13):
+# median and max of BENCH_STARTS starts each; JSON in results/bench_startup.json
+BENCH_STARTS ?= 5
+.PHONY: bench-startup
+bench-startup: $(BUILD_STAMP)
+	$(RUN) python benchmarks/bench_startup.py --starts $(BENCH_STARTS)
 
 # 10 min of the full real-time graph: RSS growth, watchdog trips, late answers, rejections
 soak: $(BUILD_STAMP)
