@@ -232,9 +232,11 @@ RAW_KINDS = st.sampled_from(['bytes', 'cdr_header', 'truncated'])
 
 def _raw_expect(topic: str, data: bytes) -> frozenset[str]:
     """Bytes that rclpy cannot read as the topic's message must be rejected (any reason);
-    bytes it can read may happen to be a valid message (e.g. 12 random bytes are a Float64)."""
+    bytes it can read may happen to be a valid message (e.g. 12 random bytes are a Float64).
+    What a node of another process receives is padded with zeros to a multiple of 4 bytes
+    (the middleware's alignment: an 11-byte Float64 arrives as 12), so that is what counts."""
     try:
-        deserialize_message(data, TYPES[topic])
+        deserialize_message(data + bytes(-len(data) % 4), TYPES[topic])
     except Exception:  # noqa: BLE001 - rclpy raises several types for bad bytes
         return ALL_REASONS[topic]
     return frozenset()
@@ -981,11 +983,14 @@ def test_every_rejection_is_counted_with_its_reason(campaign, topic):
     print(topic, 'must be rejected:', {tuple(sorted(k)): v for k, v in expected.items()},
           'counted:', {k: v for k, v in delta.items() if v})
     assert not _unexplained(expected, delta), (_unexplained(expected, delta), delta)
-    # every reason of a single-defect message is named
+    # every reason of a single-defect message is named (a message raced by the graph's own
+    # stream may be out of order first), and no other names appear
     for reasons in expected:
-        if len(reasons) == 1:
-            (reason,) = reasons
+        defect = reasons - RACED if len(reasons - RACED) == 1 else reasons
+        if len(defect) == 1:
+            (reason,) = defect
             assert delta.get(reason, 0) > 0, (reason, delta)
+    assert {k for k, v in delta.items() if v} <= ALL_REASONS[topic], delta
 
 
 def test_nothing_latched_after_the_fuzzing(campaign):
