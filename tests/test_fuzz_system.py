@@ -691,6 +691,7 @@ class Result:
     codes: dict = field(default_factory=dict)
     logs: dict = field(default_factory=dict)
     timings: dict = field(default_factory=dict)
+    decoded: dict = field(default_factory=dict)  # topic -> [(received, message)], on demand
 
 
 def _latest(peer: Peer, node: str, since: float) -> dict | None:
@@ -876,10 +877,13 @@ def _stamp_ns(msg) -> int:
 
 
 def _decoded(result: Result, topic: str, since: float = -math.inf, until: float = math.inf):
-    """(received, message) of the graph's messages (rclpy's own deserialisation)."""
-    cls = TYPES[topic]
-    return [(t, deserialize_message(d, cls))
-            for t, d in result.peer.graph_messages(topic, since, until)]
+    """(received, message) of the graph's messages (rclpy's own deserialisation), received in
+    [since, until)."""
+    if topic not in result.decoded:
+        cls = TYPES[topic]
+        result.decoded[topic] = [(t, deserialize_message(d, cls))
+                                 for t, d in result.peer.graph_messages(topic)]
+    return [(t, m) for t, m in result.decoded[topic] if since <= t < until]
 
 
 def test_no_process_crashed(campaign):
