@@ -575,8 +575,6 @@ class Peer:
         for topic in OUTPUTS:
             self.node.create_subscription(TYPES[topic], topic, self._recorder(topic), deep,
                                           raw=True)
-        self.node.create_subscription(StringMsg, contract.ENGAGEMENT,
-                                      self._recorder(contract.ENGAGEMENT), LATCHED_QOS, raw=True)
         self.node.create_subscription(DiagnosticArray, contract.DIAGNOSTICS,
                                       self._on_diagnostics, QoSProfile(depth=100))
         qos = {contract.ENGAGEMENT: LATCHED_QOS, contract.SIM_HAND_TARGET: INPUT_QOS,
@@ -927,16 +925,20 @@ def test_every_topic_got_thousands_of_fuzz_messages(campaign):
 
 
 def test_no_non_finite_value_on_any_output(campaign):
-    seen = {}
+    """Every value of every message of the graph's output streams the monitor received, from
+    the start to the stop, is finite."""
+    checked, during = {}, {}
+    window = (campaign.fuzz_start, campaign.fuzz_end + RECOVERY_S)
     for topic in OUTPUTS:
-        messages = _decoded(campaign, topic, campaign.fuzz_start)
-        seen[topic] = len(messages)
+        messages = _decoded(campaign, topic)
+        checked[topic] = len(messages)
+        during[topic] = sum(window[0] <= t < window[1] for t, _m in messages)
         bad = [(t, m) for t, m in messages if not all(map(math.isfinite, _floats(m)))]
         assert not bad, (topic, len(bad), bad[:3])
-    print('graph messages checked from the fuzzing start on:', seen)
-    # the monitor really saw the streams (1 kHz each over the fuzzing and the recovery)
-    duration = campaign.fuzz_end + RECOVERY_S - campaign.fuzz_start
-    assert all(n > 0.3 * 1000 * duration for n in seen.values()), seen
+    print('graph messages checked:', checked, 'of them during the fuzzing and recovery:', during)
+    # the monitor really saw the streams (1 kHz each; best effort, it may miss some)
+    duration = window[1] - window[0]
+    assert all(n > 0.3 * 1000 * duration for n in during.values()), during
 
 
 def test_measured_currents_never_above_the_device_ceiling(campaign, device):
