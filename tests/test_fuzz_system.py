@@ -697,14 +697,15 @@ def _latest(peer: Peer, node: str, since: float) -> dict | None:
     return found[-1][1] if found else None
 
 
-def _settled(peer: Peer, node: str, since: float) -> dict | None:
+def _settled(peer: Peer, node: str, since: float, with_time: bool = False):
     """The node's first diagnostics since ``since`` whose rejection counts the next one
     repeats, except for the reasons of the graph's own streams (a node that fell behind
-    under load is still working off its queue until then)."""
-    found = [_content_reasons(values, node) for _t, values in peer.status(node, since)]
+    under load is still working off its queue until then); with the time it came."""
+    statuses = peer.status(node, since)
+    found = [_content_reasons(values, node) for _t, values in statuses]
     for k in range(len(found) - 1):
         if found[k] == found[k + 1]:
-            return peer.status(node, since)[k][1]
+            return statuses[k] if with_time else statuses[k][1]
     return None
 
 
@@ -813,10 +814,14 @@ def campaign(start_module_node, module_ros_domain_id, device):
         # at the end of the recovery (a node that reports no more: None, the tests say so)
         nodes = (DRIVER, CONTROL, ENV)
         peer.spin_until(lambda: all(_settled(peer, n, end + 1.2) for n in nodes), 60.0)
-        result.after = {n: _settled(peer, n, end + 1.2) for n in nodes}
-        peer.spin_to(time.monotonic() + end + RECOVERY_S - time.time())
-        peer.spin_until(lambda: all(_latest(peer, n, end + RECOVERY_S) for n in nodes), 20.0)
-        result.final = {n: _latest(peer, n, end + RECOVERY_S) for n in nodes}
+        settled = {n: _settled(peer, n, end + 1.2, with_time=True) for n in nodes}
+        result.after = {n: found[1] if found else None for n, found in settled.items()}
+        # the end of the recovery: at least RECOVERY_S after the fuzzing, 1.5 s after those
+        since = max([end + RECOVERY_S] + [found[0] + 1.5 for found in settled.values()
+                                          if found])
+        peer.spin_to(time.monotonic() + since - time.time())
+        peer.spin_until(lambda: all(_latest(peer, n, since) for n in nodes), 20.0)
+        result.final = {n: _latest(peer, n, since) for n in nodes}
         result.running = {name: proc.running() for name, proc in procs.items()}
     finally:
         for name in ('driver', 'control', 'virtual_env'):
@@ -1003,9 +1008,10 @@ def test_nothing_latched_after_the_fuzzing(campaign):
     """Within RECOVERY_S of the last fuzz message the graph works as before: the driver is
     engaged again, and so it is on the engagement topic (as a late joiner hears it, and as
     control_node heard it: the last foreign message there was a 'fading'), control answers
-    the driver's leg_states with finite commands, virtual_env answers control's poses, in free
-    space at home with no force. (A loaded machine may trip the watchdog now and then: each
-    state is required at least once in the window, the renderer's at its end.)"""
+    the driver's leg_states with finite commands that the driver takes, virtual_env answers
+    control's poses, in free space at home with no force. (A loaded machine may trip the
+    watchdog now and then: each state is required at least once in the window, the renderer's
+    at its end.)"""
     end = campaign.fuzz_end
     bound = end + RECOVERY_S + 1.0  # the diagnostics come once a second
     peer = campaign.peer
@@ -1019,17 +1025,26 @@ def test_nothing_latched_after_the_fuzzing(campaign):
             if v.get('integrator_held') == 'False'], peer.status(CONTROL, end)[-3:]
     heard = [state for t, state in peer.engagement_heard if t <= end + RECOVERY_S]
     assert ENGAGED in heard, heard
-    env = _diagnostics(campaign, 'final', ENV)
+    driver, control, env = (_diagnostics(campaign, 'final', n) for n in (DRIVER, CONTROL, ENV))
     assert env['start_state'] == 'tracking', env
+    # the nodes' own counts over the recovery: answers at (at least half) the device's rate
+    after, final = campaign.after[DRIVER], driver
+    span = float(final['sample_time_s']) - float(after['sample_time_s'])
+    accepted = int(final['commands_accepted']) - int(after['commands_accepted'])
+    assert span > 0 and accepted >= 0.5 * 1000 * span, (accepted, span)
+    assert float(control['loop_rate_hz']) >= 500, control['loop_rate_hz']
+    rendered = int(env['cycles']) - int(campaign.after[ENV]['cycles'])
+    assert rendered >= 0.5 * 1000 * span, (rendered, span)
+    # and what they answer (as far as the best-effort monitor saw it)
     window = (end + SETTLE_S, end + RECOVERY_S)
     legs = {_stamp_ns(m) for _t, m in _decoded(campaign, contract.LEG_STATES, *window)}
     commands = _decoded(campaign, contract.CURRENT_COMMAND, *window)
     answered = [m for _t, m in commands if _stamp_ns(m) in legs]
-    assert len(answered) >= 0.5 * len(legs) > 0, (len(answered), len(legs))
+    assert len(answered) >= 100, (len(answered), len(legs))
     assert all(len(m.effort) == 6 and all(map(math.isfinite, m.effort)) for m in answered)
     poses = {_stamp_ns(m) for _t, m in _decoded(campaign, contract.MEASURED_CP, *window)}
     wrenches = _decoded(campaign, contract.SERVO_CF, *window)
     answers = [m for _t, m in wrenches if _stamp_ns(m) in poses]
-    assert len(answers) >= 0.5 * len(poses) > 0, (len(answers), len(poses))
+    assert len(answers) >= 100, (len(answers), len(poses))
     force = max(math.hypot(*_floats(m)[:3]) for m in answers[-200:])
     assert force < 1.0, force  # free space at home: no proxy left behind in the wall
