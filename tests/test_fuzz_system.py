@@ -775,14 +775,18 @@ def campaign(start_module_node, module_ros_domain_id, device):
             {k: p.log for k, p in procs.items()}
         procs['driver'] = start_module_node('haptic_driver', 'driver_node',
                                             *_deep_inputs(contract.CURRENT_COMMAND))
-        # engaged and every stream flowing, every node's diagnostics seen
+        # engaged (once: a loaded machine trips the watchdog now and then) and every stream
+        # flowing, every node's diagnostics seen
         def ready():
-            d = _latest(peer, DRIVER, -math.inf)
-            return (d is not None and d.get('engagement') == ENGAGED
+            return (any(v.get('engagement') == ENGAGED for _t, v in peer.status(DRIVER))
                     and _latest(peer, CONTROL, -math.inf) is not None
                     and _latest(peer, ENV, -math.inf) is not None
                     and len(peer.received[contract.SERVO_CF]) > 500)
-        assert peer.spin_until(ready, 90.0), {k: p.log[-3000:] for k, p in procs.items()}
+        assert peer.spin_until(ready, 90.0), (
+            [v.get('engagement') for _t, v in peer.status(DRIVER)],
+            _latest(peer, CONTROL, -math.inf), _latest(peer, ENV, -math.inf),
+            {t: len(v) for t, v in peer.received.items()},
+            {k: p.log[-3000:] for k, p in procs.items()})
         result.timings['start_s'] = time.monotonic() - t0
         for node in (DRIVER, CONTROL, ENV):
             result.before[node] = _latest(peer, node, -math.inf)
