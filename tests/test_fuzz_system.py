@@ -4,8 +4,9 @@ The INSTALLED executables run as processes of their own: driver_node (simulated 
 embedded default configuration, real time, the simulated hand holding home and following
 ``sim/hand_target``), control_node and virtual_env_node (wall scene). A fuzzing peer (its own
 rclpy Context on the module's ROS domain) publishes, interleaved with the graph's own 1 kHz
-streams, thousands of hypothesis-made messages (deterministic: ``derandomize``) on every topic
-a node of the graph subscribes to:
+streams, thousands of hypothesis-made messages (``derandomize``: the same campaign for the
+same loaded code; hypothesis also draws constants from the project's non-test modules that are
+imported) on every topic a node of the graph subscribes to:
 
 * control_node: ``leg_states`` (a second, foreign driver), ``servo_cf``, ``engagement``;
 * virtual_env_node: ``measured_cp``, ``measured_cv``;
@@ -22,6 +23,10 @@ from its own. The nodes' 1 kHz inputs are made reliable and deep for this test (
 documented QoS overrides, :func:`_deep_inputs`): with the default best-effort, keep-10
 inputs a node held up by a loaded machine loses samples in the middleware, which no sender
 can account for; the checks the samples go through are the same.
+
+The counts are exact only if every node keeps up: on a machine loaded by other jobs
+virtual_env (2 kHz of input in Python) falls behind by more than its queue and loses samples,
+and the driver may never stay engaged; re-run on a quiet machine (~30 s there).
 
 One graph, one campaign (module fixture :func:`campaign`); the tests then check, against the
 real processes: no crash (every process running, exit status 0 on SIGINT, no traceback), no
@@ -870,6 +875,9 @@ def _report(result: Result) -> None:
     for node, names in keys.items():
         snapshots = [result.before.get(node), result.after.get(node), result.final.get(node)]
         print(node, {k: tuple(v.get(k) if v else None for v in snapshots) for k in names})
+    print('virtual_env per report (s after the fuzzing: poses rendered, mean/max render us):',
+          [(round(t - result.fuzz_end, 1), v.get('cycles_in_window'), v.get('query_time_mean_us'),
+            v.get('query_time_max_us')) for t, v in result.peer.status(ENV, result.fuzz_start)])
     print('received by the monitor:', {t: len(v) for t, v in result.peer.received.items()})
     print('engagement heard after the fuzzing [s, state]:',
           [(round(t - result.fuzz_end, 2), v) for t, v in result.peer.engagement_heard])
