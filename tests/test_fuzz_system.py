@@ -43,8 +43,14 @@ from collections import Counter, defaultdict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 import math
+import os
+from pathlib import Path
+import pickle
 import re
+import signal
 import struct
+import subprocess
+import sys
 import time
 
 from builtin_interfaces.msg import Time as TimeMsg
@@ -58,6 +64,7 @@ import rclpy
 from rclpy.experimental import EventsExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_msgs.msg import String as StringMsg
@@ -101,6 +108,7 @@ OUTPUTS = (contract.LEG_STATES, contract.CURRENT_COMMAND, contract.SERVO_CF,
 """The graph's 1 kHz output streams the monitor records (engagement: below)."""
 INT32_MAX = 2**31 - 1
 NS_PER_S = 1_000_000_000
+BEST_EFFORT = ReliabilityPolicy.BEST_EFFORT
 
 
 # -- the fuzz messages -------------------------------------------------------------------------
@@ -167,7 +175,8 @@ STAMP_DEFECTS = {
                  {contract.LEG_STATES: 'future', contract.SERVO_CF: 'future',
                   contract.MEASURED_CP: 'future', contract.MEASURED_CV: 'future',
                   contract.CURRENT_COMMAND: 'future'}),
-    'future': (st.builds(Stamp, st.just('now'), st.floats(10.0, 1e8)),
+    # (>= 1000 s: a node held up for seconds on a loaded machine still sees it as future)
+    'future': (st.builds(Stamp, st.just('now'), st.floats(1e3, 1e8)),
                {contract.LEG_STATES: 'future', contract.SERVO_CF: 'future',
                 contract.MEASURED_CP: 'future', contract.MEASURED_CV: 'future',
                 contract.CURRENT_COMMAND: 'future'}),
@@ -555,11 +564,13 @@ def generate_campaign(home_legs, home_tcp) -> list[Fuzz]:
 # -- the peer: fuzzer and monitor --------------------------------------------------------------
 
 class Peer:
-    """Publishes the campaign (as bytes) and records every message of the graph's topics.
+    """Publishes the campaign (as bytes), takes /diagnostics and the driver's newest sample
+    stamp; the graph's 1 kHz outputs are recorded by a :class:`Monitor` process of its own.
 
     One thread: :meth:`spin_until` (EventsExecutor.spin_once) between publications. The
-    monitor hears its own fuzz messages too (one topic, one DDS data space): every byte
-    string published is kept, and a received message is the graph's unless it is one of them.
+    monitor hears the fuzz messages too (one topic, one DDS data space): every byte string
+    published is kept (also as another process receives it, zero-padded to a multiple of 4
+    bytes), and a received message is the graph's unless it is one of them.
     """
 
     def __init__(self, domain: int) -> None:
@@ -569,19 +580,14 @@ class Peer:
         self.executor = EventsExecutor(context=self.ctx)
         self.executor.add_node(self.node)
         self.sent: dict[str, set[bytes]] = defaultdict(set)
-        self.received: dict[str, list[tuple[float, bytes]]] = defaultdict(list)
+        self.received: dict[str, list[tuple[float, bytes]]] = defaultdict(list)  # the monitor's
         self.diagnostics: list[tuple[float, DiagnosticArray]] = []
         self.sample = (0, 0)  # stamp of the driver's newest leg_states
-        # The monitor is best effort: a reliable reader that lags (this Python process, seven
-        # 1 kHz streams, a loaded machine) would hold up the writers with its acknowledgements,
-        # the graph's and this peer's own (it hears its own fuzz messages). The fuzz writers
-        # are reliable (the nodes' inputs are here, _deep_inputs).
-        deep = QoSProfile(depth=STREAM_QOS.depth, reliability=ReliabilityPolicy.BEST_EFFORT)
-        for topic in OUTPUTS:
-            self.node.create_subscription(TYPES[topic], topic, self._recorder(topic), deep,
-                                          raw=True)
+        self.node.create_subscription(JointState, contract.LEG_STATES, self._on_sample,
+                                      QoSProfile(depth=1, reliability=BEST_EFFORT), raw=True)
         self.node.create_subscription(DiagnosticArray, contract.DIAGNOSTICS,
                                       self._on_diagnostics, QoSProfile(depth=100))
+        # reliable writers (the nodes' stream inputs are reliable here, _deep_inputs)
         qos = {contract.ENGAGEMENT: LATCHED_QOS, contract.SIM_HAND_TARGET: INPUT_QOS,
                contract.SIM_HAND_GRIP: LATCHED_QOS}
         self.pubs = {topic: self.node.create_publisher(TYPES[topic], topic,
@@ -590,23 +596,15 @@ class Peer:
         self.publish_errors: Counter[str] = Counter()
         self.engagement_heard: list[tuple[float, str]] = []
 
-    def _recorder(self, topic: str):
-        received = self.received[topic]
-        sent = self.sent[topic]
-        is_legs = topic == contract.LEG_STATES
-
-        def record(data: bytes) -> None:
-            now = time.time()
-            received.append((now, data))
-            if is_legs and data not in sent and len(data) >= 12:
-                self.sample = struct.unpack_from('<iI', data, 4)
-        return record
+    def _on_sample(self, data: bytes) -> None:
+        if len(data) >= 12 and data not in self.sent[contract.LEG_STATES]:
+            self.sample = struct.unpack_from('<iI', data, 4)
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         self.diagnostics.append((time.time(), msg))
 
     def publish(self, topic: str, data: bytes) -> bool:
-        self.sent[topic].add(data)
+        self.sent[topic].update((data, data + bytes(-len(data) % 4)))
         try:
             self.pubs[topic].publish(data)
         except Exception as exc:  # noqa: BLE001 - rmw refuses e.g. oversize bounded types
@@ -657,6 +655,61 @@ class Peer:
         self.executor.shutdown()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.ctx)
+
+
+class Monitor:
+    """This file run as a process of its own at the lowest CPU priority (nice 19), recording
+    (arrival, bytes) of every message of the graph's output streams until SIGINT, then
+    pickled to ``out``: its Python callbacks (seven 1 kHz streams) do not take the CPU the
+    graph's processes need, and it is best effort (a reliable reader that lags would hold up
+    the graph's writers with its acknowledgements): it may miss samples, it never slows the
+    graph."""
+
+    def __init__(self, domain: int, out: Path, log: Path) -> None:
+        self.out = out
+        self._log = open(log, 'w')  # noqa: SIM115 - closed in stop()
+        self.proc = subprocess.Popen(
+            [sys.executable, __file__, 'monitor', str(domain), str(out)],
+            stdout=self._log, stderr=subprocess.STDOUT)
+
+    def stop(self) -> dict[str, list[tuple[float, bytes]]]:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+        try:
+            self.proc.wait(timeout=60)
+        finally:
+            if self.proc.poll() is None:
+                self.proc.kill()
+            self._log.close()
+        if not self.out.exists():
+            return {}
+        with open(self.out, 'rb') as f:
+            return pickle.load(f)
+
+    @staticmethod
+    def main(domain: int, out: str) -> None:
+        os.nice(19)
+        stop = []
+        signal.signal(signal.SIGINT, lambda *_: stop.append(True))
+        ctx = rclpy.context.Context()
+        rclpy.init(context=ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
+        node = rclpy.create_node('fuzz_monitor', namespace=NS, context=ctx)
+        executor = EventsExecutor(context=ctx)
+        executor.add_node(node)
+        received: dict[str, list[tuple[float, bytes]]] = {topic: [] for topic in OUTPUTS}
+        qos = QoSProfile(depth=STREAM_QOS.depth, reliability=BEST_EFFORT)
+        for topic in OUTPUTS:
+            record = received[topic].append
+            node.create_subscription(TYPES[topic], topic,
+                                     lambda data, record=record: record((time.time(), data)),
+                                     qos, raw=True)
+        while not stop:
+            executor.spin_once(timeout_sec=0.05)
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        with open(out, 'wb') as f:
+            pickle.dump(received, f)
 
 
 DRIVER, CONTROL, ENV = f'{NS}/driver_node: device', 'control_node: control loop', \
@@ -757,11 +810,13 @@ def _deep_inputs(*topics: str) -> list[str]:
 
 
 @pytest.fixture(scope='module')
-def campaign(start_module_node, module_ros_domain_id, device):
+def campaign(start_module_node, module_ros_domain_id, device, tmp_path_factory):
     """Start the graph, wait until engaged, fuzz, let it recover, stop it: the record."""
     t0 = time.monotonic()
     home_tcp = np.asarray(device.home_tcp_position, dtype=float)
     peer = Peer(module_ros_domain_id)
+    logs = tmp_path_factory.mktemp('fuzz')
+    monitor = Monitor(module_ros_domain_id, logs / 'monitor.pickle', logs / 'monitor.log')
     procs = {
         'control': start_module_node('haptic_control', 'control_node',
                                      *_deep_inputs(contract.LEG_STATES, contract.SERVO_CF)),
@@ -775,7 +830,8 @@ def campaign(start_module_node, module_ros_domain_id, device):
         result.campaign = generate_campaign(device.home_legs, home_tcp)
         result.timings['generate_s'] = time.monotonic() - t0
         count = peer.node.count_subscribers
-        assert peer.spin_until(lambda: count(f'{NS}/{contract.LEG_STATES}') >= 2
+        # control and virtual_env, this peer and the monitor
+        assert peer.spin_until(lambda: count(f'{NS}/{contract.LEG_STATES}') >= 3
                                and count(f'{NS}/{contract.MEASURED_CP}') >= 2, 90.0), \
             {k: p.log for k, p in procs.items()}
         procs['driver'] = start_module_node('haptic_driver', 'driver_node',
@@ -783,14 +839,13 @@ def campaign(start_module_node, module_ros_domain_id, device):
         # engaged (once: a loaded machine trips the watchdog now and then) and every stream
         # flowing, every node's diagnostics seen
         def ready():
+            env = _latest(peer, ENV, -math.inf)
             return (any(v.get('engagement') == ENGAGED for _t, v in peer.status(DRIVER))
                     and _latest(peer, CONTROL, -math.inf) is not None
-                    and _latest(peer, ENV, -math.inf) is not None
-                    and len(peer.received[contract.SERVO_CF]) > 500)
+                    and env is not None and int(env['cycles']) > 500)
         assert peer.spin_until(ready, 90.0), (
             [v.get('engagement') for _t, v in peer.status(DRIVER)],
             _latest(peer, CONTROL, -math.inf), _latest(peer, ENV, -math.inf),
-            {t: len(v) for t, v in peer.received.items()},
             {k: p.log[-3000:] for k, p in procs.items()})
         result.timings['start_s'] = time.monotonic() - t0
         for node in (DRIVER, CONTROL, ENV):
@@ -844,6 +899,7 @@ def campaign(start_module_node, module_ros_domain_id, device):
         result.final = {n: _latest(peer, n, since) for n in nodes}
         result.running = {name: proc.running() for name, proc in procs.items()}
     finally:
+        peer.received.update(monitor.stop())
         for name in ('driver', 'control', 'virtual_env'):
             if name in procs:
                 result.codes[name] = procs[name].stop()
@@ -1073,3 +1129,7 @@ def test_nothing_latched_after_the_fuzzing(campaign):
     assert len(answers) >= 100, (len(answers), len(poses))
     force = max(math.hypot(*_floats(m)[:3]) for m in answers[-200:])
     assert force < 1.0, force  # free space at home: no proxy left behind in the wall
+
+
+if __name__ == '__main__' and sys.argv[1:2] == ['monitor']:
+    Monitor.main(int(sys.argv[2]), sys.argv[3])
