@@ -5,6 +5,18 @@ and is answered by ``current_command`` (same stamp), then ``measured_cp``/``meas
 ``measured_cf``. ``servo_cf`` (Fe at the TCP, base frame) is the reference. All topic names are
 relative; see docs/interfaces.md. Every parameter is declared in control_node_parameters.yaml
 (next to this module); :class:`haptic_common.parameters.ParameterBinding` declares them.
+
+The two 1 kHz inputs (``leg_states``, ``servo_cf``) are taken raw by the node's input thread
+(:mod:`haptic_common.raw_intake`, helper node ``<name>_intake``), not by the executor: the
+executor's callback per message cost more CPU than the cycle (README, "The whole graph in real
+time"). So is the driver's ``engagement``, taken before the ``leg_states`` queued with it: the
+controller must know that the driver stopped applying its commands before it steps on samples
+that show it (a loaded machine that delayed the executor's callback by 30-60 cycles after a
+stall let the integrator wind up to its limit meanwhile, held it, and the driver's ramp then
+pushed the hand with +44 N; issue 13). The executor (main thread) serves the rest: parameters,
+diagnostics; ``_lock`` keeps the two threads off the controller's state at the same time.
+In-process, a caller that spins the executor itself takes the inputs with
+:meth:`ControlNode.poll`.
 """
 
 from __future__ import annotations
@@ -12,6 +24,7 @@ from __future__ import annotations
 from dataclasses import fields
 import math
 import sys
+import threading
 import time
 from typing import Any
 
@@ -33,8 +46,8 @@ from haptic_common.cdr import (
     parse_wrench_stamped,
 )
 from haptic_common.contract import BASE_FRAME, LEG_NAMES
+from haptic_common.engagement import DISENGAGED
 from haptic_common.engagement import STATES as ENGAGEMENT_STATES
-from haptic_common.engagement import integrator_may_run
 from haptic_common.gc_pauses import process_gc_pauses
 from haptic_common.node import make_executor, run_node, running
 from haptic_common.parameter_spec import config_from
@@ -46,7 +59,9 @@ from haptic_common.qos import (
     STREAM_QOS,
     stream_input_qos,
 )
+from haptic_common.raw_intake import RawIntake
 from haptic_common.realtime import (
+    set_thread_name,
     try_cpu_affinity,
     try_fifo_priority,
 )
@@ -94,7 +109,10 @@ class ControlNode(Node):
         self.device = DeviceModel.from_yaml(path)
         self.calibration = DeviceCalibration.load(values['calibration_file'], self.device)
         config = config_from(ControllerConfig, values)
-        self.controller = Controller(self.device, config, self.calibration)
+        # Not engaged until the driver says so (topic engagement, latched): no integration and
+        # no dynamics contribution while the driver applies nothing or only a part.
+        self.controller = Controller(self.device, config, self.calibration,
+                                     engagement=DISENGAGED)
         self._warm_up(config)
         self._sync = values['sync_servo_cf']
         self._sync_timeout = values['sync_timeout']
@@ -111,20 +129,21 @@ class ControlNode(Node):
         self._cf_pub = self.create_publisher(WrenchStamped, contract.MEASURED_CF, STREAM_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, INPUT_QOS)
         # Raw (serialised) in and out: rclpy's message conversion costs more than the control
-        # computation (see haptic_common.cdr and the README's benchmark section).
+        # computation (see haptic_common.cdr and the README's benchmark section); taken by the
+        # input thread, not the executor (module docstring).
         # Best effort (haptic_common.qos): reliable and best-effort publishers are both heard.
-        self.create_subscription(JointState, contract.LEG_STATES, self._on_leg_states,
-                                 stream_input_qos(), raw=True,
-                                 qos_overriding_options=STREAM_INPUT_OVERRIDES)
-        self.create_subscription(WrenchStamped, contract.SERVO_CF, self._on_servo_cf,
-                                 stream_input_qos(), raw=True,
-                                 qos_overriding_options=STREAM_INPUT_OVERRIDES)
-        # The driver's engagement state: the integrator holds unless the commands are applied.
-        # Raw, read here: bytes that are no String are counted (the middleware would drop them
-        # uncounted).
+        self._lock = threading.Lock()
+        self._intake = RawIntake(self, 'intake')
+        # The driver's engagement state (latched): first, so that each drain takes it before
+        # the leg_states queued with it (module docstring). Until it is heard the controller
+        # takes the commands as not applied (no integration, no estimate-driven terms).
         self._engagement = 'unknown'
-        self.create_subscription(StringMsg, contract.ENGAGEMENT, self._on_engagement,
-                                 LATCHED_QOS, raw=True)
+        self._intake.subscribe(StringMsg, contract.ENGAGEMENT, LATCHED_QOS,
+                               self._take_engagement)
+        self._intake.subscribe(JointState, contract.LEG_STATES, stream_input_qos(),
+                               self._take_leg_states, STREAM_INPUT_OVERRIDES)
+        self._intake.subscribe(WrenchStamped, contract.SERVO_CF, stream_input_qos(),
+                               self._take_servo_cf, STREAM_INPUT_OVERRIDES)
 
         cmd = JointState()
         cmd.name = list(_NAMES)
@@ -181,6 +200,10 @@ class ControlNode(Node):
 
     def _apply_parameters(self, changed: dict) -> None:
         """Post-set: the values were validated by :func:`_validate_parameters`."""
+        with self._lock:
+            self._apply_parameters_locked(changed)
+
+    def _apply_parameters_locked(self, changed: dict) -> None:
         controller_changes = {k: v for k, v in changed.items() if k in _CONTROLLER_FIELDS}
         if controller_changes:
             self.controller.update_config(**controller_changes)
@@ -232,12 +255,24 @@ class ControlNode(Node):
             self._pending = None
             self._cycle(pending)
 
-    def _on_engagement(self, data: bytes) -> None:
+    def _take_servo_cf(self, data: bytes, _received_s: float) -> None:
+        with self._lock:
+            self._on_servo_cf(data)
+
+    def _take_leg_states(self, data: bytes, _received_s: float) -> None:
+        with self._lock:
+            self._on_leg_states(data)
+
+    def _take_engagement(self, data: bytes, _received_s: float) -> None:
         try:
             state = deserialize_message(data, StringMsg).data
         except Exception:  # noqa: BLE001 - rclpy raises several types for bad bytes
             self.controller.stats.reject('engagement.malformed')
             return
+        with self._lock:
+            self._engagement_changed(state)
+
+    def _engagement_changed(self, state: str) -> None:
         if state not in ENGAGEMENT_STATES:
             self.controller.stats.reject('engagement.unknown_state')
             return
@@ -245,7 +280,7 @@ class ControlNode(Node):
             # debug: a loaded machine trips (and re-engages) the driver many times a minute
             self.get_logger().debug(f'driver engagement: {state}')
         self._engagement = state
-        self.controller.hold_integrator(not integrator_may_run(state))
+        self.controller.set_engagement(state)
 
     def _on_leg_states(self, msg: bytes) -> None:
         now = time.perf_counter()
@@ -262,13 +297,27 @@ class ControlNode(Node):
         self._cycle(msg)
 
     def poll(self) -> None:
+        """Take the queued inputs without waiting (in-process callers that spin the executor
+        themselves) and release an expired pending cycle."""
+        self._intake.drain()
+        self.release_expired()
+
+    def wait_for_inputs(self) -> None:
+        """The input thread's step: wait for ``leg_states``/``servo_cf`` (the GIL released),
+        handle them, release a pending (sync_servo_cf) cycle whose bounded wait has expired."""
+        self._intake.wait(0.001 if self._pending is not None else 0.05)
+        self.release_expired()
+
+    def release_expired(self) -> None:
         """Release a pending (sync_servo_cf) cycle whose bounded wait has expired."""
         if self._pending is not None and (
             time.perf_counter() - self._pending_since > self._sync_timeout
         ):
-            pending, self._pending = self._pending, None
-            self._sync_timeouts += 1
-            self._cycle(pending)
+            with self._lock:
+                pending, self._pending = self._pending, None
+                if pending is not None:
+                    self._sync_timeouts += 1
+                    self._cycle(pending)
 
     @property
     def waiting(self) -> bool:
@@ -321,9 +370,8 @@ class ControlNode(Node):
         sec, nanosec = reader.stamp.tolist()
         t = sec + nanosec * 1e-9
         self._sample_time = t
+        # False: a safe zero-current answer (zero_current_cycles, by cause), not a rejection
         ok = ctrl.step(t, reader.positions, reader.efforts)
-        if not ok:
-            self._rejected_legs += 1
         self._cmd_pub.publish(self._cmd_raw.fill(sec, nanosec, ctrl.current_command.tolist()))
         if self._wall_stamps:
             self._command_latency.add(time.time() - (sec + nanosec * 1e-9))
@@ -344,7 +392,15 @@ class ControlNode(Node):
 
     # -- diagnostics -----------------------------------------------------------------------
 
+    def destroy_node(self) -> None:
+        self._intake.destroy()
+        super().destroy_node()
+
     def _publish_diagnostics(self) -> None:
+        with self._lock:
+            self._publish_diagnostics_locked()
+
+    def _publish_diagnostics_locked(self) -> None:
         now = time.perf_counter()
         elapsed = max(now - self._window_start, 1e-9)
         arrivals = self._arrivals.values()
@@ -386,6 +442,8 @@ class ControlNode(Node):
             'stroke_wall_cycles': stats.stroke_wall,
             'workspace_wall_cycles': stats.workspace_wall,
             'zero_current_cycles': stats.zero_current,
+            'zero_current_by_cause': ','.join(f'{k}={v}'
+                                              for k, v in sorted(stats.zero_causes.items())),
             'rejected_leg_states': self._rejected_legs,
             'rejected_servo_cf': self._rejected_servo,
             'rejected_by_reason': ','.join(f'{k}={v}' for k, v in sorted(stats.rejected.items())),
@@ -409,12 +467,32 @@ class ControlNode(Node):
 
 
 def spin(node: ControlNode, executor: Any, until=None) -> None:
-    """spin_once until ``until()``; a cycle waiting for its servo_cf (``sync_servo_cf``) is
-    released by :meth:`ControlNode.poll` after every spin."""
+    """The inputs on their own thread (``control_inputs``, started here: it inherits the
+    process's scheduling), the executor on this one, until ``until()`` or the stop."""
     context = node.context
-    while running(context) and (until is None or not until()):
-        executor.spin_once(timeout_sec=0.001 if node.waiting else 0.05)
-        node.poll()
+
+    def go_on() -> bool:
+        return running(context) and (until is None or not until())
+
+    failure: list[BaseException] = []
+
+    def inputs() -> None:
+        set_thread_name('control_inputs')
+        try:
+            while go_on():
+                node.wait_for_inputs()
+        except BaseException as exc:  # noqa: BLE001 - handed to the main thread, re-raised
+            failure.append(exc)
+
+    thread = threading.Thread(target=inputs, name='control_inputs', daemon=True)
+    thread.start()
+    try:
+        while go_on() and not failure:
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        thread.join(timeout=1.0)
+    if failure:
+        raise failure[0]
 
 
 def _spin(node: ControlNode, executor: Any) -> None:

@@ -20,7 +20,25 @@ per leg, current-sensor zero; the friction and back-EMF that ff() compensates), 
 the device, not read from the plant. The masses and geometry are the nominal device.yaml's.
 
 Strategy changes are bumpless: the gravity, dynamics and PI contributions are weighted by ramps
-(``transition_time``); the integrator is held at zero while the PI weight is zero. Safety: stroke
+(``transition_time``); the integrator is held at zero while the PI weight is zero.
+
+Engagement (:meth:`Controller.set_engagement`, :mod:`haptic_common.engagement`): while the
+driver does not apply the commands as computed (a start or restart of any node, a watchdog trip
+and the ramp back in), the integrator stops integrating and fades out over ``transition_time``
+(what it held may have wound up before the controller heard of it: a stall, a late message),
+and the dynamics terms fed by the velocity and acceleration estimates (inertia, virtual
+damping, friction but its constant part, back-EMF: ``W_MOTION``) ramp out over
+``transition_time``; gravity and the constant friction (no
+estimate in them) stay, so they come in with the driver's ramp. Once the driver applies the
+commands in full, the integrator runs at once; the estimate-driven terms wait
+``motion_settle_ratio`` times as long as the driver was ramping (engaging or fading), then ramp
+in over ``motion_ramp_ratio`` times that (at least ``transition_time``). Why: while the driver
+ramps its output in, the device's weight moves from the hand to the motors and the tool creeps
+(~0.5 mm/s against the hand's damper after the default 1 s ramp, on for ~0.5 s after it); each
+0.01 mm encoder count at that speed made the estimate-driven terms kick one leg by ~0.15 A, and
+the hand felt a chatter of 0.3-0.8 N a cycle for the whole ramp and after it (README, issue 13).
+In proportion to the ramp: a short one (a lockstep experiment's 0.1-0.2 s, a short trip) moved
+little force or wants full strength soon. Safety: stroke
 and workspace soft walls, singularity derating, wrench and current limits by whole-vector
 scaling, stale-reference fade, non-finite guard. Every buffer is preallocated.
 """
@@ -32,6 +50,8 @@ import math
 
 import numpy as np
 
+from haptic_common.engagement import DISENGAGED, ENGAGED, integrator_may_run
+from haptic_common.engagement import STATES as ENGAGEMENT_STATES
 from haptic_common.parameter_spec import NodeParameters, spec_defaults
 from haptic_control import _kernels as k
 from haptic_control.estimation import ESTIMATOR_KINDS, LegEstimator, abg_gains, lowpass_alpha
@@ -73,6 +93,9 @@ class ControllerConfig:
 
     strategy: str
     transition_time: float
+    # Engagement: the estimate-driven dynamics terms come in after the device settled.
+    motion_settle_ratio: float
+    motion_ramp_ratio: float
     # Estimation (haptic_control.estimation, haptic_model.estimators).
     estimator: str
     estimator_bandwidth_hz: float
@@ -134,6 +157,13 @@ class ControllerConfig:
             raise ValueError('need 0 <= singularity_low < singularity_high <= 1')
 
 
+ZERO_CAUSES = ((k.S_SINGULAR, 'singular'), (k.S_NONFINITE, 'non_finite_result'),
+               (k.S_UNREACHABLE, 'unreachable'), (k.S_FK_FAILED, 'fk_failed'),
+               (k.S_LEGS_NONFINITE, 'legs_non_finite'),
+               (k.S_CURRENTS_NONFINITE, 'currents_non_finite'))
+"""Why a cycle sent zero current: (status bit, cause as /diagnostics names it)."""
+
+
 @dataclass
 class CycleStats:
     """Counters and last values for diagnostics (reset by the node's reporter if it wants)."""
@@ -146,12 +176,15 @@ class CycleStats:
     stroke_wall: int = 0
     workspace_wall: int = 0
     zero_current: int = 0  # cycles that sent zero current for safety
+    zero_causes: dict | None = None  # why, cause -> cycles (ZERO_CAUSES)
     rejected: dict | None = None
     diag: np.ndarray | None = None  # the controller's diagnostics row (kernels.V_DIAG)
 
     def __post_init__(self) -> None:
         if self.rejected is None:
             self.rejected = {}
+        if self.zero_causes is None:
+            self.zero_causes = {}
         if self.diag is None:
             self.diag = np.zeros(6)
             self.diag[0] = self.diag[1] = 1.0
@@ -190,7 +223,11 @@ class Controller:
     """Preallocated 1 kHz control cycle; no ROS. Outputs are attributes (views reused)."""
 
     def __init__(self, device: DeviceModel, config: ControllerConfig | None = None,
-                 calibration: DeviceCalibration | None = None) -> None:
+                 calibration: DeviceCalibration | None = None, *,
+                 engagement: str = ENGAGED) -> None:
+        """``engagement``: the driver's engagement state at the start
+        (:meth:`set_engagement`); control_node starts ``disengaged`` (integrator held, no
+        estimate-driven terms) until the driver reports its state."""
         self.device = device
         # Default: device.yaml's values, i.e. an uncalibrated device.
         self.calibration = (DeviceCalibration.nominal(device) if calibration is None
@@ -229,11 +266,20 @@ class Controller:
         self._reference_time = -math.inf
         self._last_time: float | None = None
         self.weights = np.zeros(k.W_COUNT)
+        self._params = np.zeros(k.P_COUNT)
+        if engagement not in ENGAGEMENT_STATES:
+            raise ValueError(f'engagement must be one of {ENGAGEMENT_STATES}, '
+                             f'got {engagement!r}')
+        self._engagement = engagement
+        engaged = engagement == ENGAGED
+        self._engaged_s = math.inf if engaged else 0.0  # s applied as computed, since
+        self._ramped_s = 0.0  # s the driver ramped (engaging, fading) before that
+        self._params[k.P_HOLD_INTEGRATOR] = 0.0 if engaged else 1.0
         self._targets = _STRATEGY_WEIGHTS[self.config.strategy]
         for index, target in zip(_WEIGHT_INDEX, self._targets, strict=True):
             self.weights[index] = target
         self.weights[k.W_FREE] = 1.0
-        self._params = np.zeros(k.P_COUNT)
+        self.weights[k.W_MOTION] = 1.0 if engaged else 0.0
         self.jacobian = np.zeros((6, 6))
         self._work6 = np.zeros((6, 6))
         self._work7 = np.zeros((6, 7))
@@ -281,6 +327,7 @@ class Controller:
         p[k.P_KP] = c.kp
         p[k.P_KI] = c.ki
         p[k.P_INT_LIMIT] = c.integrator_limit
+        p[k.P_INTEGRATOR_FADE] = c.transition_time
         p[k.P_GRAVITY] = d.gravity if c.gravity_compensation else 0.0
         p[k.P_LINK_LENGTH] = d.link_length
         p[k.P_PLATFORM_MASS] = d.platform_mass
@@ -326,12 +373,38 @@ class Controller:
 
     @property
     def integrator_held(self) -> bool:
-        return self._params[k.P_HOLD_INTEGRATOR] > 0.0
+        return bool(self._params[k.P_HOLD_INTEGRATOR] > 0.0)
+
+    @property
+    def engagement(self) -> str:
+        """The driver's engagement state as last told (:meth:`set_engagement`)."""
+        return self._engagement
 
     def hold_integrator(self, hold: bool) -> None:
-        """Hold the PI integrator (no integration, value kept) while the driver does not apply
-        the commands as computed (haptic_common.engagement), so it never winds up."""
+        """Hold the PI integrator while the driver does not apply the commands as computed
+        (haptic_common.engagement): no integration, so it never winds up, and what it holds
+        fades out (time constant ``transition_time``): it may have wound up before the node
+        heard of it, and a correction learned before a trip is stale after it."""
         self._params[k.P_HOLD_INTEGRATOR] = 1.0 if hold else 0.0
+
+    def set_engagement(self, state: str) -> None:
+        """The driver's engagement state (:mod:`haptic_common.engagement`). Unless
+        ``engaged`` (:func:`~haptic_common.engagement.integrator_may_run`) the integrator is
+        held (:meth:`hold_integrator`) and the estimate-driven dynamics terms ramp out over
+        ``transition_time``; the time
+        spent ``engaging`` or ``fading`` is counted. Once ``engaged`` the integrator runs and
+        those terms come back after that time times ``motion_settle_ratio``, over that time
+        times ``motion_ramp_ratio`` (module docstring)."""
+        if state not in ENGAGEMENT_STATES:
+            raise ValueError(f'engagement must be one of {ENGAGEMENT_STATES}, got {state!r}')
+        engaged = integrator_may_run(state)
+        was_engaged = integrator_may_run(self._engagement)
+        if engaged and not was_engaged:
+            self._engaged_s = 0.0
+        elif was_engaged and not engaged:
+            self._ramped_s = 0.0
+        self._engagement = state
+        self.hold_integrator(not engaged)
 
     def set_strategy(self, strategy: str) -> None:
         """Switch strategy; the output ramps over ``transition_time`` (bumpless)."""
@@ -407,6 +480,18 @@ class Controller:
             ramp = dt / max(c.transition_time, 1e-9)
             for index, goal in zip(_WEIGHT_INDEX, targets, strict=True):
                 self._ramp(index, goal, ramp)
+        engagement = self._engagement
+        if engagement == ENGAGED:
+            self._engaged_s += dt
+            ramped = self._ramped_s
+            if weights[k.W_MOTION] < 1.0 and self._engaged_s >= c.motion_settle_ratio * ramped:
+                ramp_s = max(c.motion_ramp_ratio * ramped, c.transition_time, 1e-9)
+                self._ramp(k.W_MOTION, 1.0, dt / ramp_s)
+        else:
+            if engagement != DISENGAGED:
+                self._ramped_s += dt
+            if weights[k.W_MOTION] > 0.0:
+                self._ramp(k.W_MOTION, 0.0, dt / max(c.transition_time, 1e-9))
 
         p = self._params
         p[k.P_DT] = dt
@@ -442,6 +527,9 @@ class Controller:
             stats.workspace_wall += 1
         if status & k.S_ZERO:
             stats.zero_current += 1
+            for bit, cause in ZERO_CAUSES:
+                if status & bit:
+                    stats.zero_causes[cause] = stats.zero_causes.get(cause, 0) + 1
             if not status & (k.S_LEGS_NONFINITE | k.S_CURRENTS_NONFINITE):
                 self.estimator.initialised = False
             return False

@@ -1,6 +1,7 @@
 """control_node in-process with its own rclpy Context: topics, bad input, timeout, parameters."""
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -121,6 +122,49 @@ def test_answers_each_leg_state_with_its_stamp(graph):
                                graph.device.home_tcp_position, atol=1e-9)
     assert pose.pose.orientation.w == pytest.approx(1.0)
     np.testing.assert_array_equal(effort(graph.commands[-1]), 0.0)  # open loop, no reference
+
+
+@pytest.mark.parametrize('graph', [{'strategy': 'open_loop'}], indirect=True)
+def test_the_input_thread_answers_while_the_executor_serves_the_rest(graph):
+    """The production spin: leg_states and servo_cf taken by the node's own input thread
+    (not the executor, not poll), parameters and diagnostics still served by the executor."""
+    import threading
+
+    from haptic_control.control_node import spin
+
+    fe = [0.0, 0.0, 4.0, 0.0, 0.0, 0.0]
+    done = threading.Event()
+    answered = []
+
+    def drive():
+        for _ in range(80):  # the reference's 50 ms fade-in, then held
+            n = len(graph.commands)
+            w = WrenchStamped()
+            w.header.frame_id = 'base'
+            w.header.stamp.sec, w.header.stamp.nanosec = divmod(graph.time_ns - 1_000_000,
+                                                                1_000_000_000)
+            w.wrench.force.z = fe[2]
+            graph.servo_pub.publish(w)
+            time.sleep(0.002)
+            graph.legs_pub.publish(graph.legs_msg())
+            deadline = time.monotonic() + 5.0
+            while len(graph.commands) == n and time.monotonic() < deadline:
+                time.sleep(0.001)
+            answered.append(len(graph.commands) > n)
+            graph.time_ns += 1_000_000
+        graph.node.set_parameters([Parameter('strategy', value='gravity_compensation')])
+        done.set()
+
+    driver = threading.Thread(target=drive)
+    driver.start()
+    spin(graph.node, graph.executor, until=lambda: done.is_set() and len(graph.diags) > 0)
+    driver.join()
+    assert all(answered) and len(answered) == 80
+    assert graph.node._intake.waits > 0  # taken by the thread's rcl_wait, not by poll()
+    assert graph.node.controller.config.strategy == 'gravity_compensation'
+    cal = graph.node.calibration
+    forces = effort(graph.commands[-1]) * cal.current_gain * cal.force_constant
+    assert forces.sum() == pytest.approx(4.0, rel=1e-6)  # the reference reached the cycle
 
 
 @pytest.mark.parametrize('graph', [{'strategy': 'open_loop'}], indirect=True)
@@ -250,7 +294,8 @@ def test_parameters_have_descriptions_and_ranges(graph):
     # 34 on main (calibration_file among them) + cpu_affinity (issue 17) + stamp_tolerance
     # (issue 13) + 8 of issue 11 (estimator, rotational inertia, dead band, virtual damping x2,
     # contact thresholds x2 and return time) + 2 (contact friction memory, friction play)
-    assert len(CONTROL_NODE_PARAMETERS.parameters) == 46
+    # + 2 of issue 13 (motion_settle_time, motion_ramp_time)
+    assert len(CONTROL_NODE_PARAMETERS.parameters) == 48
     for name, spec in CONTROL_NODE_PARAMETERS.parameters.items():
         desc = graph.node.describe_parameter(name)
         assert desc.description == spec.description, name
@@ -310,3 +355,27 @@ def test_sync_servo_cf_waits_for_the_matching_reference(graph):
     graph.legs_pub.publish(graph.legs_msg())
     assert graph.spin_until(lambda: len(graph.commands) > n, 2.0)
     assert graph.node._sync_timeouts == 1
+
+
+def test_follows_the_drivers_engagement(graph):
+    """Issue 13: the node starts as if the driver applied nothing (a restart: the latched
+    engagement state may arrive after the first leg_states), so its integrator cannot wind up
+    against the zero currents before it hears the driver; then it follows the driver's state."""
+    from std_msgs.msg import String
+
+    from haptic_common.qos import LATCHED_QOS
+
+    ctrl = graph.node.controller
+    assert ctrl.engagement == 'disengaged' and ctrl.integrator_held
+    for _ in range(30):
+        graph.cycle()
+    np.testing.assert_array_equal(ctrl.integrator, np.zeros(6))
+    pub = graph.peer.create_publisher(String, 'engagement', LATCHED_QOS)
+    for state, held in (('engaging', True), ('engaged', False), ('fading', True)):
+        pub.publish(String(data=state))
+        assert graph.spin_until(lambda s=state: ctrl.engagement == s, 5.0), state
+        assert ctrl.integrator_held is held
+    pub.publish(String(data='asleep'))  # not a state: counted, nothing changes
+    assert graph.spin_until(
+        lambda: ctrl.stats.rejected.get('engagement.unknown_state', 0) == 1, 5.0)
+    assert ctrl.engagement == 'fading'
