@@ -73,7 +73,7 @@ import yaml
 from haptic_common import contract
 from haptic_common.engagement import ENGAGED, FADING, STATES
 from haptic_common.paths import package_file
-from haptic_common.qos import INPUT_QOS, LATCHED_QOS, STREAM_QOS
+from haptic_common.qos import LATCHED_QOS, STREAM_QOS
 
 pytestmark = pytest.mark.system
 
@@ -587,9 +587,13 @@ class Peer:
                                       QoSProfile(depth=1, reliability=BEST_EFFORT), raw=True)
         self.node.create_subscription(DiagnosticArray, contract.DIAGNOSTICS,
                                       self._on_diagnostics, QoSProfile(depth=100))
-        # reliable writers (the nodes' stream inputs are reliable here, _deep_inputs)
-        qos = {contract.ENGAGEMENT: LATCHED_QOS, contract.SIM_HAND_TARGET: INPUT_QOS,
-               contract.SIM_HAND_GRIP: LATCHED_QOS}
+        # reliable writers (the nodes' inputs are reliable and deep here, _deep_inputs), as
+        # deep as those readers: a reliable keep-last writer drops what it must overwrite
+        # before the reader acknowledged it
+        deep_latched = QoSProfile(depth=INPUT_DEPTH, reliability=LATCHED_QOS.reliability,
+                                  durability=LATCHED_QOS.durability)
+        qos = {contract.ENGAGEMENT: deep_latched, contract.SIM_HAND_TARGET: STREAM_QOS,
+               contract.SIM_HAND_GRIP: deep_latched}
         self.pubs = {topic: self.node.create_publisher(TYPES[topic], topic,
                                                        qos.get(topic, STREAM_QOS))
                      for topic in FUZZED}
@@ -792,7 +796,7 @@ INPUT_DEPTH = 1000
 effort, the newest 10)."""
 
 
-def _deep_inputs(*topics: str) -> list[str]:
+def _deep_inputs(*topics: str, reliable: bool = True) -> list[str]:
     """ROS arguments: the stream subscriptions of ``topics`` reliable, INPUT_DEPTH deep (the
     documented ``qos_overrides``, haptic_common.qos).
 
@@ -800,12 +804,17 @@ def _deep_inputs(*topics: str) -> list[str]:
     held up for 10 ms (a loaded machine) loses the older ones in the middleware, unseen by the
     node and uncountable by a sender. Reliable and deep, every fuzz message reaches the node's
     checks, so that what it counts can be compared with what was sent; the checks are the
-    same.
+    same. ``reliable=False``: the depth only, for the reliable command inputs (engagement,
+    sim/hand_target, sim/hand_grip: latched depth 1 or depth 10), which the fuzzer also sends
+    faster than a loaded node takes them (a CI run counted 588 of 595 engagement messages and
+    606 of 647 grips with their default depths).
     """
     args = []
     for topic in topics:
         prefix = f'qos_overrides.{NS}/{topic}.subscription'
-        args += ['-p', f'{prefix}.depth:={INPUT_DEPTH}', '-p', f'{prefix}.reliability:=reliable']
+        args += ['-p', f'{prefix}.depth:={INPUT_DEPTH}']
+        if reliable:
+            args += ['-p', f'{prefix}.reliability:=reliable']
     return args
 
 
@@ -819,7 +828,8 @@ def campaign(start_module_node, module_ros_domain_id, device, tmp_path_factory):
     monitor = Monitor(module_ros_domain_id, logs / 'monitor.pickle', logs / 'monitor.log')
     procs = {
         'control': start_module_node('haptic_control', 'control_node',
-                                     *_deep_inputs(contract.LEG_STATES, contract.SERVO_CF)),
+                                     *_deep_inputs(contract.LEG_STATES, contract.SERVO_CF),
+                                     *_deep_inputs(contract.ENGAGEMENT, reliable=False)),
         'virtual_env': start_module_node('virtual_env', 'virtual_env_node', '-p', 'scene:=wall',
                                          *_deep_inputs(contract.MEASURED_CP,
                                                        contract.MEASURED_CV)),
@@ -835,7 +845,10 @@ def campaign(start_module_node, module_ros_domain_id, device, tmp_path_factory):
                                and count(f'{NS}/{contract.MEASURED_CP}') >= 2, 90.0), \
             {k: p.log for k, p in procs.items()}
         procs['driver'] = start_module_node('haptic_driver', 'driver_node',
-                                            *_deep_inputs(contract.CURRENT_COMMAND))
+                                            *_deep_inputs(contract.CURRENT_COMMAND),
+                                            *_deep_inputs(contract.SIM_HAND_TARGET,
+                                                          contract.SIM_HAND_GRIP,
+                                                          reliable=False))
         # engaged (once: a loaded machine trips the watchdog now and then) and every stream
         # flowing, every node's diagnostics seen
         def ready():

@@ -10,7 +10,9 @@ subscription matches reliable *and* best-effort publishers, so a client that pub
 is heard, and a late sample is worth less than the newest one anyway. Each of these
 subscriptions also takes ``QoSOverridingOptions`` (:data:`STREAM_INPUT_OVERRIDES`): a user may
 set ``qos_overrides.<topic>.subscription.reliability``/``depth`` at start. Consumers that need
-every sample (the recorder) stay RELIABLE (:func:`recorder_qos`).
+every sample (the recorder) stay RELIABLE (:func:`recorder_qos`). The reliable command inputs
+(``engagement``, ``sim/hand_target``, ``sim/hand_grip``) take a ``depth`` override
+(:data:`DEPTH_OVERRIDES`).
 """
 
 from __future__ import annotations
@@ -46,6 +48,12 @@ def stream_input_qos() -> QoSProfile:
 STREAM_INPUT_OVERRIDES = QoSOverridingOptions(
     policy_kinds=(QoSPolicyKind.RELIABILITY, QoSPolicyKind.DEPTH))
 """What a user may override on a stream subscription (read-only ``qos_overrides.*``)."""
+
+DEPTH_OVERRIDES = QoSOverridingOptions(policy_kinds=(QoSPolicyKind.DEPTH,))
+"""What a user may override on a reliable command input (``engagement``, ``sim/hand_target``,
+``sim/hand_grip``): its depth, for a client that sends bursts faster than the node takes them
+(a reader's full keep-last history drops the oldest sample in the middleware, unseen by the
+node). Reliability stays: these inputs are commands, not streams."""
 
 INPUT_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
                        reliability=ReliabilityPolicy.RELIABLE)

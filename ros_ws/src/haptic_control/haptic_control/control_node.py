@@ -21,6 +21,7 @@ In-process, a caller that spins the executor itself takes the inputs with
 
 from __future__ import annotations
 
+import copy
 from dataclasses import fields
 import math
 import sys
@@ -53,6 +54,7 @@ from haptic_common.node import make_executor, run_node, running
 from haptic_common.parameter_spec import config_from
 from haptic_common.parameters import ParameterBinding
 from haptic_common.qos import (
+    DEPTH_OVERRIDES,
     INPUT_QOS,
     LATCHED_QOS,
     STREAM_INPUT_OVERRIDES,
@@ -138,8 +140,8 @@ class ControlNode(Node):
         # the leg_states queued with it (module docstring). Until it is heard the controller
         # takes the commands as not applied (no integration, no estimate-driven terms).
         self._engagement = 'unknown'
-        self._intake.subscribe(StringMsg, contract.ENGAGEMENT, LATCHED_QOS,
-                               self._take_engagement)
+        self._intake.subscribe(StringMsg, contract.ENGAGEMENT, copy.copy(LATCHED_QOS),
+                               self._take_engagement, DEPTH_OVERRIDES)
         self._intake.subscribe(JointState, contract.LEG_STATES, stream_input_qos(),
                                self._take_leg_states, STREAM_INPUT_OVERRIDES)
         self._intake.subscribe(WrenchStamped, contract.SERVO_CF, stream_input_qos(),

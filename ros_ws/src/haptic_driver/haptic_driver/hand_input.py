@@ -19,6 +19,7 @@ tuple replaced).
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 from geometry_msgs.msg import PoseStamped
@@ -26,7 +27,7 @@ from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64
 
 from haptic_common import contract
-from haptic_common.qos import INPUT_QOS
+from haptic_common.qos import DEPTH_OVERRIDES, INPUT_QOS
 from haptic_common.validation import Rejections
 from haptic_model.user import FollowedTarget, HandTargetError
 
@@ -43,9 +44,12 @@ class HandTargetInput:
         self._frame_id = frame_id
         self.rejections = Rejections()
         self._subs = [
-            node.create_subscription(PoseStamped, TARGET_TOPIC, self._on_target, INPUT_QOS,
-                                     raw=True),
-            node.create_subscription(Float64, GRIP_TOPIC, self._on_grip, INPUT_QOS, raw=True),
+            # a copy each: rclpy writes a depth override into the profile it is given
+            node.create_subscription(PoseStamped, TARGET_TOPIC, self._on_target,
+                                     copy.copy(INPUT_QOS), raw=True,
+                                     qos_overriding_options=DEPTH_OVERRIDES),
+            node.create_subscription(Float64, GRIP_TOPIC, self._on_grip, copy.copy(INPUT_QOS),
+                                     raw=True, qos_overriding_options=DEPTH_OVERRIDES),
         ]
 
     def _read(self, data: bytes, cls: type, topic: str) -> Any:
