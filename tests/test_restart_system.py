@@ -103,8 +103,9 @@ def _start_control_and_wall(start_node, watcher, env_args: tuple[str, ...]):
 
 
 @pytest.mark.xfail(strict=False, reason=(
-    'issue 13 acceptance not met reliably yet: the largest felt step around a controller '
-    'restart measured 0.5-1.15 N (limit 1 N) on a loaded machine'))
+    'issue 13, not yet reliable: passed in 4 of 4 runs on the quiet machine (largest felt step '
+    '0.11-0.60 N), but measured 0.5-1.15 N (limit 1 N) on a loaded one; the graph does not fit '
+    '2 cores yet (issue 17) and its stalls reach the hand'))
 def test_kill_and_restart_control_and_virtual_env_never_jolt(start_node, ros_domain_id,
                                                              tmp_path):
     watcher = Watcher(ros_domain_id)
@@ -197,9 +198,9 @@ class ContactWatcher(Watcher):
 
 
 @pytest.mark.xfail(strict=False, reason=(
-    'issue 13, open: on main with the raw-CDR virtual_env (issue 17) the restarted node sent no '
-    'servo_cf the watcher saw within 120 s in 2 of 3 fresh-clone runs (its branch passed once '
-    'before that merge); the in-process start in contact ramps in (test_node_safe_start)'))
+    'issue 13, not yet reliable: on the quiet machine 3 of 4 runs passed (largest felt step '
+    '0.48-0.60 N); in the 4th the restart took 9.4 s and a 1.85 N step came 1.2 s after the '
+    'output resumed; the in-process start in contact ramps in (test_node_safe_start)'))
 def test_restart_virtual_env_while_pushing_on_the_wall_keeps_the_wall(start_node,
                                                                       ros_domain_id, tmp_path):
     """Issue 13: the simulated hand presses on the wall (2 mm into it), virtual_env is killed
