@@ -22,6 +22,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 
+from haptic_common.node import wait_until
 from haptic_common.qos import STREAM_QOS
 
 pytestmark = pytest.mark.system
@@ -56,12 +57,7 @@ class Client:
         self.executor.add_node(self.node)
 
     def spin_until(self, condition, timeout: float) -> bool:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if condition():
-                return True
-            self.executor.spin_once(timeout_sec=0.01)
-        return condition()
+        return wait_until(self.executor, condition, timeout, 0.01)
 
     def close(self) -> None:
         self.executor.shutdown()

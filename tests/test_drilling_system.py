@@ -7,7 +7,6 @@ from pathlib import Path
 import random
 import signal
 import subprocess
-import time
 
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 import numpy as np
@@ -18,6 +17,7 @@ from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import PointCloud2
 from std_srvs.srv import SetBool, Trigger
 
+from haptic_common.node import wait_until
 from virtual_env.drilling import parse_removal_cloud
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -28,10 +28,7 @@ pytestmark = pytest.mark.system
 
 
 def spin_until(ex, cond, timeout):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end and not cond():
-        ex.spin_once(timeout_sec=0.01)
-    return cond()
+    return wait_until(ex, cond, timeout, 0.01)
 
 
 def call(ex, client, request):

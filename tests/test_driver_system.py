@@ -19,6 +19,8 @@ from rclpy.experimental import EventsExecutor
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+from haptic_common.node import wait_until
+
 pytestmark = pytest.mark.system
 
 REPO = Path(__file__).resolve().parents[1]
@@ -79,12 +81,7 @@ class Peer:
         self.pub.publish(cmd)
 
     def spin_until(self, condition, timeout: float) -> bool:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if condition():
-                return True
-            self.executor.spin_once(timeout_sec=0.01)
-        return condition()
+        return wait_until(self.executor, condition, timeout, 0.01)
 
     def spin_for(self, seconds: float) -> None:
         self.spin_until(lambda: False, seconds)

@@ -204,10 +204,9 @@ class RosPeer:
         self.executor.add_node(self.node)
 
     def spin_until(self, condition, timeout: float) -> bool:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline and not condition():
-            self.executor.spin_once(timeout_sec=0.02)
-        return condition()
+        from haptic_common.node import wait_until
+
+        return wait_until(self.executor, condition, timeout, 0.02)
 
     def parameter(self, node: str, name: str):
         from rcl_interfaces.srv import GetParameters

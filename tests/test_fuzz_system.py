@@ -72,6 +72,7 @@ import yaml
 
 from haptic_common import contract
 from haptic_common.engagement import ENGAGED, FADING, STATES
+from haptic_common.node import wait_until
 from haptic_common.paths import package_file
 from haptic_common.qos import LATCHED_QOS, STREAM_QOS
 
@@ -642,13 +643,7 @@ class Peer:
                                       LATCHED_QOS)
 
     def spin_until(self, condition, timeout: float) -> bool:
-        """Take the messages until ``condition()`` or the timeout [s, monotonic]."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if condition():
-                return True
-            self.executor.spin_once(timeout_sec=0.005)
-        return condition()
+        return wait_until(self.executor, condition, timeout, 0.005)
 
     def spin_to(self, deadline: float) -> None:
         """Take the messages until ``deadline`` (monotonic)."""

@@ -18,6 +18,7 @@ from rclpy.experimental import EventsExecutor
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
+from haptic_common.node import wait_until
 from haptic_common.qos import LATCHED_QOS, STREAM_QOS
 
 pytestmark = pytest.mark.system
@@ -66,12 +67,7 @@ class Watcher:
         self.servo += 1
 
     def spin_until(self, condition, timeout: float) -> bool:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if condition():
-                return True
-            self.executor.spin_once(timeout_sec=0.005)
-        return condition()
+        return wait_until(self.executor, condition, timeout, 0.005)
 
     def close(self) -> None:
         self.executor.shutdown()

@@ -28,6 +28,7 @@ from sensor_msgs.msg import JointState
 
 from haptic_common.cdr import read_stamp
 from haptic_common.domain import reserve_domain_id
+from haptic_common.node import wait_until
 from haptic_common.processes import ExecutableNotFoundError, NodeProcess, executable
 
 pytestmark = pytest.mark.system
@@ -96,12 +97,7 @@ class Graph:
         return proc
 
     def spin_until(self, condition, timeout: float) -> bool:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if condition():
-                return True
-            self.executor.spin_once(timeout_sec=0.002)
-        return condition()
+        return wait_until(self.executor, condition, timeout, 0.002)
 
     def restart(self, key: str, package: str, name: str, topic: str, *args: str
                 ) -> tuple[float, float]:

@@ -1,12 +1,13 @@
 """System test: the INSTALLED virtual_env_node as a separate process, fed poses over DDS."""
 
 import signal
-import time
 
 from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
+
+from haptic_common.node import wait_until
 
 HOME_Z = 0.20881468525362276
 WALL_Z = 0.19881468525362276
@@ -34,10 +35,7 @@ def client(ros_context):
 
 
 def spin_until(ex, cond, timeout):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end and not cond():
-        ex.spin_once(timeout_sec=0.02)
-    return cond()
+    return wait_until(ex, cond, timeout, 0.02)
 
 
 def test_installed_node_renders_wall(virtual_env, client):

@@ -16,6 +16,7 @@ from collections.abc import Callable, Mapping
 import os
 import signal
 import threading
+import time
 from typing import Any
 
 import rclpy
@@ -108,6 +109,18 @@ def spin_until(executor: Executor, done: Callable[[], bool] | None = None, *,
         executor.spin_once(timeout_sec=timeout_sec)
         if after_each is not None:
             after_each()
+
+
+def wait_until(executor: Executor, condition: Callable[[], bool], timeout_s: float,
+               step_s: float = 0.005) -> bool:
+    """``spin_once`` (at most ``step_s`` each) until ``condition()`` holds or ``timeout_s``
+    (monotonic) has passed; whether it holds. For clients and tests that wait on a graph."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        executor.spin_once(timeout_sec=step_s)
+    return condition()
 
 
 def _default_spin(node: Node, executor: Executor) -> int:

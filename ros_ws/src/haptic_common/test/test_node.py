@@ -175,3 +175,22 @@ def test_stop_participant_undoes_it():
     node_module.start_participant()
     node_module.stop_participant()
     assert node_module._EARLY_NODE is None and not rclpy.ok()
+
+
+def test_wait_until_spins_until_the_condition_or_the_timeout(ros_context):
+    from rclpy.executors import SingleThreadedExecutor
+
+    from haptic_common.node import wait_until
+
+    node = rclpy.create_node('wait_until_probe', context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    ticks = []
+    node.create_timer(0.01, lambda: ticks.append(1))
+    try:
+        assert wait_until(executor, lambda: len(ticks) >= 3, 5.0)  # the timer's callbacks ran
+        assert not wait_until(executor, lambda: False, 0.05)
+        assert wait_until(executor, lambda: True, 0.0)  # checked at least once
+    finally:
+        executor.shutdown()
+        node.destroy_node()

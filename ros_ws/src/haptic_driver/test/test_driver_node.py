@@ -9,7 +9,6 @@ on a loaded 2-core machine; no test asserts tight timing.
 
 import math
 import threading
-import time
 
 from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -22,6 +21,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from haptic_common.domain import reserve_domain_id
+from haptic_common.node import wait_until
 from haptic_common.parameter_spec import InvalidParameterError
 from haptic_driver.backend import DeviceBackend, LegSample
 from haptic_driver.driver_config import DRIVER_NODE_PARAMETERS
@@ -105,13 +105,8 @@ class Harness:
     def backend(self):
         return self.backends[-1]
 
-    def spin_until(self, condition, timeout=10.0):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if condition():
-                return True
-            self.executor.spin_once(timeout_sec=0.01)
-        return condition()
+    def spin_until(self, condition, timeout: float=10.0) -> bool:
+        return wait_until(self.executor, condition, timeout, 0.01)
 
     def spin_for(self, seconds):
         self.spin_until(lambda: False, timeout=seconds)

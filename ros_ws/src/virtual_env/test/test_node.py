@@ -1,7 +1,6 @@
 """The node in-process, with its own rclpy Context: pose in, wrench out, parameters, markers."""
 
 import math
-import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, WrenchStamped
@@ -11,6 +10,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from visualization_msgs.msg import MarkerArray
 
+from haptic_common.node import wait_until
 from haptic_common.qos import LATCHED_QOS
 from virtual_env.virtual_env_node import VirtualEnvNode
 
@@ -33,10 +33,7 @@ def ros(ros_context):
 
 
 def spin_until(ex, cond, timeout=10.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end and not cond():
-        ex.spin_once(timeout_sec=0.02)
-    return cond()
+    return wait_until(ex, cond, timeout, 0.02)
 
 
 def pose(z, x=0.0, sec=1, nanosec=0):

@@ -15,6 +15,7 @@ from sensor_msgs.msg import PointCloud2
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import MarkerArray
 
+from haptic_common.node import wait_until
 from virtual_env.drilling import parse_removal_cloud
 from virtual_env.virtual_env_node import VirtualEnvNode
 
@@ -43,10 +44,7 @@ def ros(tmp_path, request):
 
 
 def spin_until(ex, cond, timeout=10.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end and not cond():
-        ex.spin_once(timeout_sec=0.02)
-    return cond()
+    return wait_until(ex, cond, timeout, 0.02)
 
 
 def call(ex, client, request):
