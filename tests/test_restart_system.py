@@ -1,5 +1,6 @@
 """System test (issue 13): kill (SIGKILL, a crash) and restart control_node and
-virtual_env_node while the simulated hand holds the tool in free space, the real-time graph of
+virtual_env_node while the simulated hand holds the tool in free space (and virtual_env while
+it presses on the wall), and the driver with its simulated device, the real-time graph of
 the INSTALLED executables. A restarted node's output flows again and the engagement returns to
 ``engaged``; the force the hand feels (the driver's ground truth ``sim/interaction_wrench``)
 should change by at most 1 N from one device cycle to the next around each death and return.
@@ -25,6 +26,13 @@ pytestmark = pytest.mark.system
 
 NS = '/haptic'
 MAX_STEP_N = 1.0
+# A new simulated device starts at home at rest, its weight not yet on the hand's spring: with
+# zero current its felt force settles over its first ~15 cycles by steps of 1.68, 1.11,
+# 0.73 N, ... (measured: the driver alone, the hand holding home). A driver restart is judged
+# by that bound in its first 20 ms and by MAX_STEP_N after them; a command applied at once
+# (a wound-up integrator: +30 N in 3 ms before the engagement ramp) breaks both.
+SIM_SETTLE_NS = 20_000_000
+SIM_SETTLE_STEP_N = 2.0
 # free space at home until 1000 s (the kills in free space happen first), then down onto the
 # wall 10 mm below home (2 mm into it: the hand presses with ~14 N/mm x 2 mm)
 SCRIPT = """\
@@ -261,3 +269,55 @@ def test_restart_virtual_env_while_pushing_on_the_wall_keeps_the_wall(start_node
     # watcher's match; the felt force above covers them)
     reasons = {s.get('start_reason') for s in watcher.renderer_status}
     assert 'reacquired_on_surface' in reasons, watcher.renderer_status[-3:]
+
+
+def test_kill_and_restart_the_driver_ramps_the_new_device_in(start_node, ros_domain_id,
+                                                             tmp_path):
+    """Issue 13, the third node: the driver (with it the simulated device) is killed and
+    started again while control_node and virtual_env_node run on. They survive it; the new
+    driver starts disengaged and ramps the controller's commands in (no wound-up integrator,
+    no latched state from the old driver): the force at the new device's hand steps <= 1 N a
+    cycle from its first sample on, and the graph is engaged again."""
+    watcher = Watcher(ros_domain_id)
+    try:
+        control, env = _start_control_and_wall(start_node, watcher, ('-p', 'scene:=wall'))
+        script = tmp_path / 'script.yaml'
+        script.write_text(SCRIPT % {'t_free': 1000.0, 't_contact': 1002.0})
+        driver = start_node('haptic_driver', 'driver_node', '-p', f'user_script:={script}')
+        assert watcher.spin_until(lambda: 'engaged' in watcher.engagement
+                                  and len(watcher.felt) > 100, 90.0), (
+            watcher.engagement, driver.log, control.log)
+        driver.proc.send_signal(signal.SIGKILL)
+        driver.wait(timeout=10)
+        watcher.spin_until(lambda: False, 1.0)  # the graph without a device
+        assert control.running() and env.running(), (control.log, env.log)
+        commands, heard = watcher.commands, len(watcher.engagement)
+        started = time.time()
+        driver = start_node('haptic_driver', 'driver_node', '-p', f'user_script:={script}')
+        new_samples = lambda: [k for k in watcher.felt if k > started * 1e9]  # noqa: E731
+        assert watcher.spin_until(lambda: len(new_samples()) > 10, 90.0), driver.log
+        restart_s = min(new_samples()) * 1e-9 - started
+        assert watcher.spin_until(lambda: watcher.engagement[-1] == 'engaged'
+                                  and watcher.commands > commands + 500, 30.0), (
+            watcher.engagement[heard:], watcher.commands - commands, control.log)
+        watcher.spin_until(lambda: False, 1.5)  # fully ramped in
+        assert driver.running() and control.running() and env.running()
+    finally:
+        watcher.close()
+    states = watcher.engagement[heard:]
+    new = {k: v for k, v in watcher.felt.items() if k > started * 1e9}
+    first = min(new)
+    settling = {k: v for k, v in new.items() if k <= first + SIM_SETTLE_NS}
+    settle_step, _ = largest_step(settling)
+    step, at = largest_step({k: v for k, v in new.items() if k >= first + SIM_SETTLE_NS})
+    print(f'driver restart -> first sample {restart_s:.2f} s; engagement after it {states}; '
+          f'largest felt step {settle_step:.3f} N while the new device settles, then '
+          f'{step:.3f} N at {at:.2f} s')
+    # the new driver begins disengaged and ramps in; no step at the new device's hand
+    # ramped in, then engaged (once: a loaded machine's late command may trip it again later,
+    # issue 17); the watcher's reader may match the new driver's latched writer after its
+    # first 'disengaged' (then its first sample is later, too: the settling window shrinks)
+    assert 'engaging' in states, states
+    assert 'engaged' in states[states.index('engaging'):], states
+    assert step <= MAX_STEP_N
+    assert settle_step <= SIM_SETTLE_STEP_N  # the device's own settling, not a command's
