@@ -379,3 +379,16 @@ def test_follows_the_drivers_engagement(graph):
     assert graph.spin_until(
         lambda: ctrl.stats.rejected.get('engagement.unknown_state', 0) == 1, 5.0)
     assert ctrl.engagement == 'fading'
+
+
+@pytest.mark.parametrize('graph', [{'qos_overrides./engagement.subscription.depth': 1000}],
+                         indirect=True)
+def test_the_engagement_input_takes_a_depth_override(graph):
+    """A client that sends engagement states in bursts may deepen the latched input
+    (DEPTH_OVERRIDES); the shared profile keeps its depth."""
+    from haptic_common.qos import LATCHED_QOS
+
+    depths = {sub.topic_name: sub.qos_profile.depth for sub, _ in graph.node._intake._subs}
+    assert depths['/engagement'] == 1000
+    assert LATCHED_QOS.depth == 1
+    assert graph.node.has_parameter('qos_overrides./engagement.subscription.depth')

@@ -483,3 +483,18 @@ def test_max_current_above_the_motor_rating_is_refused(harness_factory):
     h = harness_factory({'max_current': 50.0}, autostart=False)
     assert not h.node.start()
     assert h.node.lifecycle_state != 'active'
+
+
+def test_the_hand_inputs_take_a_depth_override(harness_factory):
+    """sim/hand_target and sim/hand_grip may be deepened for a client that sends bursts
+    (DEPTH_OVERRIDES); the shared profile keeps its depth."""
+    pytest.importorskip('haptic_driver.sim_backend')
+    from haptic_common.qos import INPUT_QOS
+
+    h = harness_factory({'mode': 'lockstep', 'max_steps': 10,
+                         'qos_overrides./sim/hand_grip.subscription.depth': 500},
+                        backend=None, autostart=False)
+    assert h.node.start()
+    depths = {sub.topic_name: sub.qos_profile.depth for sub in h.node._hand_input._subs}
+    assert depths == {'/sim/hand_target': INPUT_QOS.depth, '/sim/hand_grip': 500}
+    assert INPUT_QOS.depth == 10
