@@ -26,13 +26,6 @@ pytestmark = pytest.mark.system
 
 NS = '/haptic'
 MAX_STEP_N = 1.0
-# A new simulated device starts at home at rest, its weight not yet on the hand's spring: with
-# zero current its felt force settles over its first ~15 cycles by steps of 1.68, 1.11,
-# 0.73 N, ... (measured: the driver alone, the hand holding home). A driver restart is judged
-# by that bound in its first 20 ms and by MAX_STEP_N after them; a command applied at once
-# (a wound-up integrator: +30 N in 3 ms before the engagement ramp) breaks both.
-SIM_SETTLE_NS = 20_000_000
-SIM_SETTLE_STEP_N = 2.0
 # free space at home until 1000 s (the kills in free space happen first), then down onto the
 # wall 10 mm below home (2 mm into it: the hand presses with ~14 N/mm x 2 mm)
 SCRIPT = """\
@@ -306,13 +299,10 @@ def test_kill_and_restart_the_driver_ramps_the_new_device_in(start_node, ros_dom
         watcher.close()
     states = watcher.engagement[heard:]
     new = {k: v for k, v in watcher.felt.items() if k > started * 1e9}
-    first = min(new)
-    settling = {k: v for k, v in new.items() if k <= first + SIM_SETTLE_NS}
-    settle_step, _ = largest_step(settling)
-    step, at = largest_step({k: v for k, v in new.items() if k >= first + SIM_SETTLE_NS})
+    # (the new simulated device starts at rest in the hand: SimBackend settles it first)
+    step, at = largest_step(new)
     print(f'driver restart -> first sample {restart_s:.2f} s; engagement after it {states}; '
-          f'largest felt step {settle_step:.3f} N while the new device settles, then '
-          f'{step:.3f} N at {at:.2f} s')
+          f'largest felt step {step:.3f} N at {at:.2f} s')
     # the new driver begins disengaged and ramps in; no step at the new device's hand
     # ramped in, then engaged (once: a loaded machine's late command may trip it again later,
     # issue 17); the watcher's reader may match the new driver's latched writer after its
@@ -320,4 +310,3 @@ def test_kill_and_restart_the_driver_ramps_the_new_device_in(start_node, ros_dom
     assert 'engaging' in states, states
     assert 'engaged' in states[states.index('engaging'):], states
     assert step <= MAX_STEP_N
-    assert settle_step <= SIM_SETTLE_STEP_N  # the device's own settling, not a command's

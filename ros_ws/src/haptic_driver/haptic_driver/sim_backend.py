@@ -34,6 +34,10 @@ from haptic_driver.sim_device import (
 from haptic_model.device import DeviceModel
 from haptic_model.user import HandParameters, IntendedMotion, UserModelError
 
+START_SETTLE_S = 0.05
+"""A device held by the simulated hand settles this long, unpowered, before its first sample
+(:meth:`SimulatedDevice.settle`: it comes to rest within ~20 ms)."""
+
 
 @dataclass(frozen=True, eq=False)
 class SimTruth:
@@ -114,6 +118,9 @@ class SimBackend(DeviceBackend):
             raise BackendStateError('SimBackend was closed')
         if self.sim is None:
             self.sim = SimulatedDevice(*self._args)
+            if self.sim.motion is not None:
+                # held by the hand: the first sample is a device at rest in it (no drop)
+                self.sim.settle(START_SETTLE_S, self.period_s)
 
     def exchange(self, current_setpoints_a: np.ndarray, enabled: bool) -> LegSample:
         return self.exchange_with_update(current_setpoints_a, enabled)

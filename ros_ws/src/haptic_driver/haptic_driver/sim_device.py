@@ -349,6 +349,32 @@ class SimulatedDevice:
         if self.motion is not None:
             self._set_grip(self._state_start.grip)
 
+    def settle(self, duration_s: float, period_s: float = 1e-3) -> None:
+        """Let the unpowered mechanism come to rest in the hand, then start the clock at 0.
+
+        :meth:`reset` puts the device at home at rest with its weight not yet on the hand's
+        spring; unpowered, it then drops into the hand over its first ~20 periods (felt steps
+        of 2.6, 1.7, 1.1 N, ...), which a device that is already held never does. This runs
+        ``duration_s`` of zero-current periods, each from the intended state at time 0 (a
+        script is not advanced), then puts the clock, the step count and the intended motion
+        back at 0; the measurement noise's random stream is left where it was."""
+        if not (math.isfinite(duration_s) and duration_s >= 0.0):
+            raise ValueError(f'duration_s must be finite and >= 0, got {duration_s!r}')
+        rng_state = self._rng.bit_generator.state
+        zeros = np.zeros(N_LEGS)
+        for _ in range(round(duration_s / period_s)):
+            self.step(zeros, period_s, enabled=False)
+            self._restart_clock()
+        self._restart_clock()
+        self._rng.bit_generator.state = rng_state
+
+    def _restart_clock(self) -> None:
+        self._steps = 0
+        self.time_s = 0.0
+        self._intent_key = None
+        if self.motion is not None:
+            self._state_start = self.motion.intended_state(0.0)
+
     def _quantise(self, q: np.ndarray) -> np.ndarray:
         res = self.config.encoder_resolution_m
         return np.floor(q / res + 0.5) * res

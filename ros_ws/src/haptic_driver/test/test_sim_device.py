@@ -544,3 +544,27 @@ def test_amplifier_limits_the_applied_current_under_a_square_wave(device):
         peak = max(peak, float(np.abs(sample.true_currents_a).max()))
     assert peak <= limit + 1e-9
     assert peak > 0.9 * limit  # and the wave did reach the limit
+
+
+def test_a_held_device_settles_in_the_hand_before_time_zero(device):
+    """Unpowered, a device put at home drops into the hand's grip over ~20 periods (a
+    2.6 N felt step first); settled, its first sample is at rest in the hand, the clock at 0
+    and the noise stream where it was."""
+    hand = HandParameters()
+    fresh = SimulatedDevice(device, SimConfig(), hand, None, seed=0)
+    first = [fresh.step(np.zeros(6), PERIOD, enabled=False).felt_wrench[:3] for _ in range(30)]
+    dropping = np.linalg.norm(np.diff([np.zeros(3)] + first, axis=0), axis=1)
+    assert dropping.max() > 1.0  # what settling removes
+
+    sim = SimulatedDevice(device, SimConfig(), hand, None, seed=0)
+    noise_before = sim._rng.bit_generator.state
+    sim.settle(0.05, PERIOD)
+    assert sim.time_s == 0.0 and sim.steps == 0
+    assert sim._rng.bit_generator.state == noise_before
+    held = [sim.step(np.zeros(6), PERIOD, enabled=False).felt_wrench[:3] for _ in range(30)]
+    assert np.max(np.linalg.norm(np.diff(held, axis=0), axis=1)) < 0.01
+    # at rest in the hand: it carries what the fresh device ends up carrying
+    np.testing.assert_allclose(held[0], first[-1], atol=0.05)
+    assert sim.time_s == pytest.approx(30 * PERIOD)
+    with pytest.raises(ValueError, match='duration_s'):
+        sim.settle(-1.0)
