@@ -183,6 +183,10 @@ class ControlNode(Node):
         self._rejected_legs = 0
         self._rejected_servo = 0
         self._sync_timeouts = 0
+        self._repeated_samples = 0
+        """Samples with the stamp just answered (lockstep re-publishes an unanswered step):
+        answered again with the same command, the controller not stepped."""
+        self._answered_stamp: tuple[int, int] | None = None
         self._window_start = time.perf_counter()
         period = values['diagnostics_period']
         self._diag_timer = self.create_timer(period, self._publish_diagnostics)
@@ -370,11 +374,20 @@ class ControlNode(Node):
             ctrl.stats.reject(f'leg_states.{reason}')
             return
         sec, nanosec = reader.stamp.tolist()
+        if (sec, nanosec) == self._answered_stamp:
+            # The step again (lockstep re-publishes a step whose answer it has not seen):
+            # the same answer. Stepping the controller with dt = 0 would be a bad period and
+            # restart its estimator, so a loaded machine would change a lockstep run.
+            self._repeated_samples += 1
+            self._cmd_pub.publish(self._cmd_raw.fill(sec, nanosec,
+                                                     ctrl.current_command.tolist()))
+            return
         t = sec + nanosec * 1e-9
         self._sample_time = t
         # False: a safe zero-current answer (zero_current_cycles, by cause), not a rejection
         ok = ctrl.step(t, reader.positions, reader.efforts)
         self._cmd_pub.publish(self._cmd_raw.fill(sec, nanosec, ctrl.current_command.tolist()))
+        self._answered_stamp = (sec, nanosec)
         if self._wall_stamps:
             self._command_latency.add(time.time() - (sec + nanosec * 1e-9))
         if ok:
@@ -451,6 +464,7 @@ class ControlNode(Node):
             'rejected_by_reason': ','.join(f'{k}={v}' for k, v in sorted(stats.rejected.items())),
             'reference_weight': float(self.controller.weights[0]),
             'sync_timeouts': self._sync_timeouts,
+            'repeated_samples': self._repeated_samples,
             **process_gc_pauses().statistics(),
         }
         status.values = [KeyValue(key=key, value=f'{value:.6g}' if isinstance(value, float)

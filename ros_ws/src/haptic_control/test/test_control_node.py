@@ -392,3 +392,20 @@ def test_the_engagement_input_takes_a_depth_override(graph):
     assert depths['/engagement'] == 1000
     assert LATCHED_QOS.depth == 1
     assert graph.node.has_parameter('qos_overrides./engagement.subscription.depth')
+
+
+@pytest.mark.parametrize('graph', [{'strategy': 'computed_torque'}], indirect=True)
+def test_a_republished_step_gets_the_same_answer_and_steps_nothing(graph):
+    """Lockstep re-publishes a step whose answer it has not seen: the controller answers it
+    again with the same command, without stepping (a dt of 0 was a bad period that
+    restarted the estimator, so a loaded machine changed a lockstep run)."""
+    for _ in range(5):
+        graph.cycle()
+    legs = [x + 1e-5 for x in graph.device.home_legs]
+    first = effort(graph.cycle(graph.legs_msg(legs=legs)))
+    graph.time_ns -= 1_000_000  # that step again
+    again = graph.cycle(graph.legs_msg(legs=legs))
+    np.testing.assert_array_equal(effort(again), first)
+    assert graph.node._repeated_samples == 1
+    assert 'bad_period' not in graph.node.controller.stats.rejected
+    assert graph.node.controller.estimator.initialised
