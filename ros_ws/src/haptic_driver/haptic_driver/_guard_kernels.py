@@ -12,6 +12,7 @@ from haptic_model.kernels import forward_kinematics, jacobian_from_links, legs_a
 
 G_OK = 0
 G_NO_POSE = 1  # forward kinematics failed: nothing known about the TCP
+G_NOT_FINITE = 2  # a leg position or rate is not finite: no kinematics tried
 
 
 @numba.njit(**_JIT)
@@ -28,6 +29,9 @@ def tcp_wrench_and_speed(legs, leg_rates, currents, force_per_amp, tcp_offset, b
     solver = work[3]
     twist = work[0, 1, :6]
     forces = work[0, 2, :6]
+    for i in range(6):
+        if not (math.isfinite(legs[i]) and math.isfinite(leg_rates[i])):
+            return G_NOT_FINITE, 0.0, 0.0, 0.0
     _it, _res, status = forward_kinematics(legs, pose, base, platform, link_length, tolerance,
                                            max_iterations, pose)
     if status != 0 or legs_and_links(pose, base, platform, link_length, q, links, rotated) >= 0:

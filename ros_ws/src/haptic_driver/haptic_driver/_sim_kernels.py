@@ -10,7 +10,7 @@ import numba
 import numpy as np
 
 from haptic_common.jit import JIT_OPTIONS as _JIT
-from haptic_common.rotations import matrix_from_quaternion_into
+from haptic_common.rotations import matrix_from_quaternion_into, quaternion_from_matrix_into
 from haptic_common.rotations import matrix_from_rotation_vector_into as _rodrigues
 from haptic_common.rotations import rotation_vector_from_matrix_into as rotation_log
 
@@ -338,7 +338,8 @@ O_LAST_ENCODER = 92  # 6 (state: previous encoder reading)
 O_CLOSURE = 98
 O_FELT = 99  # 6, wrench the tool exerts on the hand, period mean
 O_HAND = 105  # 6, wrench the hand applies to the tool, period mean
-OUTPUT_SIZE = 111
+O_TCP_XYZQ = 111  # 7, TCP position and quaternion (x, y, z, w): sim/true_pose's values
+OUTPUT_SIZE = 118
 
 
 @numba.njit(**_JIT)
@@ -378,6 +379,9 @@ def finish_period(qpos, qvel, site_xpos, slide_qpos, ends, joints, work, index, 
     out[O_CLOSURE] = period_outputs(
         qpos, qvel, site_xpos, ends, joints, index[X_FREE_QPOS], index[X_FREE_DOF], tcp_offset,
         platform, tcp, out[O_TWIST:O_TWIST + 6], out[O_TCP_STATE:O_TCP_STATE + 18])
+    for i in range(3):
+        out[O_TCP_XYZQ + i] = tcp[i, 3]
+    quaternion_from_matrix_into(tcp, out, O_TCP_XYZQ + 3)
     # Newton on the hand over the period: felt = M_h (v_end - v_start) / T - mean(applied).
     n = work[W_SUBSTEPS]
     for k in range(6):

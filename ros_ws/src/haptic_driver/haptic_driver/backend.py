@@ -44,6 +44,10 @@ class BoardTimeoutError(BackendError):
     """
 
 
+_F64 = np.dtype(np.float64)
+_LEGS_SHAPE = (N_LEGS,)
+
+
 class InvalidSetpointError(BackendError, ValueError):
     """The set-points handed to exchange() have the wrong shape or are not finite.
 
@@ -52,6 +56,12 @@ class InvalidSetpointError(BackendError, ValueError):
 
 
 def _frozen_leg_array(name: str, value: np.ndarray) -> np.ndarray:
+    if (type(value) is np.ndarray and value.dtype == _F64 and value.shape == _LEGS_SHAPE
+            and not value.flags.writeable and value.base is not None
+            and not value.base.flags.writeable):
+        # already a read-only view of a read-only buffer (the simulator's samples): nobody
+        # can write it, so it is shared rather than copied again (1 kHz, three per sample)
+        return value
     array = np.array(value, dtype=np.float64)  # a private copy: the sample is immutable
     if array.shape != (N_LEGS,):
         raise ValueError(f'LegSample.{name} must have shape ({N_LEGS},), got {array.shape}')

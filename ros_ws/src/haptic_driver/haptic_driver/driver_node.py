@@ -378,15 +378,11 @@ class DriverNode(rclpy.lifecycle.Node):
         truth = self._ground_truth
         if truth is None:
             return
-        pose = truth.pose()
+        pose, wrench = truth.message_values()
         if pose is not None:
-            position, quat = pose
-            self._pubs['pose'].publish(
-                self._pose_raw.fill(sec, nanosec, [*position.tolist(), *quat.tolist()])
-            )
-        wrench = truth.wrench()
+            self._pubs['pose'].publish(self._pose_raw.fill(sec, nanosec, pose))
         if wrench is not None:
-            self._pubs['wrench'].publish(self._wrench_raw.fill(sec, nanosec, wrench.tolist()))
+            self._pubs['wrench'].publish(self._wrench_raw.fill(sec, nanosec, wrench))
 
     def sample_subscribers(self) -> int:
         return self._pubs['leg_states'].get_subscription_count()

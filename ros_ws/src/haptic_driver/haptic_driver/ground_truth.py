@@ -32,6 +32,22 @@ class GroundTruth:
             return None
         return pose_parts(truth.tcp_pose)
 
+    def message_values(self) -> tuple[list[float] | None, list[float] | None]:
+        """The values of ``sim/true_pose`` (x, y, z, qx, qy, qz, qw) and of
+        ``sim/interaction_wrench`` (fx, fy, fz, tx, ty, tz) as floats, None where unknown:
+        what the node publishes every cycle, read from the simulator's own (7,) pose vector
+        when it has one (no conversion per cycle)."""
+        truth = getattr(self._backend, 'last_truth', None)
+        if truth is None:
+            return None, None
+        xyzq = getattr(truth, 'tcp_position_quaternion', None)
+        if xyzq is not None:
+            pose = xyzq.tolist()
+        else:
+            position, quat = pose_parts(truth.tcp_pose)
+            pose = [*position.tolist(), *quat.tolist()]
+        return pose, np.asarray(truth.felt_wrench, dtype=np.float64).reshape(6).tolist()
+
     def wrench(self) -> np.ndarray | None:
         """(6,) [fx, fy, fz, tx, ty, tz] the hand feels, at the TCP, base frame."""
         truth = getattr(self._backend, 'last_truth', None)

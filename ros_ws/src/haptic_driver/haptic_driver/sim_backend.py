@@ -45,6 +45,7 @@ class SimTruth:
     hand_wrench: np.ndarray  # (6,) wrench the hand applied to the tool (period mean)
     true_positions_m: np.ndarray  # (6,)
     true_currents_a: np.ndarray  # (6,)
+    tcp_position_quaternion: np.ndarray  # (7,) tcp_pose as [x, y, z] m, [qx, qy, qz, qw]
 
 
 class SimBackend(DeviceBackend):
@@ -159,6 +160,7 @@ class SimBackend(DeviceBackend):
             hand_wrench=sample.hand_wrench,
             true_positions_m=sample.true_positions_m,
             true_currents_a=sample.true_currents_a,
+            tcp_position_quaternion=sample.tcp_position_quaternion,
         )
         self._sequence += 1
         leg = LegSample(
@@ -195,7 +197,8 @@ class SimBackend(DeviceBackend):
 
 
 def _finite_legs(values: np.ndarray) -> bool:
-    return values.shape == (N_LEGS,) and bool(np.all(np.isfinite(values)))
+    # plain floats: np.all(np.isfinite(...)) on six values cost more than the test (1 kHz)
+    return values.shape == (N_LEGS,) and all(map(math.isfinite, values.tolist()))
 
 
 __all__ = ['SimBackend', 'SimTruth']

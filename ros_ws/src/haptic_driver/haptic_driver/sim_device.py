@@ -205,6 +205,7 @@ class SimSample:
     felt_wrench: np.ndarray  # (6,) wrench the tool exerts on the hand, at the TCP, base frame
     hand_wrench: np.ndarray  # (6,) mean wrench the hand applied to the tool over the period
     closure_error_m: float  # largest MuJoCo loop-closure error (model health)
+    tcp_position_quaternion: np.ndarray  # (7,) tcp_pose as [x, y, z] m, [qx, qy, qz, qw]
 
 
 def _intent_vector(start: IntendedState, end: IntendedState, out: np.ndarray) -> None:
@@ -286,6 +287,12 @@ class SimulatedDevice:
         self.model.dof_solimp[:, 0] = 0.99
         self.model.dof_solimp[:, 1] = 0.9999
         self.data = mujoco.MjData(self.model)
+        # The arrays the kernels work on, taken once: each attribute access of the bindings
+        # builds a new numpy view (~1 us), and the buffers of one MjData never move.
+        data = self.data
+        self._views = (data.qpos, data.qvel, data.ctrl, data.xfrc_applied)
+        self._site_xpos = data.site_xpos
+        self._addresses = (self.model._address, data._address)
         self.index = mm.model_index(self.model)
         self._mm = mm
         self._rng = np.random.default_rng(config.seed if seed is None else seed)
@@ -401,7 +408,7 @@ class SimulatedDevice:
                 raise ValueError(f'then_after_s must be finite, got {then_after_s!r}')
             work[kern.W_SWITCH] = min(max(math.ceil(then_after_s / h - 1e-9), 0), n)
         has_hand = self.motion is not None
-        qpos, qvel, ctrl, xfrc = data.qpos, data.qvel, data.ctrl, data.xfrc_applied
+        qpos, qvel, ctrl, xfrc = self._views
         ints = self._ints
         if has_hand:
             start = self._state_start
@@ -417,8 +424,7 @@ class SimulatedDevice:
         work[kern.W_ENABLED] = 1.0 if enabled else 0.0
         work[kern.W_SUBSTEPS] = n
         if self._period_loop is not None:
-            self._period_loop(model._address, data._address, qpos, qvel, ctrl, xfrc, work,
-                              ints, n)
+            self._period_loop(*self._addresses, qpos, qvel, ctrl, xfrc, work, ints, n)
         else:
             fraction, substep, mj_step = kern.W_FRACTION, kern.substep, mujoco.mj_step
             for j in range(n):
@@ -432,11 +438,12 @@ class SimulatedDevice:
         return self._sample(period_s)
 
     def _sample(self, period_s: float) -> SimSample:
-        data, config, out = self.data, self.config, self._out
+        config, out = self.config, self._out
         std = config.current_noise_std_a
         noise = self._rng.normal(0.0, std, N_LEGS) if std > 0.0 else self._no_noise
+        qpos, qvel = self._views[:2]
         kern.finish_period(
-            data.qpos, data.qvel, data.site_xpos, self._slide_qpos, self._ends, self._joints,
+            qpos, qvel, self._site_xpos, self._slide_qpos, self._ends, self._joints,
             self._work, self._ints, noise, self._offset, config.encoder_resolution_m, period_s,
             config.velocity_source == 'difference', out)
         buf = out.copy()  # one copy per sample; the fields are read-only views of it
@@ -455,6 +462,7 @@ class SimulatedDevice:
             felt_wrench=buf[kern.O_FELT:kern.O_FELT + 6],
             hand_wrench=buf[kern.O_HAND:kern.O_HAND + 6],
             closure_error_m=float(buf[kern.O_CLOSURE]),
+            tcp_position_quaternion=buf[kern.O_TCP_XYZQ:kern.O_TCP_XYZQ + 7],
         )
 
     def mechanical_energy(self, include_hand_spring: bool = True) -> float:

@@ -19,12 +19,22 @@ import numpy as np
 
 from haptic_model import DeviceModel
 
-from ._guard_kernels import G_OK, tcp_wrench_and_speed
+from ._guard_kernels import G_NOT_FINITE, G_OK, tcp_wrench_and_speed
 
 FK_TOLERANCE_M = 1e-9
 FK_MAX_ITERATIONS = 20
 SPEED_FADE = 0.5
 """Above max_tcp_speed the set-points fall linearly to zero over this fraction of it."""
+
+
+_F64 = np.dtype(np.float64)
+
+
+def _float_array(values: np.ndarray) -> np.ndarray:
+    """``values`` as a contiguous float64 array, without a call when it already is one."""
+    if type(values) is np.ndarray and values.dtype == _F64 and values.flags.c_contiguous:
+        return values
+    return np.ascontiguousarray(values, dtype=np.float64)
 
 
 class TcpGuard:
@@ -46,7 +56,9 @@ class TcpGuard:
         self._device = device
         self._pose = device.home_pose.copy()
         self._work = np.zeros((4, 6, 7))
-        self._out = np.zeros(6)
+        self._kernel_constants = (self._force_per_amp, device.tcp_offset, device.base_points,
+                                  device.platform_points, device.link_length, FK_TOLERANCE_M,
+                                  FK_MAX_ITERATIONS)
         self.wrench_limited = 0
         self.speed_limited = 0
         self.no_pose = 0
@@ -56,22 +68,18 @@ class TcpGuard:
     def limit(self, setpoints_a: np.ndarray, legs_m: np.ndarray,
               leg_rates_m_s: np.ndarray) -> np.ndarray:
         """The set-points to apply (a new array; the input is not changed)."""
-        d = self._device
-        if not math.isfinite(float(np.sum(legs_m)) + float(np.sum(leg_rates_m_s))):
-            self.no_pose += 1
-            return np.array(setpoints_a, dtype=np.float64)
+        # (the kernel checks that the sample is finite: no numpy reductions here, 1 kHz twice)
         status, force, torque, speed = tcp_wrench_and_speed(
-            np.ascontiguousarray(legs_m, dtype=np.float64),
-            np.ascontiguousarray(leg_rates_m_s, dtype=np.float64),
-            np.ascontiguousarray(setpoints_a, dtype=np.float64),
-            self._force_per_amp, d.tcp_offset, d.base_points, d.platform_points,
-            d.link_length, FK_TOLERANCE_M, FK_MAX_ITERATIONS, self._pose, self._work)
-        out = self._out
-        out[:] = setpoints_a
+            _float_array(legs_m), _float_array(leg_rates_m_s), _float_array(setpoints_a),
+            *self._kernel_constants, self._pose, self._work)
+        out = np.array(setpoints_a, dtype=np.float64)
+        if status == G_NOT_FINITE:
+            self.no_pose += 1
+            return out
         if status != G_OK or not math.isfinite(force + torque + speed):
             self.no_pose += 1
-            self._pose[:] = d.home_pose  # restart the warm start from home
-            return out.copy()
+            self._pose[:] = self._device.home_pose  # restart the warm start from home
+            return out
         self.last_force_n, self.last_speed_m_s = force, speed
         scale = 1.0
         if force > self.max_force_n:
@@ -86,7 +94,7 @@ class TcpGuard:
                          / (SPEED_FADE * self.max_speed_m_s))
         if scale < 1.0:
             out *= scale
-        return out.copy()
+        return out
 
     def statistics(self) -> dict[str, float | int]:
         return {'tcp_wrench_limited': self.wrench_limited,

@@ -17,6 +17,7 @@ from haptic_driver.backend import (  # noqa: E402
     BackendStateError,
     InvalidSetpointError,
 )
+from haptic_driver.ground_truth import GroundTruth  # noqa: E402
 from haptic_driver.sim_backend import SimBackend  # noqa: E402
 from haptic_driver.sim_device import (  # noqa: E402
     PlantConfig,
@@ -475,6 +476,19 @@ def test_sim_backend_lifecycle(device, plant):
         truth = backend.last_truth
         assert truth.stamp_s == second.stamp_s and truth.tcp_pose.shape == (4, 4)
         assert truth.felt_wrench.shape == (6,)
+        # sim/true_pose's values, computed in the kernel: the pose's own position and its
+        # quaternion by scipy (up to the quaternion's sign)
+        xyzq = truth.tcp_position_quaternion
+        np.testing.assert_array_equal(xyzq[:3], truth.tcp_pose[:3, 3])
+        expected = Rotation.from_matrix(truth.tcp_pose[:3, :3]).as_quat()
+        np.testing.assert_allclose(xyzq[3:] * np.sign(xyzq[6] * expected[3]), expected,
+                                   atol=1e-12)
+        pose, wrench = GroundTruth(backend).message_values()
+        assert pose == xyzq.tolist() and wrench == truth.felt_wrench.tolist()
+        # the sample shares the simulator's read-only arrays; nobody can write them
+        assert not second.positions_m.flags.writeable
+        with pytest.raises(ValueError):
+            second.positions_m[0] = 1.0
         with pytest.raises(InvalidSetpointError):
             backend.exchange(np.full(6, np.inf), True)
         disabled = backend.exchange(np.full(6, 3.0), False)

@@ -83,3 +83,22 @@ def test_unreachable_legs_pass_and_are_counted(device):
     out = guard.limit(np.ones(6), np.full(6, np.nan), np.zeros(6))
     np.testing.assert_array_equal(out, np.ones(6))
     assert guard.no_pose == 1
+    # a non-finite rate alone: no pose either (the kernel checks both, leg by leg)
+    rates = np.zeros(6)
+    rates[4] = np.inf
+    out = guard.limit(np.ones(6), device.home_legs, rates)
+    np.testing.assert_array_equal(out, np.ones(6))
+    assert guard.no_pose == 2
+
+
+def test_limit_returns_a_new_array_each_call(device, posed):
+    """The loop keeps the held and the updated set-points of one period: never one buffer."""
+    pose, legs = posed
+    guard = TcpGuard(device, 100.0, 5.0, 2.0)
+    currents = currents_for(device, pose, [5.0, 0.0, 0.0])
+    first = guard.limit(currents, legs, np.zeros(6))
+    second = guard.limit(2.0 * currents, legs, np.zeros(6))
+    assert first is not second and first is not currents
+    np.testing.assert_allclose(first, currents, atol=1e-12)
+    np.testing.assert_allclose(second, 2.0 * currents, atol=1e-12)
+    assert guard.limit([0.0] * 6, legs, np.zeros(6)).dtype == np.float64  # a list is taken too
