@@ -96,7 +96,83 @@ def needs_normalising(raw: bytes | memoryview, msgtype: str) -> bool:
 
 def normalise_cdr(raw: bytes | memoryview, msgtype: str) -> bytes:
     """The same message as canonical CDR, which rosbags and rclpy both read."""
+    if to_ros2_type(msgtype) == _JOINT_STATE:
+        try:
+            return canonical_joint_state(raw)
+        except ValueError:
+            pass  # not a little-endian JointState this reads: rosbags names the problem
     return serialize(deserialize(raw, msgtype), msgtype)
+
+
+_JOINT_STATE = 'sensor_msgs/msg/JointState'
+_U32 = struct.Struct('<I')
+_TRAILING_MAX = 15
+"""Trailing bytes a parse may leave (rclpy pads up to 8; :func:`deserialize` drops up to 12
+plus rosbags' own 3 of alignment)."""
+
+
+def canonical_joint_state(raw: bytes | memoryview) -> bytes:
+    """A little-endian sensor_msgs/JointState as canonical CDR: the bytes rosbags'
+    ``serialize(deserialize(raw))`` gives (the padding zeroed, no trailing bytes), at a
+    fraction of its cost (the recorder normalises every ``current_command``, 1 kHz).
+    Raises ValueError on anything else."""
+    try:
+        return _canonical_joint_state(bytes(raw))
+    except struct.error as err:
+        raise ValueError(f'truncated JointState: {err}') from err
+
+
+def _canonical_joint_state(data: bytes) -> bytes:
+    if len(data) < 12 or data[:2] != b'\x00\x01':
+        raise ValueError('not little-endian CDR')
+    out = bytearray(b'\x00\x01\x00\x00')
+    out += data[4:12]  # stamp
+    pos = _copy_string(data, 12, out)  # frame_id
+    pos += -(pos - 4) % 4
+    (count,) = _U32.unpack_from(data, pos)
+    if 8 * count > len(data):
+        raise ValueError('too many names')
+    pos += 4
+    _pad(out, 4)
+    out += _U32.pack(count)
+    for _ in range(count):
+        pos = _copy_string(data, pos, out)
+    for _ in range(3):  # position, velocity, effort
+        pos += -(pos - 4) % 4
+        (count,) = _U32.unpack_from(data, pos)
+        pos += 4
+        _pad(out, 4)
+        out += _U32.pack(count)
+        if count:
+            pos += -(pos - 4) % 8
+            _pad(out, 8)
+            end = pos + 8 * count
+            if end > len(data):
+                raise ValueError('truncated double sequence')
+            out += data[pos:end]
+            pos = end
+    if not 0 <= len(data) - pos <= _TRAILING_MAX:
+        raise ValueError('trailing bytes')
+    return bytes(out)
+
+
+def _pad(out: bytearray, n: int) -> None:
+    out += bytes(-(len(out) - 4) % n)
+
+
+def _copy_string(data: bytes, pos: int, out: bytearray) -> int:
+    """Copy the CDR string at ``pos`` (aligned first) to ``out``; the position after it."""
+    pos += -(pos - 4) % 4
+    (length,) = _U32.unpack_from(data, pos)
+    pos += 4
+    end = pos + length
+    if length == 0 or end > len(data) or data[end - 1] != 0:
+        raise ValueError('bad string')
+    data[pos:end - 1].decode()  # rosbags reads text: bytes it cannot decode take its path
+    _pad(out, 4)
+    out += _U32.pack(length)
+    out += data[pos:end]
+    return end
 
 
 def serialize(msg, msgtype: str) -> bytes:

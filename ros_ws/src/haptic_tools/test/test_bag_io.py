@@ -1,6 +1,8 @@
 """bag_io: MCAP bags with rosbags, CDR round trips rclpy <-> rosbags (incl. empty arrays)."""
 
 from geometry_msgs.msg import WrenchStamped
+from hypothesis import given, settings
+from hypothesis import strategies as st
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
@@ -78,3 +80,37 @@ def test_normalised_joint_state_is_read_by_rosbags_and_rclpy():
     assert list(back.name) == list(msg.name)
     assert list(back.effort) == list(msg.effort)
     assert len(back.position) == 0 and len(back.velocity) == 0
+
+
+_finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
+
+
+@settings(max_examples=150, deadline=None)
+@given(frame=st.text(max_size=9), names=st.lists(st.text(max_size=7), max_size=7),
+       sizes=st.tuples(*[st.integers(0, 7)] * 3), values=st.lists(_finite, min_size=21,
+                                                                  max_size=21),
+       sec=st.integers(0, 2**31 - 1), nanosec=st.integers(0, 999_999_999))
+def test_canonical_joint_state_equals_the_rosbags_round_trip(frame, names, sizes, values, sec,
+                                                             nanosec):
+    """The recorder's fast normaliser gives exactly rosbags' serialize(deserialize(raw)), for
+    any JointState rclpy publishes (strings of any length, empty and full sequences)."""
+    msg = JointState()
+    msg.header.frame_id, msg.header.stamp.sec, msg.header.stamp.nanosec = frame, sec, nanosec
+    msg.name = names
+    msg.position, msg.velocity, msg.effort = (values[7 * i:7 * i + n]
+                                              for i, n in enumerate(sizes))
+    raw = serialize_message(msg)
+    msgtype = 'sensor_msgs/msg/JointState'
+    expected = bag_io.serialize(bag_io.deserialize(raw, msgtype), msgtype)
+    assert bag_io.canonical_joint_state(raw) == expected
+    assert bag_io.normalise_cdr(raw, msgtype) == expected
+
+
+def test_canonical_joint_state_refuses_what_it_cannot_read():
+    msg = JointState()
+    msg.name = ['leg_1']
+    msg.effort = [1.0]
+    raw = serialize_message(msg)
+    for bad in (raw[:20], b'\x01\x00' + raw[2:], raw + bytes(32)):
+        with pytest.raises(ValueError):
+            bag_io.canonical_joint_state(bad)
