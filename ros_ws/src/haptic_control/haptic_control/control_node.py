@@ -347,9 +347,10 @@ class ControlNode(Node):
         positions, currents = reader.positions, reader.efforts
         low, high = self._position_range
         limit = self._current_limit
-        # (NaN fails every comparison: one test covers finite and in range)
-        if (low <= positions.min() and positions.max() <= high
-                and -limit <= currents.min() and currents.max() <= limit):
+        # (NaN fails every comparison: one test covers finite and in range; plain floats,
+        # not four numpy reductions on six values, 1 kHz)
+        if (all(low <= x <= high for x in positions.tolist())
+                and all(-limit <= i <= limit for i in currents.tolist())):
             return None
         if not (np.all(np.isfinite(positions)) and np.all(np.isfinite(currents))):
             return 'non_finite'
