@@ -558,3 +558,18 @@ def test_amplifier_limits_the_applied_current_under_a_square_wave(device):
         peak = max(peak, float(np.abs(sample.true_currents_a).max()))
     assert peak <= limit + 1e-9
     assert peak > 0.9 * limit  # and the wave did reach the limit
+
+
+def test_ground_truth_values_of_a_truth_without_the_pose_vector():
+    """Another backend's truth (a 4x4 pose only): the same values, through the conversion."""
+    R = Rotation.from_rotvec([0.1, -0.2, 0.3]).as_matrix()
+    pose = np.eye(4)
+    pose[:3, :3], pose[:3, 3] = R, (0.01, -0.02, 0.2)
+    backend = SimpleNamespace(last_truth=SimpleNamespace(tcp_pose=pose,
+                                                         felt_wrench=np.arange(6.0)))
+    truth = GroundTruth(backend)
+    values, wrench = truth.message_values()
+    position, quat = truth.pose()
+    assert values == [*position.tolist(), *quat.tolist()]
+    assert wrench == [0.0, 1.0, 2.0, 3.0, 4.0, 5.0]
+    assert GroundTruth(SimpleNamespace(last_truth=None)).message_values() == (None, None)
