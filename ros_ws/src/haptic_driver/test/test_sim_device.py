@@ -17,6 +17,7 @@ from haptic_driver.backend import (  # noqa: E402
     BackendStateError,
     InvalidSetpointError,
 )
+from haptic_driver.ground_truth import GroundTruth  # noqa: E402
 from haptic_driver.sim_backend import SimBackend  # noqa: E402
 from haptic_driver.sim_device import (  # noqa: E402
     PlantConfig,
@@ -475,6 +476,19 @@ def test_sim_backend_lifecycle(device, plant):
         truth = backend.last_truth
         assert truth.stamp_s == second.stamp_s and truth.tcp_pose.shape == (4, 4)
         assert truth.felt_wrench.shape == (6,)
+        # sim/true_pose's values, computed in the kernel: the pose's own position and its
+        # quaternion by scipy (up to the quaternion's sign)
+        xyzq = truth.tcp_position_quaternion
+        np.testing.assert_array_equal(xyzq[:3], truth.tcp_pose[:3, 3])
+        expected = Rotation.from_matrix(truth.tcp_pose[:3, :3]).as_quat()
+        np.testing.assert_allclose(xyzq[3:] * np.sign(xyzq[6] * expected[3]), expected,
+                                   atol=1e-12)
+        pose, wrench = GroundTruth(backend).message_values()
+        assert pose == xyzq.tolist() and wrench == truth.felt_wrench.tolist()
+        # the sample shares the simulator's read-only arrays; nobody can write them
+        assert not second.positions_m.flags.writeable
+        with pytest.raises(ValueError):
+            second.positions_m[0] = 1.0
         with pytest.raises(InvalidSetpointError):
             backend.exchange(np.full(6, np.inf), True)
         disabled = backend.exchange(np.full(6, 3.0), False)
@@ -568,3 +582,18 @@ def test_a_held_device_settles_in_the_hand_before_time_zero(device):
     assert sim.time_s == pytest.approx(30 * PERIOD)
     with pytest.raises(ValueError, match='duration_s'):
         sim.settle(-1.0)
+
+
+def test_ground_truth_values_of_a_truth_without_the_pose_vector():
+    """Another backend's truth (a 4x4 pose only): the same values, through the conversion."""
+    R = Rotation.from_rotvec([0.1, -0.2, 0.3]).as_matrix()
+    pose = np.eye(4)
+    pose[:3, :3], pose[:3, 3] = R, (0.01, -0.02, 0.2)
+    backend = SimpleNamespace(last_truth=SimpleNamespace(tcp_pose=pose,
+                                                         felt_wrench=np.arange(6.0)))
+    truth = GroundTruth(backend)
+    values, wrench = truth.message_values()
+    position, quat = truth.pose()
+    assert values == [*position.tolist(), *quat.tolist()]
+    assert wrench == [0.0, 1.0, 2.0, 3.0, 4.0, 5.0]
+    assert GroundTruth(SimpleNamespace(last_truth=None)).message_values() == (None, None)
