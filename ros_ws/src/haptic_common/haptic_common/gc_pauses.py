@@ -10,6 +10,10 @@ and moves them out of the collector's reach (:func:`gc.freeze`); later collectio
 what the running node allocates. :class:`GcPauses` times every collection (``gc.callbacks``)
 so that ``/diagnostics`` shows what is left (``gc.*`` values); a process has one collector,
 so it has one monitor (:func:`process_gc_pauses`).
+
+``gc.get_freeze_count()`` walks the whole frozen list (CPython 3.11): some 100 000 objects, about
+10 ms of CPU in a loaded 1 kHz node, once per diagnostics message. :func:`freeze_heap` therefore
+keeps the count it froze, and the statistics show that.
 """
 
 from __future__ import annotations
@@ -18,14 +22,18 @@ import gc
 import threading
 import time
 
+_frozen_objects = 0  # the count after the last freeze_heap (gc.get_freeze_count is O(n))
+
 
 def freeze_heap() -> int:
     """Collect once, then exempt every object alive now from later collections; how many
     objects were frozen. Call it when start-up is done and before the real-time work starts
     (the collection itself takes tens of milliseconds)."""
+    global _frozen_objects
     gc.collect()
     gc.freeze()
-    return gc.get_freeze_count()
+    _frozen_objects = gc.get_freeze_count()
+    return _frozen_objects
 
 
 class GcPauses:
@@ -77,7 +85,7 @@ class GcPauses:
                 'gc.pause_window_max_s': window_max,
                 'gc.pause_max_s': self.pause_max_s,
                 'gc.pause_total_s': self.pause_total_s,
-                'gc.frozen_objects': gc.get_freeze_count(),
+                'gc.frozen_objects': _frozen_objects,  # by the last freeze_heap
             }
 
 

@@ -15,6 +15,8 @@ def test_frozen_objects_are_out_of_a_full_collections_reach():
     try:
         frozen = freeze_heap()
         assert frozen >= len(keep)
+        # the diagnostics show the count without walking the frozen list again
+        assert process_gc_pauses().statistics()['gc.frozen_objects'] == frozen
         # a full collection walks only what was allocated since: the frozen ones are not
         # counted as collectable, and stay alive
         assert gc.collect() == 0

@@ -140,3 +140,41 @@ def test_reset_proxy_service_forgets_the_proxy(ros):
     assert spin_until(ex, future.done)
     assert future.result().success and 'proxy' in future.result().message
     assert not node.renderer.initialised
+
+
+def test_contact_markers_are_a_marker_array_of_the_proxy_and_each_contact(ros):
+    """contact_markers are written as raw CDR (haptic_common.marker_cdr): rclpy reads them as
+    the MarkerArray the node used to build from Marker objects."""
+    from rclpy.serialization import deserialize_message, serialize_message
+    from visualization_msgs.msg import Marker
+
+    ctx, node, peer, ex = ros
+    rb = node.renderer.tool.burr_radius
+    zs = [HOME_Z - 0.001 * k for k in range(10)] + [WALL_Z + rb - 0.0005] * 3
+    for i, z in enumerate(zs):
+        node._on_pose(serialize_message(pose(z, nanosec=i * 1000000)))
+    assert node.renderer.n_contacts == 1
+    sent = []
+    node.pub_contacts.publish = sent.append
+    node._contact_markers()
+    msg = deserialize_message(sent[0], MarkerArray)
+    kinds = [(m.ns, m.type, m.action) for m in msg.markers]
+    assert kinds == [('', Marker.ARROW, Marker.DELETEALL), ('proxy', Marker.SPHERE, Marker.ADD),
+                     ('normals', Marker.ARROW, Marker.ADD), ('points', Marker.SPHERE, Marker.ADD),
+                     ('depth', Marker.TEXT_VIEW_FACING, Marker.ADD)]
+    proxy, arrow, point, text = msg.markers[1:]
+    assert all(m.header.frame_id == 'base' for m in msg.markers[1:])
+    assert proxy.pose.position.z == pytest.approx(node.renderer.proxy[2])
+    assert proxy.scale.x == pytest.approx(2 * rb) and proxy.color.a == pytest.approx(0.6)
+    c = node.renderer.contact_points[0]
+    depth = float(node.renderer.contact_depths[0])
+    assert depth == pytest.approx(0.0005, rel=1e-3)
+    start, end = arrow.points
+    assert (start.x, start.y, start.z) == pytest.approx(tuple(c))
+    assert end.z - start.z == pytest.approx(0.005 + 5.0 * depth)  # the wall's normal is +z
+    assert (arrow.color.r, arrow.color.g, arrow.color.a) == (1.0, 0.0, 1.0)
+    assert arrow.pose.orientation.w == 1.0 and arrow.scale.y == pytest.approx(0.0008)
+    assert point.pose.position.z == pytest.approx(c[2])
+    assert point.color.g == pytest.approx(0.6) and point.scale.z == pytest.approx(0.0006)
+    assert text.text == f'{depth * 1e3:.2f} mm' and text.scale.z == pytest.approx(0.002)
+    assert text.pose.position.z == pytest.approx(end.z)

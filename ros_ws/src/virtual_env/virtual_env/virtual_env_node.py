@@ -18,7 +18,7 @@ import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point, PoseStamped, TwistStamped, WrenchStamped
+from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
 import numpy as np
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -31,7 +31,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from haptic_common import contract
 from haptic_common.cdr import CdrError, RawTemplate, parse_pose_stamped, parse_twist_stamped
 from haptic_common.gc_pauses import freeze_heap, process_gc_pauses
-from haptic_common.marker_cdr import DELETE, MarkerData, marker_array_cdr
+from haptic_common.marker_cdr import ADD, DELETE, DELETEALL, MarkerData, marker_array_cdr
 from haptic_common.node import run_node
 from haptic_common.parameters import ParameterBinding
 from haptic_common.qos import (
@@ -123,6 +123,7 @@ class VirtualEnvNode(Node):
         self._position = np.zeros(3)
         self._rotation = np.eye(3)
         self._frame_bytes = self.frame_id.encode()
+        self._clock_handle = self.get_clock().handle
         self._wrench_raw = RawTemplate(
             WrenchStamped(header=Header(frame_id=self.frame_id)),
             [f'wrench.force.{a}' for a in 'xyz'] + [f'wrench.torque.{a}' for a in 'xyz'])
@@ -212,7 +213,11 @@ class VirtualEnvNode(Node):
 
     # ------------------------------------------------------------------ hot path
     def _now(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
+        # the clock's handle read directly: Clock.now() builds a Time object, ~10 µs of CPU
+        # a call in the loaded graph, twice a cycle (the ROS clock still, /clock with sim time)
+        clock = self._clock_handle
+        with clock:
+            return clock.get_now().nanoseconds * 1e-9
 
     def _reject(self, topic: str, reason: str) -> None:
         self.rejected += 1
@@ -347,51 +352,40 @@ class VirtualEnvNode(Node):
         self._reset_window()
 
     def _contact_markers(self) -> None:
+        """The proxy and, per contact, its normal, point and depth, serialised here from the
+        renderer's arrays (haptic_common.marker_cdr): rclpy's Marker objects cost ~0.5 ms of
+        the 1 kHz process's CPU per message."""
         r = self.renderer
-        stamp = self.get_clock().now().to_msg()
-        markers = [Marker(action=Marker.DELETEALL)]
-        proxy = Marker(ns='proxy', id=0, type=Marker.SPHERE, action=Marker.ADD)
-        proxy.header.frame_id = self.frame_id
-        proxy.header.stamp = stamp
-        proxy.pose.position = Point(x=float(r.proxy[0]), y=float(r.proxy[1]), z=float(r.proxy[2]))
-        proxy.pose.orientation.w = 1.0
+        t = self.get_clock().now().to_msg()
+        common = {'frame_id': self.frame_id, 'stamp': (t.sec, t.nanosec), 'action': ADD}
+        # the fields of a default-constructed Marker(action=DELETEALL)
+        markers = [MarkerData(ns='', id=0, type=Marker.ARROW, action=DELETEALL,
+                              scale=(0.0, 0.0, 0.0), color=(0.0, 0.0, 0.0, 0.0))]
         d = 2.0 * r.tool.burr_radius
-        proxy.scale.x = proxy.scale.y = proxy.scale.z = d
-        proxy.color.r, proxy.color.g, proxy.color.b, proxy.color.a = 0.2, 0.8, 0.2, 0.6
-        markers.append(proxy)
-        for i in range(r.n_contacts):
-            c = r.contact_points[i]
-            n = r.contact_normals[i]
-            depth = float(r.contact_depths[i])
+        p = r.proxy.tolist()
+        markers.append(MarkerData(ns='proxy', id=0, type=Marker.SPHERE, **common,
+                                  position=(p[0], p[1], p[2]), scale=(d, d, d),
+                                  color=(0.2, 0.8, 0.2, 0.6)))
+        n_contacts = r.n_contacts
+        points = r.contact_points[:n_contacts].tolist()
+        normals = r.contact_normals[:n_contacts].tolist()
+        depths = r.contact_depths[:n_contacts].tolist()
+        for i in range(n_contacts):
+            c, n, depth = points[i], normals[i], depths[i]
             length = 0.005 + 5.0 * depth
-            arrow = Marker(ns='normals', id=i, type=Marker.ARROW, action=Marker.ADD)
-            arrow.header.frame_id = self.frame_id
-            arrow.header.stamp = stamp
-            start = Point(x=float(c[0]), y=float(c[1]), z=float(c[2]))
-            end = Point(
-                x=float(c[0] + length * n[0]),
-                y=float(c[1] + length * n[1]),
-                z=float(c[2] + length * n[2]),
-            )
-            arrow.points = [start, end]
-            arrow.scale.x, arrow.scale.y, arrow.scale.z = 0.0004, 0.0008, 0.001
-            arrow.color.r, arrow.color.a = 1.0, 1.0
-            arrow.pose.orientation.w = 1.0
-            pt = Marker(ns='points', id=i, type=Marker.SPHERE, action=Marker.ADD)
-            pt.header = arrow.header
-            pt.pose.position = start
-            pt.pose.orientation.w = 1.0
-            pt.scale.x = pt.scale.y = pt.scale.z = 0.0006
-            pt.color.r, pt.color.g, pt.color.a = 1.0, 0.6, 1.0
-            text = Marker(ns='depth', id=i, type=Marker.TEXT_VIEW_FACING, action=Marker.ADD)
-            text.header = arrow.header
-            text.pose.position = end
-            text.pose.orientation.w = 1.0
-            text.scale.z = 0.002
-            text.color.r = text.color.g = text.color.b = text.color.a = 1.0
-            text.text = f'{depth * 1e3:.2f} mm'
-            markers += [arrow, pt, text]
-        self.pub_contacts.publish(MarkerArray(markers=markers))
+            start = (c[0], c[1], c[2])
+            end = (c[0] + length * n[0], c[1] + length * n[1], c[2] + length * n[2])
+            markers += [
+                MarkerData(ns='normals', id=i, type=Marker.ARROW, **common,
+                           points=np.array([start, end]), scale=(0.0004, 0.0008, 0.001),
+                           color=(1.0, 0.0, 0.0, 1.0)),
+                MarkerData(ns='points', id=i, type=Marker.SPHERE, **common, position=start,
+                           scale=(0.0006, 0.0006, 0.0006), color=(1.0, 0.6, 0.0, 1.0)),
+                MarkerData(ns='depth', id=i, type=Marker.TEXT_VIEW_FACING, **common,
+                           position=end, scale=(0.0, 0.0, 0.002), color=(1.0, 1.0, 1.0, 1.0),
+                           text=f'{depth * 1e3:.2f} mm'),
+            ]
+        self.pub_contacts.publish(marker_array_cdr(markers))
 
     def _publish_scene(self) -> None:
         t = self.get_clock().now().to_msg()
