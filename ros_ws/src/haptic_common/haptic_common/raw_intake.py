@@ -34,8 +34,12 @@ RawHandler = Callable[[bytes, float], None]
 class RawIntake:
     """Raw subscriptions that one thread waits on and takes from (see the module)."""
 
-    def __init__(self, node: Node, suffix: str) -> None:
+    def __init__(self, node: Node, suffix: str, *, interleave: bool = False) -> None:
+        """``interleave``: :meth:`drain` takes one message of each subscription in turn, so
+        streams published in lock-step (a sample's ``measured_cp`` then its ``measured_cv``)
+        are handled in the order they arrived, also when several samples are queued."""
         self._parent = node
+        self._interleave = interleave
         self._node = rclpy.create_node(f'{node.get_name()}_{suffix}',
                                        namespace=node.get_namespace(), context=node.context,
                                        start_parameter_services=False)
@@ -58,11 +62,18 @@ class RawIntake:
                                         self._node.context.handle)
         return sub
 
+    @property
+    def subscriptions(self) -> list[Subscription]:
+        """The raw subscriptions, in the order they were added."""
+        return [sub for sub, _ in self._subs]
+
     def topic_name(self, index: int = 0) -> str:
         return self._subs[index][0].topic_name
 
     def drain(self) -> int:
         """Take every queued message of every subscription now; how many."""
+        if self._interleave:
+            return self._drain_interleaved()
         taken = 0
         for sub, handle in self._subs:
             with sub.handle:
@@ -72,6 +83,21 @@ class RawIntake:
                         break
                     handle(message[0], time.time())
                     taken += 1
+        return taken
+
+    def _drain_interleaved(self) -> int:
+        taken = 0
+        busy = list(self._subs)
+        while busy:
+            for entry in list(busy):
+                sub, handle = entry
+                with sub.handle:
+                    message = sub.handle.take_message(sub.msg_type, True)
+                if message is None:
+                    busy.remove(entry)
+                    continue
+                handle(message[0], time.time())
+                taken += 1
         return taken
 
     def wait(self, timeout_s: float) -> int:

@@ -9,6 +9,7 @@ rclpy = pytest.importorskip('rclpy')
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
 from rclpy.serialization import deserialize_message  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Header  # noqa: E402
 
 from haptic_common.domain import reserve_domain_id  # noqa: E402
 from haptic_common.qos import INPUT_QOS, STREAM_INPUT_OVERRIDES  # noqa: E402
@@ -65,3 +66,30 @@ def test_wait_takes_each_topics_messages_raw_in_order(graph):
     finally:
         intake.destroy()
     assert 'taker_intake' not in node.get_node_names()
+
+
+def test_interleaved_drain_takes_lock_step_streams_in_arrival_order(graph):
+    """Two streams published in lock-step (a then b of each sample), several samples queued:
+    interleaved, the handlers see a0 b0 a1 b1 a2 b2 (the default: a0 a1 a2 b0 b1 b2)."""
+    node, peer = graph
+    got = []
+    qos = rclpy.qos.QoSProfile(depth=10)
+    intake = RawIntake(node, 'intake', interleave=True)
+    intake.subscribe(WrenchStamped, 'a', qos, lambda d, t: got.append(('a', d)))
+    intake.subscribe(WrenchStamped, 'b', qos, lambda d, t: got.append(('b', d)))
+    try:
+        pubs = [peer.create_publisher(WrenchStamped, topic, qos) for topic in 'ab']
+        deadline = time.monotonic() + 5.0
+        while any(p.get_subscription_count() < 1 for p in pubs) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        for n in range(3):
+            for p in pubs:
+                p.publish(WrenchStamped(header=Header(frame_id=str(n))))
+        time.sleep(0.2)  # all six queued before the first take
+        taken = 0
+        while taken < 6 and time.monotonic() < deadline:
+            taken += intake.wait(0.5)
+        order = [f'{k}{deserialize_message(d, WrenchStamped).header.frame_id}' for k, d in got]
+        assert order == ['a0', 'b0', 'a1', 'b1', 'a2', 'b2']
+    finally:
+        intake.destroy()

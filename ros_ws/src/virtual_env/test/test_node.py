@@ -22,6 +22,7 @@ WALL_Z = 0.19881468525362276
 def ros(ros_context):
     ctx = ros_context
     node = VirtualEnvNode(context=ctx)
+    node.start_input_thread()  # the 1 kHz inputs: taken as the installed node does
     peer = rclpy.create_node('peer', context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)

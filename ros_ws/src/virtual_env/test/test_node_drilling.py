@@ -31,6 +31,7 @@ def ros(tmp_path, request):
         Parameter('tooth_state_file', value=str(tmp_path / 'state.npz')),
         Parameter('mesh_rate', value=30.0 if meshes else 0.0),
     ])  # fmt: skip
+    node.start_input_thread()  # the 1 kHz inputs: taken as the installed node does
     peer = rclpy.create_node('peer', context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)

@@ -26,6 +26,7 @@ def ros():
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx, domain_id=domain.domain_id)
     node = VirtualEnvNode(context=ctx)
+    node.start_input_thread()  # the 1 kHz inputs: taken as the installed node does
     peer = rclpy.create_node('peer', context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
@@ -174,7 +175,7 @@ def test_stream_subscriptions_are_best_effort_and_overridable():
     try:
         node = VirtualEnvNode(context=ctx, parameter_overrides=[Parameter(
             'qos_overrides./measured_cp.subscription.reliability', value='reliable')])
-        qos = {s.topic_name: s.qos_profile.reliability for s in node.subscriptions}
+        qos = {s.topic_name: s.qos_profile.reliability for s in node.input_subscriptions}
         node.destroy_node()
     finally:
         rclpy.shutdown(context=ctx)

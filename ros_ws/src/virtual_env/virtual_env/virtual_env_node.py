@@ -9,12 +9,22 @@ With a voxel tooth in the scene (``drill_tooth``) it also runs the drill: the ``
 ``tooth_state_file`` parameter) manage the carved state, ``removal_events``
 (sensor_msgs/PointCloud2) carries the removed voxels at a bounded rate, ``tooth_mesh``
 (visualization_msgs/MarkerArray) the re-meshed chunks, and /diagnostics the trainee's score.
+
+The two 1 kHz inputs (``measured_cp``, ``measured_cv``) are taken raw by the node's input thread
+(``ve_inputs``; :mod:`haptic_common.raw_intake`, helper node ``<name>_intake``), not by the
+executor: the executor's dispatch per message cost the process more CPU than the rendering
+(README, "CPU budget per process and thread"). The executor (main thread) serves the rest:
+parameters, services, diagnostics and markers; ``_lock`` keeps the two threads off the
+renderer's state at the same time. In-process, a caller that spins the executor itself starts
+the thread (:meth:`VirtualEnvNode.start_input_thread`) or takes the inputs with
+:meth:`VirtualEnvNode.poll`.
 """
 
 from __future__ import annotations
 
 import math
 import sys
+import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -32,7 +42,7 @@ from haptic_common import contract
 from haptic_common.cdr import CdrError, RawTemplate, parse_pose_stamped, parse_twist_stamped
 from haptic_common.gc_pauses import freeze_heap, process_gc_pauses
 from haptic_common.marker_cdr import ADD, DELETE, DELETEALL, MarkerData, marker_array_cdr
-from haptic_common.node import run_node
+from haptic_common.node import run_node, running
 from haptic_common.parameters import ParameterBinding
 from haptic_common.qos import (
     INPUT_QOS,
@@ -41,6 +51,8 @@ from haptic_common.qos import (
     STREAM_QOS,
     stream_input_qos,
 )
+from haptic_common.raw_intake import RawIntake
+from haptic_common.realtime import set_thread_name
 from haptic_common.rotations import matrix_from_quaternion, quaternion_from_matrix
 from haptic_common.validation import (
     STAMP_TOLERANCE_S,
@@ -110,12 +122,16 @@ class VirtualEnvNode(Node):
         # Best effort (haptic_common.qos): reliable and best-effort publishers are both heard.
         # Raw: the 1 kHz inputs are read in place and servo_cf leaves from a byte template
         # (haptic_common.cdr); rclpy's message conversions cost more than the rendering.
-        self.create_subscription(PoseStamped, contract.MEASURED_CP, self._on_pose,
-                                 stream_input_qos(), qos_overriding_options=STREAM_INPUT_OVERRIDES,
-                                 raw=True)
-        self.create_subscription(TwistStamped, contract.MEASURED_CV, self._on_twist,
-                                 stream_input_qos(), qos_overriding_options=STREAM_INPUT_OVERRIDES,
-                                 raw=True)
+        # Taken by the input thread (module doc), a sample's pose then its twist as they came.
+        self._lock = threading.RLock()
+        self._input_thread: threading.Thread | None = None
+        self._inputs_stop = threading.Event()
+        self.input_failure: BaseException | None = None
+        self._intake = RawIntake(self, 'intake', interleave=True)
+        self._intake.subscribe(PoseStamped, contract.MEASURED_CP, stream_input_qos(),
+                               self._on_pose, STREAM_INPUT_OVERRIDES)
+        self._intake.subscribe(TwistStamped, contract.MEASURED_CV, stream_input_qos(),
+                               self._on_twist, STREAM_INPUT_OVERRIDES)
         self._velocity = np.zeros(3)
         self._twist_time = -math.inf
         self._last_pos = None
@@ -183,6 +199,10 @@ class VirtualEnvNode(Node):
         return None
 
     def _apply_parameters(self, changed: dict) -> None:
+        with self._lock:
+            self._apply_parameters_locked(changed)
+
+    def _apply_parameters_locked(self, changed: dict) -> None:
         if 'twist_timeout' in changed:
             self.twist_timeout = changed['twist_timeout']
         renderer, self._candidate = self._candidate, None
@@ -203,8 +223,9 @@ class VirtualEnvNode(Node):
 
     def _on_reset_proxy(self, request: Trigger.Request, response: Trigger.Response
                         ) -> Trigger.Response:
-        self.renderer.reset(keep_output=True)
-        self._last_pos = None
+        with self._lock:
+            self.renderer.reset(keep_output=True)
+            self._last_pos = None
         response.success = True
         response.message = ('proxy forgotten; the next pose places it again (safe start: '
                             'on the surface, or released until the tool is free)')
@@ -223,9 +244,13 @@ class VirtualEnvNode(Node):
         self.rejected += 1
         self.rejections.reject(topic, reason)
 
-    def _on_twist(self, data: bytes) -> None:
+    def _on_twist(self, data: bytes, _received_s: float = 0.0) -> None:
         """measured_cv (raw TwistStamped); checked before any state changes
         (haptic_common.validation)."""
+        with self._lock:
+            self._take_twist(data)
+
+    def _take_twist(self, data: bytes) -> None:
         try:
             sec, nanosec, frame, twist = parse_twist_stamped(data)
         except CdrError:
@@ -255,8 +280,12 @@ class VirtualEnvNode(Node):
             return 'out_of_order'
         return values_problem(pose[:3], MAX_DISTANCE_M) or quaternion_problem(*pose[3:])
 
-    def _on_pose(self, data: bytes) -> None:
+    def _on_pose(self, data: bytes, _received_s: float = 0.0) -> None:
         """measured_cp (raw PoseStamped): render, answer on servo_cf with the same stamp."""
+        with self._lock:
+            self._take_pose(data)
+
+    def _take_pose(self, data: bytes) -> None:
         try:
             sec, nanosec, frame, pose = parse_pose_stamped(data)
         except CdrError:
@@ -299,6 +328,42 @@ class VirtualEnvNode(Node):
         if r.n_contacts > self._win_contacts:
             self._win_contacts = r.n_contacts
 
+    # ------------------------------------------------------------------ the input thread
+    @property
+    def input_subscriptions(self) -> list:
+        """The raw subscriptions of measured_cp and measured_cv (on the intake's node)."""
+        return self._intake.subscriptions
+
+    def poll(self) -> int:
+        """Take the queued inputs now, without waiting (in-process callers that spin the
+        executor themselves); how many."""
+        return self._intake.drain()
+
+    def start_input_thread(self) -> None:
+        """Start the input thread (``ve_inputs``): it waits for measured_cp/measured_cv (the
+        GIL released) and handles them, until :meth:`stop_input_thread` or the shutdown; an
+        error of a handler ends it and is kept in ``input_failure``."""
+        if self._input_thread is not None:
+            return
+        self._inputs_stop.clear()
+
+        def inputs() -> None:
+            set_thread_name('ve_inputs')
+            try:
+                while not self._inputs_stop.is_set() and running(self.context):
+                    self._intake.wait(0.05)
+            except BaseException as exc:  # noqa: BLE001 - handed to the spinning thread
+                self.input_failure = exc
+
+        self._input_thread = threading.Thread(target=inputs, name='ve_inputs', daemon=True)
+        self._input_thread.start()
+
+    def stop_input_thread(self, timeout_s: float = 1.0) -> None:
+        thread, self._input_thread = self._input_thread, None
+        if thread is not None:
+            self._inputs_stop.set()
+            thread.join(timeout=timeout_s)
+
     # ------------------------------------------------------------------ periodic output
     def _reset_window(self) -> None:
         self._win_n = 0
@@ -308,6 +373,11 @@ class VirtualEnvNode(Node):
         self._win_contacts = 0
 
     def _diagnostics(self) -> None:
+        with self._lock:
+            msg = self._diagnostics_message()
+        self.pub_diag.publish(msg)
+
+    def _diagnostics_message(self) -> DiagnosticArray:
         r = self.renderer
         st = DiagnosticStatus(name='virtual_env: renderer', hardware_id='virtual_env')
         mean = self._win_sum / self._win_n if self._win_n else 0.0
@@ -348,28 +418,29 @@ class VirtualEnvNode(Node):
         st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         msg = DiagnosticArray(status=[st] + self._drilling_status())
         msg.header.stamp = self.get_clock().now().to_msg()
-        self.pub_diag.publish(msg)
         self._reset_window()
+        return msg
 
     def _contact_markers(self) -> None:
         """The proxy and, per contact, its normal, point and depth, serialised here from the
         renderer's arrays (haptic_common.marker_cdr): rclpy's Marker objects cost ~0.5 ms of
         the 1 kHz process's CPU per message."""
-        r = self.renderer
+        with self._lock:
+            r = self.renderer
+            n_contacts = r.n_contacts
+            p = r.proxy.tolist()
+            points = r.contact_points[:n_contacts].tolist()
+            normals = r.contact_normals[:n_contacts].tolist()
+            depths = r.contact_depths[:n_contacts].tolist()
         t = self.get_clock().now().to_msg()
         common = {'frame_id': self.frame_id, 'stamp': (t.sec, t.nanosec), 'action': ADD}
         # the fields of a default-constructed Marker(action=DELETEALL)
         markers = [MarkerData(ns='', id=0, type=Marker.ARROW, action=DELETEALL,
                               scale=(0.0, 0.0, 0.0), color=(0.0, 0.0, 0.0, 0.0))]
         d = 2.0 * r.tool.burr_radius
-        p = r.proxy.tolist()
         markers.append(MarkerData(ns='proxy', id=0, type=Marker.SPHERE, **common,
                                   position=(p[0], p[1], p[2]), scale=(d, d, d),
                                   color=(0.2, 0.8, 0.2, 0.6)))
-        n_contacts = r.n_contacts
-        points = r.contact_points[:n_contacts].tolist()
-        normals = r.contact_normals[:n_contacts].tolist()
-        depths = r.contact_depths[:n_contacts].tolist()
         for i in range(n_contacts):
             c, n, depth = points[i], normals[i], depths[i]
             length = 0.005 + 5.0 * depth
@@ -403,11 +474,12 @@ class VirtualEnvNode(Node):
         )
         self.pub_mesh = self.create_publisher(MarkerArray, contract.TOOTH_MESH,
                                               QoSProfile(depth=100))  # fmt: skip
-        self.create_service(SetBool, 'drill', self._on_drill)
-        self.create_service(Trigger, 'reset_tooth', self._on_reset_tooth)
-        self.create_service(Trigger, 'save_tooth', self._on_save_tooth)
-        self.create_service(Trigger, 'load_tooth', self._on_load_tooth)
-        self.create_service(Trigger, 'resend_tooth_mesh', self._on_resend_mesh)
+        # the services change or read the tooth the input thread renders against: locked
+        self.create_service(SetBool, 'drill', self._locked(self._on_drill))
+        self.create_service(Trigger, 'reset_tooth', self._locked(self._on_reset_tooth))
+        self.create_service(Trigger, 'save_tooth', self._locked(self._on_save_tooth))
+        self.create_service(Trigger, 'load_tooth', self._locked(self._on_load_tooth))
+        self.create_service(Trigger, 'resend_tooth_mesh', self._locked(self._on_resend_mesh))
         self.create_timer(1.0 / values['removal_events_rate'],
                           self._publish_removal_events)  # fmt: skip
         self._mesh_rate = float(values['mesh_rate'])
@@ -423,6 +495,13 @@ class VirtualEnvNode(Node):
             tooth.set_drill(bool(values['drill']), float(values['burr_speed']))
         self._new_mesher()
 
+    def _locked(self, handler):
+        """``handler`` (a service's) run under ``_lock``."""
+        def call(request, response):
+            with self._lock:
+                return handler(request, response)
+        return call
+
     def _new_mesher(self) -> None:
         tooth = self.renderer.tooth
         # every chunk starts dirty: the whole tooth goes out on tooth_mesh, MESH_CHUNKS_PER_UPDATE
@@ -432,8 +511,12 @@ class VirtualEnvNode(Node):
             self.mesh_worker.replace(self._mesher)
 
     def destroy_node(self) -> None:
+        self.stop_input_thread()
         if getattr(self, 'mesh_worker', None) is not None:
             self.mesh_worker.stop()  # before the publisher goes
+        if getattr(self, '_intake', None) is not None:
+            self._intake.destroy()
+            self._intake = None
         super().destroy_node()
 
     def _no_tooth(self) -> str | None:
@@ -507,10 +590,11 @@ class VirtualEnvNode(Node):
         self.renderer.tooth.drain_events()
 
     def _publish_removal_events(self) -> None:
-        tooth = self.renderer.tooth
-        if tooth is None or tooth.events_pending == 0:
-            return
-        points, labels = tooth.drain_events(self.events_max)
+        with self._lock:
+            tooth = self.renderer.tooth
+            if tooth is None or tooth.events_pending == 0:
+                return
+            points, labels = tooth.drain_events(self.events_max)
         msg = PointCloud2()
         msg.header.frame_id = self.frame_id
         msg.header.stamp = self.get_clock().now().to_msg()
@@ -641,12 +725,25 @@ def _orientation_z_to(n: np.ndarray) -> tuple[float, float, float, float]:
     return x, y, z, math.cos(angle / 2)
 
 
+def spin(node: VirtualEnvNode, executor, until=None) -> None:
+    """The inputs on the node's input thread, the executor on this one, until ``until()`` or
+    the stop; an error of the input thread is raised here."""
+    node.start_input_thread()
+    try:
+        while (running(node.context) and (until is None or not until())
+               and node.input_failure is None):
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        node.stop_input_thread()
+    if node.input_failure is not None:
+        raise node.input_failure
+
+
 def main(args=None) -> int:
     sys.setswitchinterval(GIL_SWITCH_INTERVAL)  # the mesher thread yields the GIL sooner
-    # EventsExecutor: two 1 kHz subscriptions cost the SingleThreadedExecutor of rclpy.spin()
-    # most of a core here.
+    # EventsExecutor for what is left on the executor (the 1 kHz inputs have their thread)
     return run_node(VirtualEnvNode, args=args, name='virtual_env', executor='events',
-                    startup_errors={SceneError: 1, ValueError: 1})
+                    spin=spin, startup_errors={SceneError: 1, ValueError: 1})
 
 
 if __name__ == '__main__':
