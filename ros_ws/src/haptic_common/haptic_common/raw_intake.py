@@ -100,9 +100,13 @@ class RawIntake:
                 taken += 1
         return taken
 
-    def wait(self, timeout_s: float) -> int:
-        """Take the queued messages, or wait up to ``timeout_s`` for one; how many taken."""
-        taken = self.drain()
+    def wait(self, timeout_s: float, *, drain_first: bool = True) -> int:
+        """Take the queued messages, or wait up to ``timeout_s`` for one; how many taken.
+
+        ``drain_first=False``: wait at once (a loop whose last :meth:`drain` found every
+        subscription empty: a message that came since makes the wait return at once anyway),
+        which saves a ``take`` per subscription and call."""
+        taken = self.drain() if drain_first else 0
         if taken or timeout_s <= 0.0 or self._wait_set is None:
             return taken
         wait_set, handles = self._wait_set, self._handles

@@ -53,7 +53,7 @@ from haptic_common.qos import (
 )
 from haptic_common.raw_intake import RawIntake
 from haptic_common.realtime import set_thread_name
-from haptic_common.rotations import matrix_from_quaternion, quaternion_from_matrix
+from haptic_common.rotations import matrix_from_quaternion_into, quaternion_from_matrix
 from haptic_common.validation import (
     STAMP_TOLERANCE_S,
     Rejections,
@@ -247,27 +247,24 @@ class VirtualEnvNode(Node):
     def _on_twist(self, data: bytes, _received_s: float = 0.0) -> None:
         """measured_cv (raw TwistStamped); checked before any state changes
         (haptic_common.validation)."""
-        with self._lock:
-            self._take_twist(data)
-
-    def _take_twist(self, data: bytes) -> None:
-        try:
-            sec, nanosec, frame, twist = parse_twist_stamped(data)
-        except CdrError:
-            self._reject('measured_cv', 'malformed')
-            return
-        reason = 'wrong_frame' if frame and frame != self._frame_bytes else None
-        if reason is None:
-            reason = stamp_problem(sec, nanosec, self._now(), STAMP_TOLERANCE_S)
-        if reason is None:
-            # the angular part is not rendered, but a twist with a bad one is no measurement
-            reason = (values_problem(twist[:3], MAX_SPEED_M_S)
-                      or values_problem(twist[3:], MAX_ANGULAR_SPEED_RAD_S))
-        if reason is not None:
-            self._reject('measured_cv', reason)
-            return
-        self._velocity[0], self._velocity[1], self._velocity[2] = twist[0], twist[1], twist[2]
-        self._twist_time = time.monotonic()
+        with self._lock:  # the executor thread changes the renderer under it
+            try:
+                sec, nanosec, frame, twist = parse_twist_stamped(data)
+            except CdrError:
+                self._reject('measured_cv', 'malformed')
+                return
+            reason = 'wrong_frame' if frame and frame != self._frame_bytes else None
+            if reason is None:
+                reason = stamp_problem(sec, nanosec, self._now(), STAMP_TOLERANCE_S)
+            if reason is None:
+                # the angular part is not rendered, but a twist with a bad one is no measurement
+                reason = (values_problem(twist[:3], MAX_SPEED_M_S)
+                          or values_problem(twist[3:], MAX_ANGULAR_SPEED_RAD_S))
+            if reason is not None:
+                self._reject('measured_cv', reason)
+                return
+            self._velocity[0], self._velocity[1], self._velocity[2] = twist[0], twist[1], twist[2]
+            self._twist_time = time.monotonic()
 
     def _pose_problem(self, sec: int, nanosec: int, frame: bytes,
                       pose: tuple[float, ...]) -> str | None:
@@ -282,51 +279,50 @@ class VirtualEnvNode(Node):
 
     def _on_pose(self, data: bytes, _received_s: float = 0.0) -> None:
         """measured_cp (raw PoseStamped): render, answer on servo_cf with the same stamp."""
-        with self._lock:
-            self._take_pose(data)
-
-    def _take_pose(self, data: bytes) -> None:
-        try:
-            sec, nanosec, frame, pose = parse_pose_stamped(data)
-        except CdrError:
-            self._reject('measured_cp', 'malformed')
-            return
-        reason = self._pose_problem(sec, nanosec, frame, pose)
-        if reason is not None:
-            self._reject('measured_cp', reason)
-            return
-        t0 = time.perf_counter()
-        pos = self._position
-        pos[0], pos[1], pos[2] = pose[0], pose[1], pose[2]
-        rot = matrix_from_quaternion(pose[3], pose[4], pose[5], pose[6])
-        stamp = sec + 1e-9 * nanosec
-        dt = 0.001
-        if self._last_stamp is not None and 0.0 < stamp - self._last_stamp < 0.1:
-            dt = stamp - self._last_stamp
-        if time.monotonic() - self._twist_time <= self.twist_timeout:
-            vel = self._velocity
-        elif self._last_pos is not None:
-            vel = (pos - self._last_pos) / dt
-        else:
-            vel = np.zeros(3)
-        self._last_pos = pos.copy()
-        self._last_stamp = stamp
-        r = self.renderer
-        w = r.render(pos, rot, vel, dt)
-        if w is None:
-            self._reject('measured_cp', 'not_rendered')
-            return
-        self.pub_wrench.publish(self._wrench_raw.fill(sec, nanosec, w.tolist()))
-        dt_us = (time.perf_counter() - t0) * 1e6
-        self.cycles += 1
-        self._win_n += 1
-        self._win_sum += dt_us
-        if dt_us > self._win_max:
-            self._win_max = dt_us
-        if r.penetration_depth > self._win_depth:
-            self._win_depth = r.penetration_depth
-        if r.n_contacts > self._win_contacts:
-            self._win_contacts = r.n_contacts
+        with self._lock:  # the executor thread changes the renderer under it
+            try:
+                sec, nanosec, frame, pose = parse_pose_stamped(data)
+            except CdrError:
+                self._reject('measured_cp', 'malformed')
+                return
+            reason = self._pose_problem(sec, nanosec, frame, pose)
+            if reason is not None:
+                self._reject('measured_cp', reason)
+                return
+            t0 = time.perf_counter()
+            pos = self._position
+            pos[0], pos[1], pos[2] = pose[0], pose[1], pose[2]
+            rot = self._rotation  # filled in place: no new array a cycle
+            matrix_from_quaternion_into(pose[3], pose[4], pose[5], pose[6], rot)
+            stamp = sec + 1e-9 * nanosec
+            dt = 0.001
+            if self._last_stamp is not None and 0.0 < stamp - self._last_stamp < 0.1:
+                dt = stamp - self._last_stamp
+            if time.monotonic() - self._twist_time <= self.twist_timeout:
+                vel = self._velocity
+            elif self._last_pos is not None:
+                vel = (pos - self._last_pos) / dt
+            else:
+                vel = np.zeros(3)
+            self._last_pos = pos.copy()
+            self._last_stamp = stamp
+            r = self.renderer
+            w = r.render(pos, rot, vel, dt)
+            if w is None:
+                self._reject('measured_cp', 'not_rendered')
+                return
+            self.pub_wrench.publish(self._wrench_raw.fill(sec, nanosec, w.tolist()))
+            dt_us = (time.perf_counter() - t0) * 1e6
+            self.cycles += 1
+            self._win_n += 1
+            self._win_sum += dt_us
+            if dt_us > self._win_max:
+                self._win_max = dt_us
+            depth, contacts = r.penetration_depth, r.n_contacts
+            if depth > self._win_depth:
+                self._win_depth = depth
+            if contacts > self._win_contacts:
+                self._win_contacts = contacts
 
     # ------------------------------------------------------------------ the input thread
     @property
@@ -350,8 +346,10 @@ class VirtualEnvNode(Node):
         def inputs() -> None:
             set_thread_name('ve_inputs')
             try:
+                self._intake.drain()
                 while not self._inputs_stop.is_set() and running(self.context):
-                    self._intake.wait(0.05)
+                    # every wait ends with a drain that emptied both subscriptions
+                    self._intake.wait(0.05, drain_first=False)
             except BaseException as exc:  # noqa: BLE001 - handed to the spinning thread
                 self.input_failure = exc
 
