@@ -15,7 +15,6 @@ from pathlib import Path
 from geometry_msgs.msg import PoseStamped, TwistStamped
 import numpy as np
 import pytest
-import rclpy
 from rclpy.parameter import Parameter
 
 from haptic_common.cdr import RawTemplate, parse_wrench_stamped
