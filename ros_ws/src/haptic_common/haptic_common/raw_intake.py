@@ -100,15 +100,34 @@ class RawIntake:
                 taken += 1
         return taken
 
-    def wait(self, timeout_s: float, *, drain_first: bool = True) -> int:
-        """Take the queued messages, or wait up to ``timeout_s`` for one; how many taken.
-
-        ``drain_first=False``: wait at once (a loop whose last :meth:`drain` found every
-        subscription empty: a message that came since makes the wait return at once anyway),
-        which saves a ``take`` per subscription and call."""
-        taken = self.drain() if drain_first else 0
+    def wait(self, timeout_s: float) -> int:
+        """Take the queued messages, or wait up to ``timeout_s`` for one; how many taken."""
+        taken = self.drain()
         if taken or timeout_s <= 0.0 or self._wait_set is None:
             return taken
+        self._wait(timeout_s)
+        return self.drain()
+
+    def wait_ready(self, timeout_s: float) -> int:
+        """Wait up to ``timeout_s`` for a message, then take one message of each subscription
+        the wait found ready, in the order they were added; how many taken. A loop of these
+        never ``take``s from an empty queue (a few µs each, twice a cycle with two streams),
+        and handles streams published in lock-step in their arrival order."""
+        if self._wait_set is None:
+            return 0
+        ready = self._wait(timeout_s)
+        taken = 0
+        for sub, handle in self._subs:
+            if sub.handle.pointer in ready:
+                with sub.handle:
+                    message = sub.handle.take_message(sub.msg_type, True)
+                if message is not None:
+                    handle(message[0], time.time())
+                    taken += 1
+        return taken
+
+    def _wait(self, timeout_s: float) -> list[int]:
+        """rcl_wait on every subscription (the GIL released); the pointers of the ready."""
         wait_set, handles = self._wait_set, self._handles
         for h in handles:  # held for the wait: not destroyed under it
             h.__enter__()
@@ -118,10 +137,10 @@ class RawIntake:
                 wait_set.add_subscription(h)
             self.waits += 1
             wait_set.wait(int(timeout_s * 1e9))  # releases the GIL
+            return wait_set.get_ready_entities('subscription')
         finally:
             for h in handles:
                 h.__exit__(None, None, None)
-        return self.drain()
 
     def destroy(self) -> None:
         for sub, _ in self._subs:

@@ -49,7 +49,6 @@ def test_wait_takes_each_topics_messages_raw_in_order(graph):
                 and time.monotonic() < deadline:
             time.sleep(0.01)
         assert intake.wait(0.0) == 0  # nothing queued, no wait
-        assert intake.wait(0.0, drain_first=False) == 0 and intake.waits == 0
         t0 = time.monotonic()
         assert intake.wait(0.05) == 0  # nothing comes: waits about the timeout
         assert time.monotonic() - t0 >= 0.04 and intake.waits == 1
@@ -62,11 +61,19 @@ def test_wait_takes_each_topics_messages_raw_in_order(graph):
         assert taken == 4
         names = [deserialize_message(d, JointState).name[0] for k, d, _ in got if k == 'legs']
         assert names == ['leg0', 'leg1', 'leg2']
-        # without the first drain: the wait returns at once for what is queued, takes it all
-        legs.publish(JointState(name=['leg3']))
+        # wait_ready: one message of each ready subscription per call, nothing when none came
+        for n in (3, 4):
+            legs.publish(JointState(name=[f'leg{n}']))
+        wrench.publish(WrenchStamped())
         time.sleep(0.1)
+        got.clear()
         t0 = time.monotonic()
-        assert intake.wait(5.0, drain_first=False) == 1 and time.monotonic() - t0 < 2.0
+        assert intake.wait_ready(5.0) == 2 and time.monotonic() - t0 < 2.0
+        assert [k for k, _, _ in got] == ['legs', 'w']
+        assert intake.wait_ready(5.0) == 1  # leg4, still queued: the wait returns at once
+        assert deserialize_message(got[-1][1], JointState).name == ['leg4']
+        waits = intake.waits
+        assert intake.wait_ready(0.05) == 0 and intake.waits == waits + 1
         assert sum(k == 'w' for k, _, _ in got) == 1
         assert all(isinstance(d, bytes) and abs(t - time.time()) < 10 for _, d, t in got)
     finally:

@@ -346,10 +346,9 @@ class VirtualEnvNode(Node):
         def inputs() -> None:
             set_thread_name('ve_inputs')
             try:
-                self._intake.drain()
                 while not self._inputs_stop.is_set() and running(self.context):
-                    # every wait ends with a drain that emptied both subscriptions
-                    self._intake.wait(0.05, drain_first=False)
+                    # a sample's pose then its twist; a queue of samples in turn, as they came
+                    self._intake.wait_ready(0.05)
             except BaseException as exc:  # noqa: BLE001 - handed to the spinning thread
                 self.input_failure = exc
 
