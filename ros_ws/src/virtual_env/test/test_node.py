@@ -179,3 +179,23 @@ def test_contact_markers_are_a_marker_array_of_the_proxy_and_each_contact(ros):
     assert point.color.g == pytest.approx(0.6) and point.scale.z == pytest.approx(0.0006)
     assert text.text == f'{depth * 1e3:.2f} mm' and text.scale.z == pytest.approx(0.002)
     assert text.pose.position.z == pytest.approx(end.z)
+
+
+def test_stamps_are_judged_against_the_ros_clock_with_and_without_sim_time(ros_context):
+    """The fast clock read of the hot path is the node's ROS clock: the system clock, or with
+    use_sim_time the /clock time (0 before the first /clock message)."""
+    from rclpy.serialization import serialize_message
+
+    for sim, stamp_s, future in ((False, time.time() + 0.5, False),
+                                 (False, time.time() + 5.0, True),
+                                 (True, 0.5, False), (True, 5.0, True)):
+        node = VirtualEnvNode(context=ros_context,
+                              parameter_overrides=[Parameter('use_sim_time', value=sim)])
+        try:
+            sec = int(stamp_s)
+            node._on_pose(serialize_message(pose(HOME_Z, sec=sec,
+                                                 nanosec=int((stamp_s - sec) * 1e9))))
+            assert node.rejections.count('measured_cp', 'future') == int(future), (sim, stamp_s)
+            assert node.cycles == int(not future)
+        finally:
+            node.destroy_node()

@@ -140,6 +140,7 @@ class VirtualEnvNode(Node):
         self._rotation = np.eye(3)
         self._frame_bytes = self.frame_id.encode()
         self._clock_handle = self.get_clock().handle
+        self._sim_time = self.get_clock().ros_time_is_active
         self._wrench_raw = RawTemplate(
             WrenchStamped(header=Header(frame_id=self.frame_id)),
             [f'wrench.force.{a}' for a in 'xyz'] + [f'wrench.torque.{a}' for a in 'xyz'])
@@ -234,8 +235,11 @@ class VirtualEnvNode(Node):
 
     # ------------------------------------------------------------------ hot path
     def _now(self) -> float:
-        # the clock's handle read directly: Clock.now() builds a Time object, ~10 µs of CPU
-        # a call in the loaded graph, twice a cycle (the ROS clock still, /clock with sim time)
+        """The node's ROS clock [s], twice a cycle: Clock.now() builds a Time object (~10 µs
+        of CPU in the loaded graph); without sim time the ROS clock is the system clock, read
+        here directly (``_sim_time`` follows use_sim_time, refreshed with the diagnostics)."""
+        if not self._sim_time:
+            return time.time()
         clock = self._clock_handle
         with clock:
             return clock.get_now().nanoseconds * 1e-9
@@ -370,6 +374,7 @@ class VirtualEnvNode(Node):
         self._win_contacts = 0
 
     def _diagnostics(self) -> None:
+        self._sim_time = self.get_clock().ros_time_is_active  # use_sim_time set at run time
         with self._lock:
             msg = self._diagnostics_message()
         self.pub_diag.publish(msg)
