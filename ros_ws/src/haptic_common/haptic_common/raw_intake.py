@@ -34,8 +34,12 @@ RawHandler = Callable[[bytes, float], None]
 class RawIntake:
     """Raw subscriptions that one thread waits on and takes from (see the module)."""
 
-    def __init__(self, node: Node, suffix: str) -> None:
+    def __init__(self, node: Node, suffix: str, *, interleave: bool = False) -> None:
+        """``interleave``: :meth:`drain` takes one message of each subscription in turn, so
+        streams published in lock-step (a sample's ``measured_cp`` then its ``measured_cv``)
+        are handled in the order they arrived, also when several samples are queued."""
         self._parent = node
+        self._interleave = interleave
         self._node = rclpy.create_node(f'{node.get_name()}_{suffix}',
                                        namespace=node.get_namespace(), context=node.context,
                                        start_parameter_services=False)
@@ -58,11 +62,18 @@ class RawIntake:
                                         self._node.context.handle)
         return sub
 
+    @property
+    def subscriptions(self) -> list[Subscription]:
+        """The raw subscriptions, in the order they were added."""
+        return [sub for sub, _ in self._subs]
+
     def topic_name(self, index: int = 0) -> str:
         return self._subs[index][0].topic_name
 
     def drain(self) -> int:
         """Take every queued message of every subscription now; how many."""
+        if self._interleave:
+            return self._drain_interleaved()
         taken = 0
         for sub, handle in self._subs:
             with sub.handle:
@@ -74,11 +85,49 @@ class RawIntake:
                     taken += 1
         return taken
 
+    def _drain_interleaved(self) -> int:
+        taken = 0
+        busy = list(self._subs)
+        while busy:
+            for entry in list(busy):
+                sub, handle = entry
+                with sub.handle:
+                    message = sub.handle.take_message(sub.msg_type, True)
+                if message is None:
+                    busy.remove(entry)
+                    continue
+                handle(message[0], time.time())
+                taken += 1
+        return taken
+
     def wait(self, timeout_s: float) -> int:
         """Take the queued messages, or wait up to ``timeout_s`` for one; how many taken."""
         taken = self.drain()
         if taken or timeout_s <= 0.0 or self._wait_set is None:
             return taken
+        self._wait(timeout_s)
+        return self.drain()
+
+    def wait_ready(self, timeout_s: float) -> int:
+        """Wait up to ``timeout_s`` for a message, then take one message of each subscription
+        the wait found ready, in the order they were added; how many taken. A loop of these
+        never ``take``s from an empty queue (a few µs each, twice a cycle with two streams),
+        and handles streams published in lock-step in their arrival order."""
+        if self._wait_set is None:
+            return 0
+        ready = self._wait(timeout_s)
+        taken = 0
+        for sub, handle in self._subs:
+            if sub.handle.pointer in ready:
+                with sub.handle:
+                    message = sub.handle.take_message(sub.msg_type, True)
+                if message is not None:
+                    handle(message[0], time.time())
+                    taken += 1
+        return taken
+
+    def _wait(self, timeout_s: float) -> list[int]:
+        """rcl_wait on every subscription (the GIL released); the pointers of the ready."""
         wait_set, handles = self._wait_set, self._handles
         for h in handles:  # held for the wait: not destroyed under it
             h.__enter__()
@@ -88,10 +137,10 @@ class RawIntake:
                 wait_set.add_subscription(h)
             self.waits += 1
             wait_set.wait(int(timeout_s * 1e9))  # releases the GIL
+            return wait_set.get_ready_entities('subscription')
         finally:
             for h in handles:
                 h.__exit__(None, None, None)
-        return self.drain()
 
     def destroy(self) -> None:
         for sub, _ in self._subs:

@@ -9,16 +9,26 @@ With a voxel tooth in the scene (``drill_tooth``) it also runs the drill: the ``
 ``tooth_state_file`` parameter) manage the carved state, ``removal_events``
 (sensor_msgs/PointCloud2) carries the removed voxels at a bounded rate, ``tooth_mesh``
 (visualization_msgs/MarkerArray) the re-meshed chunks, and /diagnostics the trainee's score.
+
+The two 1 kHz inputs (``measured_cp``, ``measured_cv``) are taken raw by the node's input thread
+(``ve_inputs``; :mod:`haptic_common.raw_intake`, helper node ``<name>_intake``), not by the
+executor: the executor's dispatch per message cost the process more CPU than the rendering
+(README, "CPU budget per process and thread"). The executor (main thread) serves the rest:
+parameters, services, diagnostics and markers; ``_lock`` keeps the two threads off the
+renderer's state at the same time. In-process, a caller that spins the executor itself starts
+the thread (:meth:`VirtualEnvNode.start_input_thread`) or takes the inputs with
+:meth:`VirtualEnvNode.poll`.
 """
 
 from __future__ import annotations
 
 import math
 import sys
+import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point, PoseStamped, TwistStamped, WrenchStamped
+from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
 import numpy as np
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -31,8 +41,8 @@ from visualization_msgs.msg import Marker, MarkerArray
 from haptic_common import contract
 from haptic_common.cdr import CdrError, RawTemplate, parse_pose_stamped, parse_twist_stamped
 from haptic_common.gc_pauses import freeze_heap, process_gc_pauses
-from haptic_common.marker_cdr import DELETE, MarkerData, marker_array_cdr
-from haptic_common.node import run_node
+from haptic_common.marker_cdr import ADD, DELETE, DELETEALL, MarkerData, marker_array_cdr
+from haptic_common.node import run_node, running
 from haptic_common.parameters import ParameterBinding
 from haptic_common.qos import (
     INPUT_QOS,
@@ -41,7 +51,9 @@ from haptic_common.qos import (
     STREAM_QOS,
     stream_input_qos,
 )
-from haptic_common.rotations import matrix_from_quaternion, quaternion_from_matrix
+from haptic_common.raw_intake import RawIntake
+from haptic_common.realtime import set_thread_name
+from haptic_common.rotations import matrix_from_quaternion_into, quaternion_from_matrix
 from haptic_common.validation import (
     STAMP_TOLERANCE_S,
     Rejections,
@@ -110,12 +122,16 @@ class VirtualEnvNode(Node):
         # Best effort (haptic_common.qos): reliable and best-effort publishers are both heard.
         # Raw: the 1 kHz inputs are read in place and servo_cf leaves from a byte template
         # (haptic_common.cdr); rclpy's message conversions cost more than the rendering.
-        self.create_subscription(PoseStamped, contract.MEASURED_CP, self._on_pose,
-                                 stream_input_qos(), qos_overriding_options=STREAM_INPUT_OVERRIDES,
-                                 raw=True)
-        self.create_subscription(TwistStamped, contract.MEASURED_CV, self._on_twist,
-                                 stream_input_qos(), qos_overriding_options=STREAM_INPUT_OVERRIDES,
-                                 raw=True)
+        # Taken by the input thread (module doc), a sample's pose then its twist as they came.
+        self._lock = threading.RLock()
+        self._input_thread: threading.Thread | None = None
+        self._inputs_stop = threading.Event()
+        self.input_failure: BaseException | None = None
+        self._intake = RawIntake(self, 'intake', interleave=True)
+        self._intake.subscribe(PoseStamped, contract.MEASURED_CP, stream_input_qos(),
+                               self._on_pose, STREAM_INPUT_OVERRIDES)
+        self._intake.subscribe(TwistStamped, contract.MEASURED_CV, stream_input_qos(),
+                               self._on_twist, STREAM_INPUT_OVERRIDES)
         self._velocity = np.zeros(3)
         self._twist_time = -math.inf
         self._last_pos = None
@@ -123,6 +139,8 @@ class VirtualEnvNode(Node):
         self._position = np.zeros(3)
         self._rotation = np.eye(3)
         self._frame_bytes = self.frame_id.encode()
+        self._clock_handle = self.get_clock().handle
+        self._sim_time = self.get_clock().ros_time_is_active
         self._wrench_raw = RawTemplate(
             WrenchStamped(header=Header(frame_id=self.frame_id)),
             [f'wrench.force.{a}' for a in 'xyz'] + [f'wrench.torque.{a}' for a in 'xyz'])
@@ -182,6 +200,10 @@ class VirtualEnvNode(Node):
         return None
 
     def _apply_parameters(self, changed: dict) -> None:
+        with self._lock:
+            self._apply_parameters_locked(changed)
+
+    def _apply_parameters_locked(self, changed: dict) -> None:
         if 'twist_timeout' in changed:
             self.twist_timeout = changed['twist_timeout']
         renderer, self._candidate = self._candidate, None
@@ -202,8 +224,9 @@ class VirtualEnvNode(Node):
 
     def _on_reset_proxy(self, request: Trigger.Request, response: Trigger.Response
                         ) -> Trigger.Response:
-        self.renderer.reset(keep_output=True)
-        self._last_pos = None
+        with self._lock:
+            self.renderer.reset(keep_output=True)
+            self._last_pos = None
         response.success = True
         response.message = ('proxy forgotten; the next pose places it again (safe start: '
                             'on the surface, or released until the tool is free)')
@@ -212,32 +235,40 @@ class VirtualEnvNode(Node):
 
     # ------------------------------------------------------------------ hot path
     def _now(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
+        """The node's ROS clock [s], twice a cycle: Clock.now() builds a Time object (~10 µs
+        of CPU in the loaded graph); without sim time the ROS clock is the system clock, read
+        here directly (``_sim_time`` follows use_sim_time, refreshed with the diagnostics)."""
+        if not self._sim_time:
+            return time.time()
+        clock = self._clock_handle
+        with clock:
+            return clock.get_now().nanoseconds * 1e-9
 
     def _reject(self, topic: str, reason: str) -> None:
         self.rejected += 1
         self.rejections.reject(topic, reason)
 
-    def _on_twist(self, data: bytes) -> None:
+    def _on_twist(self, data: bytes, _received_s: float = 0.0) -> None:
         """measured_cv (raw TwistStamped); checked before any state changes
         (haptic_common.validation)."""
-        try:
-            sec, nanosec, frame, twist = parse_twist_stamped(data)
-        except CdrError:
-            self._reject('measured_cv', 'malformed')
-            return
-        reason = 'wrong_frame' if frame and frame != self._frame_bytes else None
-        if reason is None:
-            reason = stamp_problem(sec, nanosec, self._now(), STAMP_TOLERANCE_S)
-        if reason is None:
-            # the angular part is not rendered, but a twist with a bad one is no measurement
-            reason = (values_problem(twist[:3], MAX_SPEED_M_S)
-                      or values_problem(twist[3:], MAX_ANGULAR_SPEED_RAD_S))
-        if reason is not None:
-            self._reject('measured_cv', reason)
-            return
-        self._velocity[0], self._velocity[1], self._velocity[2] = twist[0], twist[1], twist[2]
-        self._twist_time = time.monotonic()
+        with self._lock:  # the executor thread changes the renderer under it
+            try:
+                sec, nanosec, frame, twist = parse_twist_stamped(data)
+            except CdrError:
+                self._reject('measured_cv', 'malformed')
+                return
+            reason = 'wrong_frame' if frame and frame != self._frame_bytes else None
+            if reason is None:
+                reason = stamp_problem(sec, nanosec, self._now(), STAMP_TOLERANCE_S)
+            if reason is None:
+                # the angular part is not rendered, but a twist with a bad one is no measurement
+                reason = (values_problem(twist[:3], MAX_SPEED_M_S)
+                          or values_problem(twist[3:], MAX_ANGULAR_SPEED_RAD_S))
+            if reason is not None:
+                self._reject('measured_cv', reason)
+                return
+            self._velocity[0], self._velocity[1], self._velocity[2] = twist[0], twist[1], twist[2]
+            self._twist_time = time.monotonic()
 
     def _pose_problem(self, sec: int, nanosec: int, frame: bytes,
                       pose: tuple[float, ...]) -> str | None:
@@ -250,49 +281,89 @@ class VirtualEnvNode(Node):
             return 'out_of_order'
         return values_problem(pose[:3], MAX_DISTANCE_M) or quaternion_problem(*pose[3:])
 
-    def _on_pose(self, data: bytes) -> None:
+    def _on_pose(self, data: bytes, _received_s: float = 0.0) -> None:
         """measured_cp (raw PoseStamped): render, answer on servo_cf with the same stamp."""
-        try:
-            sec, nanosec, frame, pose = parse_pose_stamped(data)
-        except CdrError:
-            self._reject('measured_cp', 'malformed')
+        with self._lock:  # the executor thread changes the renderer under it
+            try:
+                sec, nanosec, frame, pose = parse_pose_stamped(data)
+            except CdrError:
+                self._reject('measured_cp', 'malformed')
+                return
+            reason = self._pose_problem(sec, nanosec, frame, pose)
+            if reason is not None:
+                self._reject('measured_cp', reason)
+                return
+            t0 = time.perf_counter()
+            pos = self._position
+            pos[0], pos[1], pos[2] = pose[0], pose[1], pose[2]
+            rot = self._rotation  # filled in place: no new array a cycle
+            matrix_from_quaternion_into(pose[3], pose[4], pose[5], pose[6], rot)
+            stamp = sec + 1e-9 * nanosec
+            dt = 0.001
+            if self._last_stamp is not None and 0.0 < stamp - self._last_stamp < 0.1:
+                dt = stamp - self._last_stamp
+            if time.monotonic() - self._twist_time <= self.twist_timeout:
+                vel = self._velocity
+            elif self._last_pos is not None:
+                vel = (pos - self._last_pos) / dt
+            else:
+                vel = np.zeros(3)
+            self._last_pos = pos.copy()
+            self._last_stamp = stamp
+            r = self.renderer
+            w = r.render(pos, rot, vel, dt)
+            if w is None:
+                self._reject('measured_cp', 'not_rendered')
+                return
+            self.pub_wrench.publish(self._wrench_raw.fill(sec, nanosec, w.tolist()))
+            dt_us = (time.perf_counter() - t0) * 1e6
+            self.cycles += 1
+            self._win_n += 1
+            self._win_sum += dt_us
+            if dt_us > self._win_max:
+                self._win_max = dt_us
+            depth, contacts = r.penetration_depth, r.n_contacts
+            if depth > self._win_depth:
+                self._win_depth = depth
+            if contacts > self._win_contacts:
+                self._win_contacts = contacts
+
+    # ------------------------------------------------------------------ the input thread
+    @property
+    def input_subscriptions(self) -> list:
+        """The raw subscriptions of measured_cp and measured_cv (on the intake's node)."""
+        return self._intake.subscriptions
+
+    def poll(self) -> int:
+        """Take the queued inputs now, without waiting (in-process callers that spin the
+        executor themselves); how many."""
+        return self._intake.drain()
+
+    def start_input_thread(self) -> None:
+        """Start the input thread (``ve_inputs``): it waits for measured_cp/measured_cv (the
+        GIL released) and handles them, until :meth:`stop_input_thread` or the shutdown; an
+        error of a handler ends it and is kept in ``input_failure``."""
+        if self._input_thread is not None:
             return
-        reason = self._pose_problem(sec, nanosec, frame, pose)
-        if reason is not None:
-            self._reject('measured_cp', reason)
-            return
-        t0 = time.perf_counter()
-        pos = self._position
-        pos[0], pos[1], pos[2] = pose[0], pose[1], pose[2]
-        rot = matrix_from_quaternion(pose[3], pose[4], pose[5], pose[6])
-        stamp = sec + 1e-9 * nanosec
-        dt = 0.001
-        if self._last_stamp is not None and 0.0 < stamp - self._last_stamp < 0.1:
-            dt = stamp - self._last_stamp
-        if time.monotonic() - self._twist_time <= self.twist_timeout:
-            vel = self._velocity
-        elif self._last_pos is not None:
-            vel = (pos - self._last_pos) / dt
-        else:
-            vel = np.zeros(3)
-        self._last_pos = pos.copy()
-        self._last_stamp = stamp
-        r = self.renderer
-        w = r.render(pos, rot, vel, dt)
-        if w is None:
-            self._reject('measured_cp', 'not_rendered')
-            return
-        self.pub_wrench.publish(self._wrench_raw.fill(sec, nanosec, w.tolist()))
-        dt_us = (time.perf_counter() - t0) * 1e6
-        self.cycles += 1
-        self._win_n += 1
-        self._win_sum += dt_us
-        if dt_us > self._win_max:
-            self._win_max = dt_us
-        if r.penetration_depth > self._win_depth:
-            self._win_depth = r.penetration_depth
-        if r.n_contacts > self._win_contacts:
-            self._win_contacts = r.n_contacts
+        self._inputs_stop.clear()
+
+        def inputs() -> None:
+            set_thread_name('ve_inputs')
+            try:
+                while not self._inputs_stop.is_set() and running(self.context):
+                    # a sample's pose then its twist; a queue of samples in turn, as they came
+                    self._intake.wait_ready(0.05)
+            except BaseException as exc:  # noqa: BLE001 - handed to the spinning thread
+                self.input_failure = exc
+
+        self._input_thread = threading.Thread(target=inputs, name='ve_inputs', daemon=True)
+        self._input_thread.start()
+
+    def stop_input_thread(self, timeout_s: float = 1.0) -> None:
+        thread, self._input_thread = self._input_thread, None
+        if thread is not None:
+            self._inputs_stop.set()
+            thread.join(timeout=timeout_s)
 
     # ------------------------------------------------------------------ periodic output
     def _reset_window(self) -> None:
@@ -303,6 +374,12 @@ class VirtualEnvNode(Node):
         self._win_contacts = 0
 
     def _diagnostics(self) -> None:
+        self._sim_time = self.get_clock().ros_time_is_active  # use_sim_time set at run time
+        with self._lock:
+            msg = self._diagnostics_message()
+        self.pub_diag.publish(msg)
+
+    def _diagnostics_message(self) -> DiagnosticArray:
         r = self.renderer
         st = DiagnosticStatus(name='virtual_env: renderer', hardware_id='virtual_env')
         mean = self._win_sum / self._win_n if self._win_n else 0.0
@@ -343,55 +420,45 @@ class VirtualEnvNode(Node):
         st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         msg = DiagnosticArray(status=[st] + self._drilling_status())
         msg.header.stamp = self.get_clock().now().to_msg()
-        self.pub_diag.publish(msg)
         self._reset_window()
+        return msg
 
     def _contact_markers(self) -> None:
-        r = self.renderer
-        stamp = self.get_clock().now().to_msg()
-        markers = [Marker(action=Marker.DELETEALL)]
-        proxy = Marker(ns='proxy', id=0, type=Marker.SPHERE, action=Marker.ADD)
-        proxy.header.frame_id = self.frame_id
-        proxy.header.stamp = stamp
-        proxy.pose.position = Point(x=float(r.proxy[0]), y=float(r.proxy[1]), z=float(r.proxy[2]))
-        proxy.pose.orientation.w = 1.0
+        """The proxy and, per contact, its normal, point and depth, serialised here from the
+        renderer's arrays (haptic_common.marker_cdr): rclpy's Marker objects cost ~0.5 ms of
+        the 1 kHz process's CPU per message."""
+        with self._lock:
+            r = self.renderer
+            n_contacts = r.n_contacts
+            p = r.proxy.tolist()
+            points = r.contact_points[:n_contacts].tolist()
+            normals = r.contact_normals[:n_contacts].tolist()
+            depths = r.contact_depths[:n_contacts].tolist()
+        t = self.get_clock().now().to_msg()
+        common = {'frame_id': self.frame_id, 'stamp': (t.sec, t.nanosec), 'action': ADD}
+        # the fields of a default-constructed Marker(action=DELETEALL)
+        markers = [MarkerData(ns='', id=0, type=Marker.ARROW, action=DELETEALL,
+                              scale=(0.0, 0.0, 0.0), color=(0.0, 0.0, 0.0, 0.0))]
         d = 2.0 * r.tool.burr_radius
-        proxy.scale.x = proxy.scale.y = proxy.scale.z = d
-        proxy.color.r, proxy.color.g, proxy.color.b, proxy.color.a = 0.2, 0.8, 0.2, 0.6
-        markers.append(proxy)
-        for i in range(r.n_contacts):
-            c = r.contact_points[i]
-            n = r.contact_normals[i]
-            depth = float(r.contact_depths[i])
+        markers.append(MarkerData(ns='proxy', id=0, type=Marker.SPHERE, **common,
+                                  position=(p[0], p[1], p[2]), scale=(d, d, d),
+                                  color=(0.2, 0.8, 0.2, 0.6)))
+        for i in range(n_contacts):
+            c, n, depth = points[i], normals[i], depths[i]
             length = 0.005 + 5.0 * depth
-            arrow = Marker(ns='normals', id=i, type=Marker.ARROW, action=Marker.ADD)
-            arrow.header.frame_id = self.frame_id
-            arrow.header.stamp = stamp
-            start = Point(x=float(c[0]), y=float(c[1]), z=float(c[2]))
-            end = Point(
-                x=float(c[0] + length * n[0]),
-                y=float(c[1] + length * n[1]),
-                z=float(c[2] + length * n[2]),
-            )
-            arrow.points = [start, end]
-            arrow.scale.x, arrow.scale.y, arrow.scale.z = 0.0004, 0.0008, 0.001
-            arrow.color.r, arrow.color.a = 1.0, 1.0
-            arrow.pose.orientation.w = 1.0
-            pt = Marker(ns='points', id=i, type=Marker.SPHERE, action=Marker.ADD)
-            pt.header = arrow.header
-            pt.pose.position = start
-            pt.pose.orientation.w = 1.0
-            pt.scale.x = pt.scale.y = pt.scale.z = 0.0006
-            pt.color.r, pt.color.g, pt.color.a = 1.0, 0.6, 1.0
-            text = Marker(ns='depth', id=i, type=Marker.TEXT_VIEW_FACING, action=Marker.ADD)
-            text.header = arrow.header
-            text.pose.position = end
-            text.pose.orientation.w = 1.0
-            text.scale.z = 0.002
-            text.color.r = text.color.g = text.color.b = text.color.a = 1.0
-            text.text = f'{depth * 1e3:.2f} mm'
-            markers += [arrow, pt, text]
-        self.pub_contacts.publish(MarkerArray(markers=markers))
+            start = (c[0], c[1], c[2])
+            end = (c[0] + length * n[0], c[1] + length * n[1], c[2] + length * n[2])
+            markers += [
+                MarkerData(ns='normals', id=i, type=Marker.ARROW, **common,
+                           points=np.array([start, end]), scale=(0.0004, 0.0008, 0.001),
+                           color=(1.0, 0.0, 0.0, 1.0)),
+                MarkerData(ns='points', id=i, type=Marker.SPHERE, **common, position=start,
+                           scale=(0.0006, 0.0006, 0.0006), color=(1.0, 0.6, 0.0, 1.0)),
+                MarkerData(ns='depth', id=i, type=Marker.TEXT_VIEW_FACING, **common,
+                           position=end, scale=(0.0, 0.0, 0.002), color=(1.0, 1.0, 1.0, 1.0),
+                           text=f'{depth * 1e3:.2f} mm'),
+            ]
+        self.pub_contacts.publish(marker_array_cdr(markers))
 
     def _publish_scene(self) -> None:
         t = self.get_clock().now().to_msg()
@@ -409,11 +476,12 @@ class VirtualEnvNode(Node):
         )
         self.pub_mesh = self.create_publisher(MarkerArray, contract.TOOTH_MESH,
                                               QoSProfile(depth=100))  # fmt: skip
-        self.create_service(SetBool, 'drill', self._on_drill)
-        self.create_service(Trigger, 'reset_tooth', self._on_reset_tooth)
-        self.create_service(Trigger, 'save_tooth', self._on_save_tooth)
-        self.create_service(Trigger, 'load_tooth', self._on_load_tooth)
-        self.create_service(Trigger, 'resend_tooth_mesh', self._on_resend_mesh)
+        # the services change or read the tooth the input thread renders against: locked
+        self.create_service(SetBool, 'drill', self._locked(self._on_drill))
+        self.create_service(Trigger, 'reset_tooth', self._locked(self._on_reset_tooth))
+        self.create_service(Trigger, 'save_tooth', self._locked(self._on_save_tooth))
+        self.create_service(Trigger, 'load_tooth', self._locked(self._on_load_tooth))
+        self.create_service(Trigger, 'resend_tooth_mesh', self._locked(self._on_resend_mesh))
         self.create_timer(1.0 / values['removal_events_rate'],
                           self._publish_removal_events)  # fmt: skip
         self._mesh_rate = float(values['mesh_rate'])
@@ -429,6 +497,13 @@ class VirtualEnvNode(Node):
             tooth.set_drill(bool(values['drill']), float(values['burr_speed']))
         self._new_mesher()
 
+    def _locked(self, handler):
+        """``handler`` (a service's) run under ``_lock``."""
+        def call(request, response):
+            with self._lock:
+                return handler(request, response)
+        return call
+
     def _new_mesher(self) -> None:
         tooth = self.renderer.tooth
         # every chunk starts dirty: the whole tooth goes out on tooth_mesh, MESH_CHUNKS_PER_UPDATE
@@ -438,8 +513,12 @@ class VirtualEnvNode(Node):
             self.mesh_worker.replace(self._mesher)
 
     def destroy_node(self) -> None:
+        self.stop_input_thread()
         if getattr(self, 'mesh_worker', None) is not None:
             self.mesh_worker.stop()  # before the publisher goes
+        if getattr(self, '_intake', None) is not None:
+            self._intake.destroy()
+            self._intake = None
         super().destroy_node()
 
     def _no_tooth(self) -> str | None:
@@ -513,10 +592,11 @@ class VirtualEnvNode(Node):
         self.renderer.tooth.drain_events()
 
     def _publish_removal_events(self) -> None:
-        tooth = self.renderer.tooth
-        if tooth is None or tooth.events_pending == 0:
-            return
-        points, labels = tooth.drain_events(self.events_max)
+        with self._lock:
+            tooth = self.renderer.tooth
+            if tooth is None or tooth.events_pending == 0:
+                return
+            points, labels = tooth.drain_events(self.events_max)
         msg = PointCloud2()
         msg.header.frame_id = self.frame_id
         msg.header.stamp = self.get_clock().now().to_msg()
@@ -647,12 +727,25 @@ def _orientation_z_to(n: np.ndarray) -> tuple[float, float, float, float]:
     return x, y, z, math.cos(angle / 2)
 
 
+def spin(node: VirtualEnvNode, executor, until=None) -> None:
+    """The inputs on the node's input thread, the executor on this one, until ``until()`` or
+    the stop; an error of the input thread is raised here."""
+    node.start_input_thread()
+    try:
+        while (running(node.context) and (until is None or not until())
+               and node.input_failure is None):
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        node.stop_input_thread()
+    if node.input_failure is not None:
+        raise node.input_failure
+
+
 def main(args=None) -> int:
     sys.setswitchinterval(GIL_SWITCH_INTERVAL)  # the mesher thread yields the GIL sooner
-    # EventsExecutor: two 1 kHz subscriptions cost the SingleThreadedExecutor of rclpy.spin()
-    # most of a core here.
+    # EventsExecutor for what is left on the executor (the 1 kHz inputs have their thread)
     return run_node(VirtualEnvNode, args=args, name='virtual_env', executor='events',
-                    startup_errors={SceneError: 1, ValueError: 1})
+                    spin=spin, startup_errors={SceneError: 1, ValueError: 1})
 
 
 if __name__ == '__main__':
