@@ -1,6 +1,7 @@
 """The node in-process, with its own rclpy Context: pose in, wrench out, parameters, markers."""
 
 import math
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, WrenchStamped
