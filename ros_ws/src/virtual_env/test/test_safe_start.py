@@ -261,12 +261,15 @@ def test_molar_random_starts_never_pull_in_nor_step(molar_renderer, molar_refere
     x0, n = molar_start(molar_reference, index, depth)
     path = in_out_path(x0, n, np.array(direction) + 1e-3 * n, amplitude, speed, 300,
                        leave=True)
+    # the depth where the path starts (the hand's smoothed path can begin a little off x0,
+    # and the nearest facet need not be the chosen one): what the renderer judges
+    start_depth = R - molar_reference.signed(path[0])[0]
     _, states, into, step = run_path(r, path, frame_z_to(n), molar_reference.signed)
     assert into <= 1e-6, into
     assert step <= MAX_STEP_N, step
     # deeper than reacquire_max_depth (or the centre inside): released until it has left
-    if depth > r.settings.reacquire_max_depth + 1e-5:
-        assert states[0] == rmod.RELEASED
+    if start_depth > r.settings.reacquire_max_depth + 1e-5:
+        assert states[0] == rmod.RELEASED, (start_depth, r.start_reason)
     assert states[-1] == rmod.TRACKING  # once out, it renders again
 
 
