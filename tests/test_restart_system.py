@@ -100,7 +100,7 @@ def _start_control_and_wall(start_node, watcher, env_args: tuple[str, ...]):
 
 
 @pytest.mark.xfail(strict=False, reason=(
-    'issue 13, not yet reliable: passed in 3 of 3 runs on the quiet machine (largest felt step '
+    'issue 13, not yet reliable: passed in 5 of 5 runs on the quiet machine (largest felt step '
     '0.11-0.60 N), but measured 0.5-1.15 N (limit 1 N) on a loaded one; the graph does not fit '
     '2 cores yet (issue 17) and its stalls reach the hand'))
 def test_kill_and_restart_control_and_virtual_env_never_jolt(start_node, ros_domain_id,
@@ -195,8 +195,8 @@ class ContactWatcher(Watcher):
 
 
 @pytest.mark.xfail(strict=False, reason=(
-    'issue 13, not yet reliable: on the quiet machine 2 of 3 runs passed (largest felt step '
-    '0.48-0.60 N); in the 3rd the restart took 9.4 s and a 1.85 N step came 1.2 s after the '
+    'issue 13, not yet reliable: on the quiet machine 4 of 5 runs passed (largest felt step '
+    '0.48-0.63 N); in one the restart took 9.4 s and a 1.85 N step came 1.2 s after the '
     'output resumed; the in-process start in contact ramps in (test_node_safe_start)'))
 def test_restart_virtual_env_while_pushing_on_the_wall_keeps_the_wall(start_node,
                                                                       ros_domain_id, tmp_path):
