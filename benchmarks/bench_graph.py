@@ -12,7 +12,9 @@ part of the time. After ``--warmup`` seconds it measures ``--seconds`` (default 
   of the window that have a ``current_command`` / ``servo_cf`` with the same stamp, from the
   recorder's bag (the recorder's own drops are reported separately, and are 0 when the
   figures count);
-* the recorder's drops and stamp gaps per topic (its ``recording_summary.yaml``);
+* the recorder's drops per topic (its ``recording_summary.yaml``: messages a publisher wrote
+  that the bag lacks, from the publication sequence numbers), and apart from them the gaps in
+  ``leg_states``' stamps (device cycles the driver ran late or skipped: not drops);
 * the driver's command latency (its ``/diagnostics``, windows of ``--diagnostics-period``:
   median of the window medians, worst window p99), late answers, watchdog trips, pacer
   lateness;
@@ -479,9 +481,13 @@ def run(args: argparse.Namespace) -> dict:
         result['recorder'] = {
             'drops_total': summary['drops_total'],
             'max_queue_backlog': summary['max_queue_backlog'],
+            # drops: what a publisher wrote and the bag lacks (publication sequence gaps,
+            # DDS message_lost, not written); stamp gaps are the driver's late cycles
             'topics': {name: {'received': t['received'], 'drops': t['drops'],
                               'dds_message_lost': t['dds_message_lost'],
-                              'stamp_gaps': t.get('stamp_gaps', {}).get('gaps')}
+                              'sequence_missing': t.get('sequence', {}).get('missing'),
+                              'stamp_gaps': t.get('stamp_gaps', {}).get('gaps'),
+                              'stamp_gap_samples': t.get('stamp_gaps', {}).get('missing')}
                        for name, t in summary['topics'].items()}}
         result['bag'] = bag_figures(bag, int(t0 * 1e9), int(t1 * 1e9))
     if args.observer:
@@ -556,6 +562,11 @@ def acceptance(r: dict) -> list[dict]:
     else:
         line(f'observer current_command >= {OBSERVER_RATE_MIN_HZ:g} msg/s', None, None,
              'no observer (--observer)')
+    if 'recorder' in r:
+        leg = r['recorder']['topics'].get('/leg_states', {})
+        line('leg_states stamp gaps: late or skipped device cycles (information)',
+             leg.get('stamp_gaps'), None,
+             f'{leg.get("stamp_gaps")} gaps, {leg.get("stamp_gap_samples")} periods')
     line('late answers (information)', d.get('late_answers'), None,
          f'{d.get("late_answers", math.nan):.0f} of {d.get("cycles", math.nan):.0f} cycles')
     line('watchdog trips (information)', d.get('watchdog_trips'), None,

@@ -7,13 +7,17 @@ Subscriptions are raw (serialised CDR bytes, no deserialisation), reliable, keep
 writes them with rosbags into the bag. The bytes stored are the ones rmw delivered, as
 `ros2 bag record` stores them.
 
-Accounting per topic: received, written, DDS `message_lost` events, and for the topics in
-`gap_topics` (default leg_states: one message per sample) gaps in header stamps — samples
-missing upstream or lost in transport. On shutdown (SIGINT/SIGTERM, which end the spin loop
-of haptic_common.node.run_node, rclpy.(try_)shutdown of the node's context, or destroy_node)
-the queue is drained, the bag is closed (metadata.yaml complete) and the summary is logged and
-written to `<output>/recording_summary.yaml` and into metadata.yaml custom_data
-(`recorder_summary`).
+Accounting per topic: received, written, DDS `message_lost` events, and the messages its
+publisher wrote that never reached the recorder: gaps in the publication sequence numbers
+rmw gives with each message (:class:`SequenceGaps`). These three make a topic's ``drops``.
+For the topics in `gap_topics` (default leg_states: one message per device sample) the gaps
+in the header stamps are reported too (``stamp_gaps``): samples the device did not produce on
+time (a late or skipped driver cycle), which are not the recorder's drops.
+
+On shutdown (SIGINT/SIGTERM, which end the spin loop of haptic_common.node.run_node,
+rclpy.(try_)shutdown of the node's context, or destroy_node) the queue is drained, the bag is
+closed (metadata.yaml complete) and the summary is logged and written to
+`<output>/recording_summary.yaml` and into metadata.yaml custom_data (`recorder_summary`).
 """
 
 from __future__ import annotations
@@ -69,9 +73,57 @@ def stamp_gaps(stamps_ns) -> dict:
     return out
 
 
+class SequenceGaps:
+    """Messages a topic's publisher wrote that the subscriber never took, from the
+    publication sequence numbers (rmw ``publication_sequence_number``: 1, 2, ... per writer).
+
+    rclpy's message info names no writer, so the count holds for a topic with one publisher
+    at a time: a number not above the last one is a new writer (a restarted node), counted in
+    ``writer_changes`` and not as loss. Several publishers at once interleave their numbers;
+    once writer changes exceed :attr:`INTERLEAVED_FRACTION` of the messages the topic is
+    reported as ``interleaved`` and its count is not used (``missing`` None).
+    """
+
+    INTERLEAVED_FRACTION = 0.01
+    __slots__ = ('last', 'missing', 'gaps', 'writer_changes', 'seen', 'unnumbered')
+
+    def __init__(self) -> None:
+        self.last: int | None = None
+        self.missing = 0
+        self.gaps = 0
+        self.writer_changes = 0
+        self.seen = 0
+        self.unnumbered = 0
+
+    def add(self, seq: int | None) -> None:
+        if seq is None:                 # an rmw without sequence numbers
+            self.unnumbered += 1
+            return
+        self.seen += 1
+        last = self.last
+        self.last = seq
+        if last is None:
+            return
+        if seq > last + 1:
+            self.missing += seq - last - 1
+            self.gaps += 1
+        elif seq <= last:
+            self.writer_changes += 1
+
+    @property
+    def interleaved(self) -> bool:
+        return self.writer_changes > max(2, self.INTERLEAVED_FRACTION * self.seen)
+
+    def summary(self) -> dict:
+        usable = self.seen > 0 and not self.interleaved
+        return {'missing': self.missing if usable else None, 'gaps': self.gaps,
+                'writer_changes': self.writer_changes, 'interleaved': self.interleaved,
+                'unnumbered': self.unnumbered}
+
+
 class _TopicStats:
     __slots__ = ('topic', 'msgtype', 'received', 'written', 'lost_events', 'bytes',
-                 'stamps', 'first_ns', 'last_ns', 'normalise')
+                 'stamps', 'first_ns', 'last_ns', 'normalise', 'sequence')
 
     def __init__(self, topic: str, msgtype: str, track_stamps: bool) -> None:
         self.topic = topic
@@ -84,6 +136,7 @@ class _TopicStats:
         self.first_ns = None
         self.last_ns = None
         self.normalise: bool | None = None  # decided on the first message
+        self.sequence = SequenceGaps()
 
 
 class RecorderNode(Node):
@@ -161,13 +214,15 @@ class RecorderNode(Node):
         def on_lost(info, stats=stats):
             stats.lost_events += int(info.total_count_change)
 
-        def on_msg(raw, stats=stats, put=self._queue.put, now=time.time_ns):
+        # Two parameters: rclpy passes the message info (publication sequence number) too.
+        def on_msg(raw, info, stats=stats, put=self._queue.put, now=time.time_ns):
             t = now()
             with self._lock:
                 if self._closing:
                     self._late += 1
                     return
                 stats.received += 1
+                stats.sequence.add(info['publication_sequence_number'])
                 put((stats, t, raw))
 
         sub = self.create_subscription(
@@ -193,7 +248,7 @@ class RecorderNode(Node):
                         info = handle.take_message(msg_type, True)
                         if info is None:
                             break
-                        on_msg(info[0])
+                        on_msg(info[0], info[1])
                         taken += 1
             except InvalidHandle:  # destroyed during shutdown
                 continue
@@ -247,11 +302,12 @@ class RecorderNode(Node):
                 'not_written': s.received - s.written, 'dds_message_lost': s.lost_events,
                 'bytes': s.bytes, 'rate_hz': round((s.written - 1) / dur, 2) if dur > 0 else None,
             }
-            drops = entry['not_written'] + s.lost_events
+            sequence = s.sequence.summary()
+            entry['sequence'] = sequence
+            drops = entry['not_written'] + s.lost_events + (sequence['missing'] or 0)
             if s.stamps is not None:
-                gaps = stamp_gaps(s.stamps)
-                entry['stamp_gaps'] = gaps
-                drops += gaps['missing']
+                # The device's timing, not the recorder's loss: reported, not counted.
+                entry['stamp_gaps'] = stamp_gaps(s.stamps)
             entry['drops'] = drops
             total_drop += drops
             topics[name] = entry

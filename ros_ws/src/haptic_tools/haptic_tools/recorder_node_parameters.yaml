@@ -58,5 +58,6 @@ recorder:
     default_value: [leg_states]
     description: >-
       topics with one message per device sample, whose header stamps are checked for gaps
-      (samples lost upstream or in transport count as drops)
+      (stamp_gaps in the summary: samples the device did not produce on time; the drops are
+      counted from the publication sequence numbers on every topic)
     read_only: true

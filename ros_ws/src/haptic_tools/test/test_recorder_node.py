@@ -9,6 +9,8 @@ import threading
 import time
 
 from geometry_msgs.msg import PoseStamped, WrenchStamped
+from hypothesis import given
+from hypothesis import strategies as st
 import pytest
 import rclpy
 from rclpy.context import Context
@@ -21,7 +23,7 @@ import yaml
 
 from haptic_common.qos import STREAM_QOS
 from haptic_tools import bag_io
-from haptic_tools.recorder_node import RecorderNode, spin_draining, stamp_gaps
+from haptic_tools.recorder_node import RecorderNode, SequenceGaps, spin_draining, stamp_gaps
 
 QOS = STREAM_QOS  # the graph's 1 kHz publishers
 LEGS = [f'leg_{i}' for i in range(1, 7)]
@@ -189,14 +191,93 @@ def test_drop_counting_stamp_gaps_and_empty_arrays(tmp_path, ros_domain_id):
     summary = s.stop()
     leg = summary['topics']['/leg_states']
     assert leg['written'] == n - len(skipped)
+    # Samples the device never sent are stamp gaps, not the recorder's drops: every message
+    # published arrived (no gap in the publication sequence numbers).
     assert leg['stamp_gaps']['missing'] == len(skipped)
     assert leg['stamp_gaps']['gaps'] == 3
     assert leg['stamp_gaps']['period_s'] == pytest.approx(1e-3)
-    assert summary['drops_total'] == len(skipped)
+    assert leg['sequence'] == {'missing': 0, 'gaps': 0, 'writer_changes': 0,
+                               'interleaved': False, 'unnumbered': 0}
+    assert summary['drops_total'] == 0
     msgs = [m for _, _, _, m in bag_io.iter_messages(s.out, ['/current_command'])]
     assert len(msgs) == n
     assert len(msgs[0].position) == 0 and list(msgs[0].effort) == pytest.approx(
         [0.1 * j for j in range(6)])
+
+
+def test_messages_lost_before_the_recorder_are_drops(tmp_path, ros_domain_id):
+    # A keep-last-1 subscription that is not taken from while 50 messages arrive keeps only
+    # the newest: the 49 others were published and never reached the bag.
+    ctx_rec, ctx_pub = _context(ros_domain_id), _context(ros_domain_id)
+    rec = RecorderNode(context=ctx_rec, parameter_overrides=[
+        Parameter('output', value=str(tmp_path / 'bag')),
+        Parameter('topics', value=['leg_states']), Parameter('queue_depth', value=1)])
+    node = Node('fake_graph', context=ctx_pub)
+    try:
+        pub = node.create_publisher(JointState, 'leg_states', QOS)
+        deadline = time.monotonic() + 10.0
+        while pub.get_subscription_count() == 0 or rec._subs[0].get_publisher_count() == 0:
+            assert time.monotonic() < deadline, 'no match'
+            time.sleep(0.02)
+
+        def take_until(received):
+            deadline = time.monotonic() + 10.0
+            while rec._stats['/leg_states'].received < received:
+                assert time.monotonic() < deadline, rec._stats['/leg_states'].received
+                rec.drain()
+                time.sleep(0.01)
+
+        for k in range(10):                     # taken one by one
+            pub.publish(_leg_state(k))
+            take_until(k + 1)
+        for k in range(10, 60):                 # none taken meanwhile
+            pub.publish(_leg_state(k))
+        time.sleep(0.5)
+        take_until(11)
+        time.sleep(0.2)
+        rec.drain()
+        summary = rec.close()
+    finally:
+        rec.destroy_node()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx_rec)
+        rclpy.try_shutdown(context=ctx_pub)
+    leg = summary['topics']['/leg_states']
+    assert leg['received'] == 11
+    assert leg['sequence']['missing'] == 49 and leg['sequence']['gaps'] == 1
+    assert leg['drops'] == 49 and summary['drops_total'] == 49
+    assert leg['received'] + leg['drops'] == 60          # every published message accounted
+
+
+def test_sequence_gaps_count_what_is_missing_between_the_first_and_last():
+    g = SequenceGaps()
+    for seq in [5, 6, 8, 9, 13]:                # before 5: subscribed later, not counted
+        g.add(seq)
+    assert g.summary() == {'missing': 4, 'gaps': 2, 'writer_changes': 0,
+                           'interleaved': False, 'unnumbered': 0}
+    for seq in [1, 2, 3]:                       # a restarted publisher starts again at 1
+        g.add(seq)
+    assert g.summary()['missing'] == 4 and g.summary()['writer_changes'] == 1
+    g.add(None)
+    assert g.summary()['unnumbered'] == 1
+
+
+@given(st.lists(st.booleans(), min_size=1, max_size=300))
+def test_sequence_gaps_received_plus_missing_is_what_was_published(kept):
+    g = SequenceGaps()
+    seqs = [1] + [k + 2 for k, keep in enumerate(kept) if keep]   # the first one arrives
+    for seq in seqs:
+        g.add(seq)
+    assert g.seen + g.summary()['missing'] == seqs[-1]
+
+
+def test_sequence_gaps_of_interleaved_writers_are_not_counted():
+    g = SequenceGaps()
+    for k in range(1, 50):                      # two publishers of /diagnostics at once
+        g.add(k)
+        g.add(100 + k)
+    s = g.summary()
+    assert s['interleaved'] and s['missing'] is None
 
 
 def test_stamp_gaps_unit():
