@@ -7,7 +7,10 @@ cycle in-process; README, "The whole graph in real time"). A :class:`RawIntake` 
 subscriptions that one thread waits on itself: :meth:`RawIntake.wait` blocks in ``rcl_wait``
 (the GIL released) until a message is in or the timeout ends, :meth:`RawIntake.drain` takes
 what is queued without waiting (one ``take`` of ~1 µs per subscription when nothing is). Each
-taken message goes to its subscription's ``handle(data, received_s)`` as serialised CDR.
+taken message goes to its subscription's ``handle(data, received_s)`` as serialised CDR, with
+the time the middleware received it (rmw's reception timestamp, :func:`received_s`): a
+message queued while the thread simulated or computed keeps its true arrival time, so ages and
+latencies measured from it are the transport's, not the taking thread's schedule.
 
 The subscriptions belong to a helper node (``<node name>_<suffix>``, no parameter services)
 that no executor spins, as the front end's sampler node does: an executor would otherwise take
@@ -28,7 +31,15 @@ from rclpy.qos_overriding_options import QoSOverridingOptions, _declare_qos_para
 from rclpy.subscription import Subscription
 
 RawHandler = Callable[[bytes, float], None]
-"""``handle(data, received_s)``: raw CDR of one message and the wall-clock time it was taken."""
+"""``handle(data, received_s)``: raw CDR of one message and the wall-clock time [s] it was
+received (:func:`received_s`)."""
+
+
+def received_s(info: dict) -> float:
+    """Wall-clock time [s] the middleware received a message (``received_timestamp`` of its
+    message info, system clock like ``time.time()``); the time now where the rmw gives none."""
+    stamp_ns = info.get('received_timestamp')
+    return stamp_ns * 1e-9 if stamp_ns else time.time()
 
 
 class RawIntake:
@@ -81,7 +92,7 @@ class RawIntake:
                     message = sub.handle.take_message(sub.msg_type, True)
                     if message is None:
                         break
-                    handle(message[0], time.time())
+                    handle(message[0], received_s(message[1]))
                     taken += 1
         return taken
 
@@ -96,7 +107,7 @@ class RawIntake:
                 if message is None:
                     busy.remove(entry)
                     continue
-                handle(message[0], time.time())
+                handle(message[0], received_s(message[1]))
                 taken += 1
         return taken
 
@@ -122,7 +133,7 @@ class RawIntake:
                 with sub.handle:
                     message = sub.handle.take_message(sub.msg_type, True)
                 if message is not None:
-                    handle(message[0], time.time())
+                    handle(message[0], received_s(message[1]))
                     taken += 1
         return taken
 

@@ -106,3 +106,36 @@ def test_interleaved_drain_takes_lock_step_streams_in_arrival_order(graph):
         assert order == ['a0', 'b0', 'a1', 'b1', 'a2', 'b2']
     finally:
         intake.destroy()
+
+
+@pytest.mark.parametrize('interleave', [False, True])
+def test_a_message_taken_late_keeps_the_time_it_arrived(graph, interleave):
+    """received_s is the middleware's reception time: a message that waited 0.3 s in the queue
+    (its thread busy) is not reported as received when it was taken."""
+    node, peer = graph
+    got = []
+    intake = RawIntake(node, 'intake', interleave=interleave)
+    intake.subscribe(WrenchStamped, 'late', INPUT_QOS, lambda d, t: got.append(t))
+    try:
+        pub = peer.create_publisher(WrenchStamped, 'late', INPUT_QOS)
+        deadline = time.monotonic() + 5.0
+        while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        sent = time.time()
+        pub.publish(WrenchStamped())
+        time.sleep(0.3)
+        taken_at = time.time()
+        while not got and time.monotonic() < deadline:
+            intake.wait(0.5)
+        assert len(got) == 1
+        assert sent - 0.01 <= got[0] < sent + 0.15 < taken_at
+    finally:
+        intake.destroy()
+
+
+def test_received_s_falls_back_to_now_without_a_reception_timestamp():
+    from haptic_common.raw_intake import received_s
+    assert received_s({'received_timestamp': 1_500_000_000_250_000_000}) == pytest.approx(
+        1_500_000_000.25)
+    for info in ({}, {'received_timestamp': 0}, {'received_timestamp': None}):
+        assert abs(received_s(info) - time.time()) < 1.0

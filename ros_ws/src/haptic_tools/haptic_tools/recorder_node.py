@@ -2,9 +2,11 @@
 
 `ros2 run haptic_tools recorder_node --ros-args -p output:=bags/open_loop -p strategy:=open_loop`
 
-Subscriptions are raw (serialised CDR bytes, no deserialisation), reliable, keep-last depth
-`queue_depth`; the callback only stamps the receive time and queues the bytes; a writer thread
-writes them with rosbags into the bag. The bytes stored are the ones rmw delivered, as
+Subscriptions are raw (serialised CDR bytes, no deserialisation), keep-last depth
+`queue_depth`, best effort unless `reliability` is `reliable` (haptic_common.qos.recorder_qos:
+a reliable reader costs the real-time writers acknowledgements and re-sends); the callback
+only stamps the receive time and queues the bytes; a writer thread writes them with rosbags
+into the bag. The bytes stored are the ones rmw delivered, as
 `ros2 bag record` stores them.
 
 Accounting per topic: received, written, DDS `message_lost` events, and the messages its
@@ -147,7 +149,7 @@ class RecorderNode(Node):
         self.output = Path(values['output'] or 'bags/session_' +
                            datetime.datetime.now().strftime('%Y%m%d_%H%M%S'))
         self.auto_discover = values['auto_discover']
-        self._qos = recorder_qos(values['queue_depth'])
+        self._qos = recorder_qos(values['queue_depth'], values['reliability'] == 'reliable')
         self._gap_topics = {self.resolve_topic_name(t) for t in values['gap_topics']}
         custom = {'recorder': 'haptic_tools/recorder_node'}
         if values['strategy']:

@@ -49,10 +49,21 @@ recorder:
   queue_depth:
     type: int
     default_value: 1000
-    description: 'keep-last depth of each (reliable) subscription: 1 s of a 1 kHz stream'
+    description: 'keep-last depth of each subscription: 1 s of a 1 kHz stream'
     read_only: true
     validation:
       bounds<>: [1, 100000]
+  reliability:
+    type: string
+    default_value: 'best_effort'
+    description: >-
+      QoS reliability of the subscriptions. best_effort: the publishers only send (what is lost
+      shows as drops, from the publication sequence numbers); reliable: they also take this
+      reader's acknowledgements and re-send what it missed, on the real-time threads of driver
+      and control
+    read_only: true
+    validation:
+      one_of<>: [[best_effort, reliable]]
   gap_topics:
     type: string_array
     default_value: [leg_states]
