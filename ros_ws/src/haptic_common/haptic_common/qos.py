@@ -10,10 +10,11 @@ subscription matches reliable *and* best-effort publishers, so a client that pub
 is heard, and a late sample is worth less than the newest one anyway. Each of these
 subscriptions also takes ``QoSOverridingOptions`` (:data:`STREAM_INPUT_OVERRIDES`): a user may
 set ``qos_overrides.<topic>.subscription.reliability``/``depth`` at start. The recorder
-(:func:`recorder_qos`) is BEST_EFFORT with a deep history by default: every reliable reader
-makes the real-time writers process its acknowledgements and re-send what it missed, on their
-SCHED_FIFO threads (README, issue 17); its drops are counted from the publication sequence
-numbers either way, and it can be made RELIABLE (its ``reliability`` parameter). The
+(:func:`recorder_qos`) is RELIABLE by default, with a deep history: it needs every sample.
+A reliable reader makes the real-time writers process its acknowledgements and re-send what
+it missed, on their SCHED_FIFO threads (README, issue 17), so it can be made BEST_EFFORT (its
+``reliability`` parameter); its drops are counted from the publication sequence numbers
+either way. The
 reliable command inputs (``engagement``, ``sim/hand_target``, ``sim/hand_grip``) take a
 ``depth`` override (:data:`DEPTH_OVERRIDES`).
 """
@@ -68,8 +69,8 @@ LATCHED_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
 """scene_markers: late joiners get the scene."""
 
 
-def recorder_qos(depth: int, reliable: bool = False) -> QoSProfile:
-    """A recorder's subscription: keep-last ``depth``, best effort unless ``reliable``."""
+def recorder_qos(depth: int, reliable: bool = True) -> QoSProfile:
+    """A recorder's subscription: keep-last ``depth``, reliable unless told otherwise."""
     return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST,
                       reliability=ReliabilityPolicy.RELIABLE if reliable
                       else ReliabilityPolicy.BEST_EFFORT)

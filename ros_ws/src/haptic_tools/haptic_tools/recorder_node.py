@@ -3,7 +3,7 @@
 `ros2 run haptic_tools recorder_node --ros-args -p output:=bags/open_loop -p strategy:=open_loop`
 
 Subscriptions are raw (serialised CDR bytes, no deserialisation), keep-last depth
-`queue_depth`, best effort unless `reliability` is `reliable` (haptic_common.qos.recorder_qos:
+`queue_depth`, reliable unless `reliability` is `best_effort` (haptic_common.qos.recorder_qos:
 a reliable reader costs the real-time writers acknowledgements and re-sends); the callback
 only stamps the receive time and queues the bytes; a writer thread writes them with rosbags
 into the bag. The bytes stored are the ones rmw delivered, as
@@ -11,7 +11,9 @@ into the bag. The bytes stored are the ones rmw delivered, as
 
 Accounting per topic: received, written, DDS `message_lost` events, and the messages its
 publisher wrote that never reached the recorder: gaps in the publication sequence numbers
-rmw gives with each message (:class:`SequenceGaps`). These three make a topic's ``drops``.
+rmw gives with each message (:class:`SequenceGaps`). A topic's ``drops`` are the messages not
+written plus the larger of the last two (a best-effort reader's middleware reports the gaps it
+sees as ``message_lost`` too).
 For the topics in `gap_topics` (default leg_states: one message per device sample) the gaps
 in the header stamps are reported too (``stamp_gaps``): samples the device did not produce on
 time (a late or skipped driver cycle), which are not the recorder's drops.
@@ -306,7 +308,9 @@ class RecorderNode(Node):
             }
             sequence = s.sequence.summary()
             entry['sequence'] = sequence
-            drops = entry['not_written'] + s.lost_events + (sequence['missing'] or 0)
+            # A best-effort reader's middleware reports the same gaps as message_lost: the
+            # larger of the two counts, not their sum.
+            drops = entry['not_written'] + max(s.lost_events, sequence['missing'] or 0)
             if s.stamps is not None:
                 # The device's timing, not the recorder's loss: reported, not counted.
                 entry['stamp_gaps'] = stamp_gaps(s.stamps)

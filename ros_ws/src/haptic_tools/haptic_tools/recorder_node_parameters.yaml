@@ -55,12 +55,12 @@ recorder:
       bounds<>: [1, 100000]
   reliability:
     type: string
-    default_value: 'best_effort'
+    default_value: 'reliable'
     description: >-
-      QoS reliability of the subscriptions. best_effort: the publishers only send (what is lost
-      shows as drops, from the publication sequence numbers); reliable: they also take this
-      reader's acknowledgements and re-send what it missed, on the real-time threads of driver
-      and control
+      QoS reliability of the subscriptions. reliable: the publishers re-send what this reader
+      missed, and take its acknowledgements, on the real-time threads of driver and control;
+      best_effort: they only send (what is lost shows as drops, from the publication sequence
+      numbers; 0-2 % of the samples on a saturated 2-core machine)
     read_only: true
     validation:
       one_of<>: [[best_effort, reliable]]

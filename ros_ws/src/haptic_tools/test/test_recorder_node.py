@@ -355,3 +355,19 @@ def test_parameters_are_described_and_read_only(tmp_path, ros_domain_id):
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+@pytest.mark.parametrize('reliability', ['reliable', 'best_effort'])
+def test_reliability_parameter_sets_the_subscriptions_qos(tmp_path, ros_domain_id, reliability):
+    from rclpy.qos import ReliabilityPolicy
+    ctx = _context(ros_domain_id)
+    try:
+        rec = RecorderNode(context=ctx, parameter_overrides=[
+            Parameter('output', value=str(tmp_path / 'bag')),
+            Parameter('reliability', value=reliability)])
+        policies = {sub.qos_profile.reliability for sub in rec._subs}
+        rec.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+    assert policies == {ReliabilityPolicy.RELIABLE if reliability == 'reliable'
+                        else ReliabilityPolicy.BEST_EFFORT}
