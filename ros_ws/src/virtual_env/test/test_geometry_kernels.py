@@ -1,10 +1,12 @@
 """Numba geometry kernels: plane projection, feature distances, the multi-contact proxy."""
 
-from hypothesis import given, settings
+import itertools
+
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 import numpy as np
 import pytest
-from scipy.optimize import minimize
+from scipy.optimize import linprog, minimize
 
 from virtual_env import _geometry_kernels as geometry
 from virtual_env.renderer import Renderer
@@ -36,6 +38,10 @@ unit = st.tuples(*[st.floats(-1.0, 1.0)] * 3).filter(lambda v: np.linalg.norm(v)
 
 
 @settings(max_examples=60, deadline=None)
+@example(  # nearly dependent planes whose feasible set starts 5e5 m away: skipped
+    normals=[(0.0, 0.0, -1.0), (0.25, 5.960464477539063e-08, 0.4296875), (0.0, 0.0, 1.0),
+             (-1.0, 0.0, 0.0)],
+    offsets=[0.0, 0.0, -1.0, 0.125, 0.0, 0.0], x=(0.0, 0.0, 0.0))
 @given(
     normals=st.lists(unit, min_size=1, max_size=geometry.MAX_PLANES),
     offsets=st.lists(st.floats(-1.0, 1.0), min_size=geometry.MAX_PLANES),
@@ -58,9 +64,15 @@ def test_project_on_planes_is_the_qp_optimum(normals, offsets, x):
         options={'ftol': 1e-14, 'maxiter': 500},
     )
     if mask < 0:
-        # only degenerate (near-parallel active planes) sets are skipped; then SLSQP must not
-        # find a clearly better feasible point either
-        assert not ref.success or np.any(n @ ref.x < planes[:k, 3] - 1e-6)
+        # only infeasible or degenerate sets are skipped: degenerate, two or three of the
+        # planes nearly dependent (the Gram determinant the kernel divides by below 1e-9);
+        # their feasible set may start arbitrarily far away (one case: 5e5 m off along a
+        # 1e-7 component), so SLSQP finding a point there says nothing.
+        feasible = linprog(np.zeros(3), A_ub=-n, b_ub=-planes[:k, 3],
+                           bounds=[(None, None)] * 3).status == 0
+        grams = [np.linalg.det(n[list(ix)] @ n[list(ix)].T) for size in (2, 3)
+                 for ix in itertools.combinations(range(k), size)]
+        assert not feasible or (grams and min(grams) < 1e-8), grams
         return
     q = np.array([q0, q1, q2])
     # rounding grows with the length of the step (near-parallel planes need long ones)
