@@ -49,23 +49,10 @@ def test_the_profile_sets_the_announcement_period_and_is_the_default():
     period = participant.find(f'{NS}rtps/{NS}builtin/{NS}discovery_config/{NS}leaseAnnouncement')
     seconds = int(period.find(f'{NS}sec').text) + 1e-9 * int(period.find(f'{NS}nanosec').text)
     assert seconds == 0.5
-    # nothing else changed from Fast DDS's defaults but the transports
+    # nothing else changed from Fast DDS's defaults
     assert [e.tag for e in participant.iter()][1:] == [
-        f'{NS}{t}' for t in ('rtps', 'userTransports', 'transport_id', 'transport_id',
-                             'useBuiltinTransports', 'builtin', 'discovery_config',
-                             'leaseAnnouncement', 'sec', 'nanosec')]
-
-
-def test_the_profile_keeps_fast_dds_transports_with_a_larger_shared_memory_queue():
-    root = ET.parse(package_file('haptic_common', 'config', 'fastdds_profiles.xml')).getroot()
-    descriptors = {d.find(f'{NS}transport_id').text: d
-                   for d in root.find(f'{NS}transport_descriptors')}
-    used = [t.text for t in root.find(f'{NS}participant/{NS}rtps/{NS}userTransports')]
-    # the builtin pair, shared memory first (Fast DDS prefers it between local processes)
-    assert [descriptors[t].find(f'{NS}type').text for t in used] == ['SHM', 'UDPv4']
-    shm = descriptors[used[0]]
-    assert int(shm.find(f'{NS}port_queue_capacity').text) >= 8000   # 1 s of the recorder's
-    assert int(shm.find(f'{NS}segment_size').text) >= 4 * 2 ** 20
+        f'{NS}{t}' for t in ('rtps', 'builtin', 'discovery_config', 'leaseAnnouncement', 'sec',
+                             'nanosec')]
 
 
 def test_fast_dds_accepts_the_profile(tmp_path, ros_domain_id):
@@ -85,30 +72,3 @@ def test_fast_dds_accepts_the_profile(tmp_path, ros_domain_id):
     assert out.returncode == 0 and 'ok' in out.stdout, out.stderr
     assert 'XMLPARSER' not in out.stderr and 'Error' not in out.stderr, out.stderr
     assert Path(path).read_text().count('is_default_profile') == 1
-
-
-@pytest.mark.skipif(not Path('/dev/shm').is_dir(), reason='no /dev/shm: no Fast DDS SHM here')
-def test_a_participant_with_the_profile_uses_its_shared_memory_segment(tmp_path, ros_domain_id):
-    """The transport descriptor is in effect: the participant's segment in /dev/shm has the
-    profile's size (Fast DDS's default is 512 kB)."""
-    import os
-    import subprocess
-    import sys
-
-    path = package_file('haptic_common', 'config', 'fastdds_profiles.xml')
-    env = dict(os.environ, FASTRTPS_DEFAULT_PROFILES_FILE=str(path),
-               ROS_DOMAIN_ID=str(ros_domain_id))
-    code = ('import os, time\nimport rclpy\nfrom std_msgs.msg import String\n'
-            'rclpy.init()\nn = rclpy.create_node("dds_segment_probe")\n'
-            'p = n.create_publisher(String, "probe", 10)\n'
-            's = n.create_subscription(String, "probe", lambda m: None, 10)\n'
-            'time.sleep(0.3)\np.publish(String(data="x"))\ntime.sleep(0.2)\n'
-            # the segments this process maps (its own: it talks to itself only)
-            'maps = {line.split()[-1] for line in open("/proc/self/maps")\n'
-            '        if "/dev/shm/fastrtps_" in line and "port" not in line}\n'
-            'print(max(os.path.getsize(f) for f in maps))\n'
-            'n.destroy_node()\nrclpy.shutdown()\n')
-    out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True,
-                         timeout=60, cwd=tmp_path)
-    assert out.returncode == 0, out.stderr
-    assert int(out.stdout.split()[-1]) >= 4 * 2 ** 20, out.stdout
