@@ -106,3 +106,65 @@ def test_installed_node_exits_nonzero_on_bad_scene(virtual_env, scene):
         proc.stop()
     assert proc.returncode == 1, proc.log
     assert scene in proc.log
+
+
+def _thread_policies(pid: int) -> dict[str, list[tuple[int, int]]]:
+    """Thread name -> [(scheduling policy, real-time priority)] of a process (/proc)."""
+    from pathlib import Path
+
+    out: dict[str, list[tuple[int, int]]] = {}
+    for task in Path(f'/proc/{pid}/task').iterdir():
+        try:
+            name = (task / 'comm').read_text().strip()
+            fields = (task / 'stat').read_text().rsplit(')', 1)[1].split()
+        except OSError:
+            continue  # the thread ended meanwhile
+        # after the name: state is field 3 of stat; rt_priority 40, policy 41
+        out.setdefault(name if task.name != str(pid) else '<main>', []).append(
+            (int(fields[38]), int(fields[37])))
+    return out
+
+
+def _fifo_permitted() -> bool:
+    import os
+    import resource
+
+    return os.geteuid() == 0 or resource.getrlimit(resource.RLIMIT_RTPRIO)[0] > 0
+
+
+@pytest.mark.skipif(not _fifo_permitted(), reason='SCHED_FIFO not permitted here')
+@pytest.mark.parametrize('real_time', [True, False])
+def test_the_render_path_runs_sched_fifo_and_the_rest_normally(virtual_env, real_time):
+    """Real time: the input thread that renders and the DDS threads at realtime_priority
+    (SCHED_FIFO 1), the executor's thread and the mesher normally scheduled; sim time: all
+    normal."""
+    import os
+    import time
+
+    args = ['-p', 'scene:=drill_tooth'] + ([] if real_time else ['-p', 'use_sim_time:=true'])
+    proc = virtual_env(*args)
+    try:
+        pid = proc.proc.pid
+        assert _poll(lambda: {'ve_inputs', 'tooth_mesher'} <= set(_thread_policies(pid)),
+                     60.0), (_thread_policies(pid), proc.log_path.read_text()[-2000:])
+        time.sleep(0.5)  # the input thread raises itself right after naming itself
+        policies = _thread_policies(pid)
+    finally:
+        proc.stop()
+    expected = (os.SCHED_FIFO, 1) if real_time else (os.SCHED_OTHER, 0)
+    dds = [p for name, ps in policies.items() if name.startswith('dds.shm') for p in ps]
+    assert dds and all(p == expected for p in dds), policies
+    assert policies['ve_inputs'] == [expected], policies
+    assert policies['<main>'] == [(os.SCHED_OTHER, 0)], policies
+    assert policies['tooth_mesher'] == [(os.SCHED_OTHER, 0)], policies
+
+
+def _poll(condition, timeout_s: float) -> bool:
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(0.1)
+    return condition()

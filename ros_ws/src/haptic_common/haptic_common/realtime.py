@@ -3,6 +3,8 @@
 The driver's device loop runs SCHED_FIFO with 1 us timer slack; the driver's other threads
 and the whole control process run SCHED_FIFO one level lower, so the path driver -> control
 -> driver is not queued behind other processes on a 2-core machine (README, benchmarks).
+virtual_env's render path (its input thread and DDS threads) runs SCHED_FIFO below them, so
+that a pose is rendered before the normally scheduled recorder and observers take the core.
 A CPU affinity (:func:`parse_cpu_list`, :func:`try_cpu_affinity`; the nodes' ``cpu_affinity``
 parameter) keeps that sequential round trip on one core and leaves the other cores to the
 normally scheduled processes (virtual_env, the recorder, observers).
@@ -51,9 +53,11 @@ def set_timer_slack(slack_s: float) -> bool:
     return _prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(max(1, round(slack_s * 1e9))))
 
 
-def set_fifo_priority(priority: int, *, whole_process: bool = False) -> None:
+def set_fifo_priority(priority: int, *, whole_process: bool = False,
+                      except_threads: frozenset[int] = frozenset()) -> None:
     """SCHED_FIFO ``priority`` (1-99) for the calling thread, or for every thread the process
-    has now (DDS threads included; threads started later inherit it from their creator).
+    has now (DDS threads included; threads started later inherit it from their creator) but
+    those whose native ids are in ``except_threads``.
 
     Raises OSError (e.g. not permitted) or AttributeError (no SCHED_FIFO on this platform).
     """
@@ -62,20 +66,33 @@ def set_fifo_priority(priority: int, *, whole_process: bool = False) -> None:
         os.sched_setscheduler(0, os.SCHED_FIFO, param)
         return
     for task in os.listdir('/proc/self/task'):
+        if int(task) in except_threads:
+            continue
         try:
             os.sched_setscheduler(int(task), os.SCHED_FIFO, param)
         except ProcessLookupError:
             pass  # the thread ended meanwhile
 
 
+def set_normal_scheduling(thread_id: int = 0) -> bool:
+    """SCHED_OTHER for a thread (native id; 0: the calling one), e.g. a worker started by a
+    SCHED_FIFO thread, which inherits its policy. True when set (or already normal)."""
+    try:
+        os.sched_setscheduler(thread_id, os.SCHED_OTHER, os.sched_param(0))
+    except (OSError, AttributeError):
+        return False
+    return True
+
+
 def try_fifo_priority(priority: int, logger: Logger, *, whole_process: bool = False,
-                      what: str = 'this thread') -> bool:
+                      what: str = 'this thread',
+                      except_threads: frozenset[int] = frozenset()) -> bool:
     """:func:`set_fifo_priority` when ``priority > 0``; when the system refuses, log a warning
     and go on with normal scheduling. True when the priority was set."""
     if priority <= 0:
         return False
     try:
-        set_fifo_priority(priority, whole_process=whole_process)
+        set_fifo_priority(priority, whole_process=whole_process, except_threads=except_threads)
     except (OSError, AttributeError) as exc:
         logger.warning(f'SCHED_FIFO priority {priority} for {what} not permitted ({exc}); '
                        'running with normal scheduling')

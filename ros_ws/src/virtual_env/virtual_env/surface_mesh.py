@@ -22,6 +22,8 @@ import time
 
 import numpy as np
 
+from haptic_common.realtime import set_normal_scheduling, set_thread_name
+
 from ._voxel_kernels import MESH_CHUNK
 from .drilling import ToothState
 
@@ -186,6 +188,11 @@ class BackgroundMesher:
     def start(self) -> None:
         self._thread.start()
 
+    @property
+    def native_id(self) -> int | None:
+        """The meshing thread's OS id (None before :meth:`start`)."""
+        return self._thread.native_id
+
     def replace(self, mesher: SurfaceMesher | None) -> None:
         """Mesh ``mesher`` from the next batch on (None: nothing); waits for a running batch."""
         with self._batch:
@@ -197,6 +204,10 @@ class BackgroundMesher:
             self._thread.join(timeout)
 
     def _run(self) -> None:
+        # Meshing is background work: normal scheduling even when started by a SCHED_FIFO
+        # thread (virtual_env's render path, haptic_common.realtime), whose policy it inherits.
+        set_normal_scheduling()
+        set_thread_name(self._thread.name)  # its own line in top -H and /proc
         while not self._stop.wait(self.period):
             with self._batch:
                 mesher = self._mesher

@@ -52,7 +52,7 @@ from haptic_common.qos import (
     stream_input_qos,
 )
 from haptic_common.raw_intake import RawIntake
-from haptic_common.realtime import set_thread_name
+from haptic_common.realtime import set_thread_name, try_fifo_priority
 from haptic_common.rotations import matrix_from_quaternion_into, quaternion_from_matrix
 from haptic_common.validation import (
     STAMP_TOLERANCE_S,
@@ -107,6 +107,7 @@ class VirtualEnvNode(Node):
         super().__init__('virtual_env_node', **kwargs)
         self._candidate: Renderer | None = None
         self.renderer: Renderer | None = None  # built below, from the start values
+        self._input_priority = 0  # SCHED_FIFO of the input thread (raise_render_path)
         self.parameters = ParameterBinding(self, VIRTUAL_ENV_NODE_PARAMETERS,
                                            validate=self._validate_parameters,
                                            apply=self._apply_parameters)
@@ -347,8 +348,11 @@ class VirtualEnvNode(Node):
             return
         self._inputs_stop.clear()
 
+        priority = self._input_priority
+
         def inputs() -> None:
             set_thread_name('ve_inputs')
+            try_fifo_priority(priority, self.get_logger(), what='the render thread')
             try:
                 while not self._inputs_stop.is_set() and running(self.context):
                     # a sample's pose then its twist; a queue of samples in turn, as they came
@@ -358,6 +362,27 @@ class VirtualEnvNode(Node):
 
         self._input_thread = threading.Thread(target=inputs, name='ve_inputs', daemon=True)
         self._input_thread.start()
+
+    @property
+    def render_priority(self) -> int:
+        """SCHED_FIFO priority of the render path: ``realtime_priority``, 0 with sim time."""
+        if self.get_parameter('use_sim_time').value:
+            return 0
+        return int(self.parameters['realtime_priority'])
+
+    def raise_render_path(self) -> bool:
+        """SCHED_FIFO :attr:`render_priority` for the process's threads but this one (the
+        executor's) and the mesher's: the DDS threads that deliver measured_cp/cv to the
+        input thread, which raises itself when :meth:`start_input_thread` starts it after this
+        call. True when set."""
+        keep_normal = {threading.get_native_id()}
+        if self.mesh_worker is not None and self.mesh_worker.native_id is not None:
+            keep_normal.add(self.mesh_worker.native_id)
+        raised = try_fifo_priority(self.render_priority, self.get_logger(), whole_process=True,
+                                   what="virtual_env's render path",
+                                   except_threads=frozenset(keep_normal))
+        self._input_priority = self.render_priority if raised else 0
+        return raised
 
     def stop_input_thread(self, timeout_s: float = 1.0) -> None:
         thread, self._input_thread = self._input_thread, None
@@ -729,7 +754,9 @@ def _orientation_z_to(n: np.ndarray) -> tuple[float, float, float, float]:
 
 def spin(node: VirtualEnvNode, executor, until=None) -> None:
     """The inputs on the node's input thread, the executor on this one, until ``until()`` or
-    the stop; an error of the input thread is raised here."""
+    the stop; an error of the input thread is raised here. In real time the render path runs
+    SCHED_FIFO (``realtime_priority``): rendered before the normally scheduled processes."""
+    node.raise_render_path()
     node.start_input_thread()
     try:
         while (running(node.context) and (until is None or not until())

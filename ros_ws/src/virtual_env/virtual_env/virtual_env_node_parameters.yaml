@@ -156,3 +156,14 @@ virtual_env_node:
     read_only: true
     validation:
       bounds<>: [0.0, 60.0]
+  realtime_priority:
+    type: int
+    default_value: 1
+    description: >-
+      SCHED_FIFO priority of the render path (the input thread that renders each measured_cp
+      and the DDS threads that deliver it), set at start with wall-clock time only (ignored
+      with use_sim_time); keep it below control_node's realtime_priority. The executor thread
+      and the mesher stay normally scheduled. 0 = normal scheduling (read at start)
+    read_only: true
+    validation:
+      bounds<>: [0, 99]
