@@ -7,7 +7,7 @@ virtual_env's render path (its input thread and DDS threads) runs SCHED_FIFO bel
 that a pose is rendered before the normally scheduled recorder and observers take the core.
 A CPU affinity (:func:`parse_cpu_list`, :func:`try_cpu_affinity`; the nodes' ``cpu_affinity``
 parameter) keeps that sequential round trip on one core and leaves the other cores to the
-normally scheduled processes (virtual_env, the recorder, observers).
+other processes (virtual_env's normally scheduled threads, the recorder, observers).
 """
 
 from __future__ import annotations
