@@ -134,7 +134,8 @@ def _fifo_permitted() -> bool:
 
 @pytest.mark.skipif(not _fifo_permitted(), reason='SCHED_FIFO not permitted here')
 @pytest.mark.parametrize('real_time', [True, False])
-def test_the_render_path_runs_sched_fifo_and_the_rest_normally(virtual_env, real_time):
+def test_the_render_path_runs_sched_fifo_and_the_rest_normally(virtual_env, client,
+                                                              real_time):
     """Real time: the input thread that renders and the DDS threads at realtime_priority
     (SCHED_FIFO 1), the executor's thread and the mesher normally scheduled; sim time: all
     normal."""
@@ -145,8 +146,9 @@ def test_the_render_path_runs_sched_fifo_and_the_rest_normally(virtual_env, real
     proc = virtual_env(*args)
     try:
         pid = proc.proc.pid
-        assert _poll(lambda: {'ve_inputs', 'tooth_mesher'} <= set(_thread_policies(pid)),
-                     60.0), (_thread_policies(pid), proc.log_path.read_text()[-2000:])
+        assert spin_until(client[1], lambda: {'ve_inputs', 'tooth_mesher'}
+                          <= set(_thread_policies(pid)), 60.0), (
+            _thread_policies(pid), proc.log_path.read_text()[-2000:])
         time.sleep(0.5)  # the input thread raises itself right after naming itself
         policies = _thread_policies(pid)
     finally:
@@ -157,14 +159,3 @@ def test_the_render_path_runs_sched_fifo_and_the_rest_normally(virtual_env, real
     assert policies['ve_inputs'] == [expected], policies
     assert policies['<main>'] == [(os.SCHED_OTHER, 0)], policies
     assert policies['tooth_mesher'] == [(os.SCHED_OTHER, 0)], policies
-
-
-def _poll(condition, timeout_s: float) -> bool:
-    import time
-
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if condition():
-            return True
-        time.sleep(0.1)
-    return condition()

@@ -46,7 +46,7 @@ class GroundTruth:
         else:
             position, quat = pose_parts(truth.tcp_pose)
             pose = [*position.tolist(), *quat.tolist()]
-        return pose, np.asarray(truth.felt_wrench, dtype=np.float64).reshape(6).tolist()
+        return pose, self.wrench().tolist()
 
     def wrench(self) -> np.ndarray | None:
         """(6,) [fx, fy, fz, tx, ty, tz] the hand feels, at the TCP, base frame."""

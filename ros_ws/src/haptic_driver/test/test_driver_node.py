@@ -105,7 +105,7 @@ class Harness:
     def backend(self):
         return self.backends[-1]
 
-    def spin_until(self, condition, timeout: float=10.0) -> bool:
+    def spin_until(self, condition, timeout: float = 10.0) -> bool:
         return wait_until(self.executor, condition, timeout, 0.01)
 
     def spin_for(self, seconds):

@@ -347,7 +347,6 @@ class VirtualEnvNode(Node):
         if self._input_thread is not None:
             return
         self._inputs_stop.clear()
-
         priority = self._input_priority
 
         def inputs() -> None:
@@ -378,10 +377,11 @@ class VirtualEnvNode(Node):
         keep_normal = {threading.get_native_id()}
         if self.mesh_worker is not None and self.mesh_worker.native_id is not None:
             keep_normal.add(self.mesh_worker.native_id)
-        raised = try_fifo_priority(self.render_priority, self.get_logger(), whole_process=True,
+        priority = self.render_priority
+        raised = try_fifo_priority(priority, self.get_logger(), whole_process=True,
                                    what="virtual_env's render path",
                                    except_threads=frozenset(keep_normal))
-        self._input_priority = self.render_priority if raised else 0
+        self._input_priority = priority if raised else 0
         return raised
 
     def stop_input_thread(self, timeout_s: float = 1.0) -> None:
