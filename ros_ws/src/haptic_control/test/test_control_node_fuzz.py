@@ -46,7 +46,11 @@ class Clock:
 
 
 def good(n):
-    Clock.ns += 1_000_000
+    # 1 ms after the newest sample the node took: an accepted fuzzed sample may have moved its
+    # time on, and an older stamp is out of order until a new time base has lasted
+    # TIME_BASE_RESET_S of wall time (which made the answer depend on the test's speed)
+    taken_ns = round(n._sample_time * 1e9) if math.isfinite(n._sample_time) else 0
+    Clock.ns = max(Clock.ns, taken_ns) + 1_000_000
     msg = JointState(name=list(LEG_NAMES), position=list(DEVICE.home_legs),
                      velocity=[0.0] * 6, effort=[0.0] * 6)
     msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(Clock.ns, 1_000_000_000)
