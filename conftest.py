@@ -6,9 +6,21 @@
 * ``ros_context``: an initialised rclpy Context on that domain, shut down afterwards.
 
 Process start/stop for the system tests is in tests/conftest.py.
+
+The test process's own participants (watchers, in-process nodes) use the graph's Fast DDS
+profile, as the nodes do (``haptic_common.dds_profile``; set before any participant exists):
+a watcher on Fast DDS's defaults announces itself every 3 s, and a node (re)started into the
+graph sometimes heard of it only then (README, issue 13: restart time).
 """
 
 import pytest
+
+try:
+    from haptic_common.dds_profile import use_shipped_profile
+except ImportError:  # the workspace is not built: the tests that need it skip
+    pass
+else:
+    use_shipped_profile()
 
 
 @pytest.fixture(scope='session')

@@ -13,8 +13,14 @@ process receives, with the rest of the graph running in real time:
 * ``floor``: a minimal rclpy publisher (``python -c``, the same interpreter and re-exec): what
   Python, rclpy and DDS discovery cost before any of the project's code runs;
 * ``listen``: discovery alone, a minimal subscriber of the running driver's ``leg_states``
-  (``ready_to_first_input_s``: its subscription made -> the first sample; no Fast DDS profile
-  unless the environment names one).
+  (``ready_to_first_input_s``: its subscription made -> the first sample).
+
+The subscriber that hears the output (the watcher, this process) is a participant of the graph
+like the others, and by default uses the graph's Fast DDS profile (``--watcher-profile
+shipped``; the probes inherit it). A watcher on Fast DDS's defaults announces itself every
+3 s, and a node started into the graph sometimes heard of it only then: the 1.1-1.9 s
+"discovery outliers" of the README's restart-time figures were that watcher's (none in 40
+starts with the shipped profile, 2 in 30 without; ``--watcher-profile default``).
 
 Each start is split with the node's own log: its "ready" line (the node built, about to spin;
 ROS log stamps are wall time) and, for control and virtual_env, the stamp of the first answer
@@ -67,6 +73,8 @@ SCENARIOS = {
 NEEDS = {'driver': (), 'control': ('driver',), 'wall': ('driver', 'control'),
          'tooth': ('driver', 'control'), 'floor': (), 'listen': ('driver',)}
 FIRST_OUTPUT_TIMEOUT_S = 120.0
+WATCH_SPIN_S = 0.05
+"""Longest wait of the watcher's executor between checks of the started process, s."""
 
 
 class NoOutputError(RuntimeError):
@@ -185,8 +193,10 @@ class Graph:
             t_exec = time.time()
             proc = self.start(scenario)
             deadline = time.monotonic() + self.timeout
+            # blocks until a message (or WATCH_SPIN_S) instead of polling: a watcher that
+            # spins every millisecond takes ~0.1-0.2 of a core from the starting node
             while not heard and time.monotonic() < deadline and proc.running():
-                self.executor.spin_once(timeout_sec=0.001)
+                self.executor.spin_once(timeout_sec=WATCH_SPIN_S)
             if not heard:
                 if proc.running():  # where it hangs: faulthandler's dump of every thread
                     proc.proc.send_signal(signal.SIGABRT)
@@ -353,11 +363,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--timeout', type=float, default=FIRST_OUTPUT_TIMEOUT_S,
                         help='s without output after which a start counts as silent')
     parser.add_argument('--out', type=Path, default=REPO / 'results' / 'bench_startup.json')
+    parser.add_argument('--watcher-profile', choices=('shipped', 'default'), default='shipped',
+                        help="Fast DDS profile of this process's watcher (and of the probes): "
+                        "the graph's shipped one (announces every 0.5 s, like the nodes), "
+                        "or Fast DDS's defaults (every 3 s, like a tool started without it)")
     args = parser.parse_args(argv)
+    if args.watcher_profile == 'shipped':
+        from haptic_common.dds_profile import use_shipped_profile
+
+        use_shipped_profile()  # before this process's first participant; children inherit it
     if args.command == 'profile':
         profile(args.scenario, args.lines)
         return 0
     results = measure(args.nodes, args.starts, args.timeout)
+    results['watcher_profile'] = os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE',
+                                                "Fast DDS's defaults")
     print(f"load average before {results['loadavg_before']}, after {results['loadavg_after']} "
           f"({results['cpus']} CPUs)")
     for scenario, data in results['scenarios'].items():

@@ -97,7 +97,7 @@ class Graph:
         return proc
 
     def spin_until(self, condition, timeout: float) -> bool:
-        return wait_until(self.executor, condition, timeout, 0.002)
+        return wait_until(self.executor, condition, timeout, 0.02)
 
     def restart(self, key: str, package: str, name: str, topic: str, *args: str
                 ) -> tuple[float, float]:
