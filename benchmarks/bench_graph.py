@@ -8,10 +8,13 @@ is) and last ``driver_node`` (real time, sim backend) whose simulated hand follo
 script that presses the burr into the tooth and lifts it again, so the graph is in contact
 part of the time. After ``--warmup`` seconds it measures ``--seconds`` (default 60) and reports:
 
-* samples answered by the controller and rendered by virtual_env: the ``leg_states`` stamps
-  of the window that have a ``current_command`` / ``servo_cf`` with the same stamp, from the
-  recorder's bag (the recorder's own drops are reported separately, and are 0 when the
-  figures count);
+* samples answered by the controller and rendered by virtual_env, from the nodes' own
+  counters over the window (the driver's accepted commands per cycle; virtual_env's renders
+  per second over the driver's cycles per second), and the same from the recorder's bag (the
+  ``leg_states`` stamps that have a ``current_command`` / ``servo_cf`` with the same stamp),
+  which agrees when the recorder lost nothing and otherwise counts its losses as unanswered
+  samples (a re-send storm: 43 % "answered" in the bag while the driver accepted every
+  command);
 * the recorder's drops per topic (its ``recording_summary.yaml``: messages a publisher wrote
   that the bag lacks, from the publication sequence numbers), and apart from them the gaps in
   ``leg_states``' stamps (device cycles the driver ran late or skipped: not drops);
@@ -280,6 +283,14 @@ def _f(values: dict[str, str], key: str) -> float:
         return math.nan
 
 
+def bounded_share(part: float, whole: float) -> float:
+    """``part / whole`` at most 1 (counters of two reports can differ by a cycle), NaN
+    unless both are finite and ``whole`` > 0."""
+    if not (math.isfinite(part) and math.isfinite(whole) and whole > 0):
+        return math.nan
+    return min(1.0, part / whole)
+
+
 def driver_figures(windows, t0: float, t1: float) -> dict:
     """The driver's counters over [t0, t1] and its latency windows inside it."""
     import numpy as np
@@ -306,6 +317,7 @@ def driver_figures(windows, t0: float, t1: float) -> dict:
         'watchdog_trips': delta('watchdog_trips'),
         'commands_accepted': delta('commands_accepted'),
         'commands_rejected': delta('commands_rejected'),
+        'answered_share': bounded_share(delta('commands_accepted'), delta('cycles')),
         'pacer_late_cycles': delta('pacer.late_cycles'),
         'pacer_skipped_cycles': delta('pacer.skipped_cycles'),
         'latency_median_s': float(np.nanmedian(medians)),
@@ -341,10 +353,16 @@ def control_figures(windows, t0: float, t1: float) -> dict:
 def virtual_env_figures(windows, t0: float, t1: float) -> dict:
     import numpy as np
 
-    inside = [v for t, v in windows if t0 <= t <= t1 + 0.5]
+    timed = [(t, v) for t, v in windows if t0 <= t <= t1 + 0.5]
+    inside = [v for _, v in timed]
     if not inside:
         return {'error': 'no virtual_env diagnostics in the window'}
-    return {'cycles_per_window_median': float(np.nanmedian(
+    before = [(t, v) for t, v in windows if t < t0]
+    (t_first, first), (t_last, last) = (before[-1] if before else timed[0]), timed[-1]
+    span = t_last - t_first  # arrival times of the reports (the renders are counted in them)
+    renders = _f(last, 'cycles') - _f(first, 'cycles')
+    return {'renders_per_s': renders / span if span > 0 else math.nan,
+            'cycles_per_window_median': float(np.nanmedian(
                 [_f(v, 'cycles_in_window') for v in inside])),
             'query_time_mean_us_median': float(np.nanmedian(
                 [_f(v, 'query_time_mean_us') for v in inside])),
@@ -532,12 +550,19 @@ def acceptance(r: dict) -> list[dict]:
                       'result': 'n/a' if ok is None else ('PASS' if ok else 'FAIL')})
 
     bag = r.get('bag', {})
-    answered = bag.get('answered_by_controller', math.nan)
-    rendered = bag.get('rendered_by_virtual_env', math.nan)
+    d = r['driver']
+    # the nodes' own counts; the bag's (which also counts the recorder's losses) beside them
+    answered = d.get('answered_share', math.nan)
+    rendered = bounded_share(r.get('virtual_env', {}).get('renders_per_s', math.nan),
+                             d.get('cycles_per_s', math.nan))
+    bag_answered = bag.get('answered_by_controller', math.nan)
+    bag_rendered = bag.get('rendered_by_virtual_env', math.nan)
     line(f'samples answered by the controller >= {100 * ANSWERED_MIN:g} %', answered,
-         answered >= ANSWERED_MIN if bag else None, f'{100 * answered:.2f} %')
+         answered >= ANSWERED_MIN if math.isfinite(answered) else None,
+         f'{100 * answered:.2f} % (bag {100 * bag_answered:.2f} %)')
     line(f'samples rendered by virtual_env >= {100 * RENDERED_MIN:g} %', rendered,
-         rendered >= RENDERED_MIN if bag else None, f'{100 * rendered:.2f} %')
+         rendered >= RENDERED_MIN if math.isfinite(rendered) else None,
+         f'{100 * rendered:.2f} % (bag {100 * bag_rendered:.2f} %)')
     if 'recorder' in r:
         drops = {k: v['drops'] for k, v in r['recorder']['topics'].items()}
         worst = max(drops.values()) if drops else 0
@@ -545,7 +570,6 @@ def acceptance(r: dict) -> list[dict]:
              f'{sum(drops.values())} in total, worst topic {worst}')
     else:
         line('recorder drops on every topic == 0', None, None, 'no recorder')
-    d = r['driver']
     median = d.get('latency_median_s', math.nan)
     p99 = d.get('latency_p99_worst_window_s', math.nan)
     line(f'driver latency median <= {1e3 * LATENCY_MEDIAN_MAX_S:g} ms', median,
