@@ -19,8 +19,8 @@ The subscriber that hears the output (the watcher, this process) is a participan
 like the others, and by default uses the graph's Fast DDS profile (``--watcher-profile
 shipped``; the probes inherit it). A watcher on Fast DDS's defaults announces itself every
 3 s, and a node started into the graph sometimes heard of it only then: the 1.1-1.9 s
-"discovery outliers" of the README's restart-time figures were that watcher's (none in 40
-starts with the shipped profile, 2 in 30 without; ``--watcher-profile default``).
+"discovery outliers" of the README's restart-time figures were that watcher's (none in 90
+starts with the shipped profile, 4 in 50 without; ``--watcher-profile default``).
 
 Each start is split with the node's own log: its "ready" line (the node built, about to spin;
 ROS log stamps are wall time) and, for control and virtual_env, the stamp of the first answer
