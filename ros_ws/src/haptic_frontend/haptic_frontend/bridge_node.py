@@ -101,6 +101,8 @@ CLIENT_TOPICS = (contract.SIM_HAND_TARGET, contract.SIM_HAND_GRIP)
 TOOL_DEFAULTS = {'burr_radius': 0.001, 'shaft_radius': 0.0005, 'shaft_length': 0.02}
 _NS = 1_000_000_000
 RECORDER_START_TIMEOUT_S = 30.0
+TOOTH_REQUEST_TIMEOUT_S = 2.0
+"""s without an answer from virtual_env's resend_tooth_mesh after which it is asked again."""
 RAD_S_PER_RPM = 2.0 * math.pi / 60.0
 
 
@@ -268,9 +270,11 @@ class FrontendBridge(Node):
                              for k, n in self._nodes.items()}
         self._reset_proxy = self.create_client(Trigger, f'{self._nodes["virtual_env"]}/'
                                                'reset_proxy')
-        # tooth_mesh is volatile: after a start or a scene change the bridge asks for it all
-        self._resend_tooth = self.create_client(Trigger, f'{self._nodes["virtual_env"]}/'
-                                                'resend_tooth_mesh')
+        # tooth_mesh is volatile: after a start or a scene change the bridge asks for it all.
+        # virtual_env's drilling services are in the graph's namespace, like its topics
+        # (docs/interfaces.md); this client named <virtual_env node>/resend_tooth_mesh before
+        # and never reached it
+        self._resend_tooth = self.create_client(Trigger, 'resend_tooth_mesh')
         self._drill_names = (p('drill_enabled_parameter'), p('burr_speed_parameter'))
 
         # what the graph is doing (ROS thread writes; the state timer reads)
@@ -285,6 +289,10 @@ class FrontendBridge(Node):
         self._scene_resend = False
         self.tooth = ToothChunks(int(p('tooth_mesh_max_chunks')))
         self._tooth_resend = False  # a client subscribed /tooth_mesh: send every chunk
+        # virtual_env has not answered the newest request for its whole tooth yet: asked again
+        # (state rate) until it has; (monotonic time, future) of the request in flight
+        self._tooth_wanted = False
+        self._tooth_call: tuple[float, Any] | None = None
         self._contacts: MarkerArray | None = None
         self._contacts_new = False
         self._proxy: tuple[float, float, float] | None = None
@@ -746,8 +754,35 @@ class FrontendBridge(Node):
                                     throttle_duration_sec=5.0)
 
     def _request_tooth_mesh(self) -> None:
-        if self._resend_tooth.service_is_ready():
-            self._resend_tooth.call_async(Trigger.Request())  # no tooth: a refusal, fine
+        """Ask virtual_env for every chunk of its tooth (tooth_mesh is volatile), and again
+        from :meth:`_probe` until it has answered: a request not sent (its service not ready)
+        or not answered left the view with the chunks meshed after the scene change only
+        (79 of 148 in a CI run)."""
+        self._tooth_wanted = True
+        self._tooth_call = None  # a newer scene or start: the answer to an older one is moot
+        self._send_tooth_request()
+
+    def _send_tooth_request(self) -> None:
+        if not self._tooth_wanted:
+            return
+        now = time.monotonic()
+        if self._tooth_call is not None and now - self._tooth_call[0] < TOOTH_REQUEST_TIMEOUT_S:
+            return  # in flight
+        if not self._resend_tooth.service_is_ready():
+            return
+        future = self._resend_tooth.call_async(Trigger.Request())
+        self._tooth_call = (now, future)
+        future.add_done_callback(self._tooth_answered)
+
+    def _tooth_answered(self, future) -> None:
+        if self._tooth_call is None or self._tooth_call[1] is not future:
+            return  # superseded
+        self._tooth_call = None
+        try:
+            future.result()
+        except Exception:  # noqa: BLE001 - any failure: asked again from _probe
+            return
+        self._tooth_wanted = False  # every chunk follows on tooth_mesh (or there is no tooth)
 
     def _on_contacts(self, msg: MarkerArray) -> None:
         self._contacts = msg
@@ -787,6 +822,7 @@ class FrontendBridge(Node):
         """Read the parameters the view shows once a node's services appear (and again after
         it restarted); later changes come with /parameter_events. One request per group:
         rclpy answers a request naming an undeclared parameter with no values at all."""
+        self._send_tooth_request()
         wanted = {'control': [['strategy']],
                   'virtual_env': [['scene', *TOOL_DEFAULTS], list(self._drill_names)]}
         for node, client in self._get_clients.items():
