@@ -38,18 +38,23 @@ def graph(ros_context):
     fake.destroy_node()
 
 
-def test_a_request_made_before_the_service_exists_is_sent_when_it_does(graph):
-    bridge, fake, executor = graph
-    bridge._request_tooth_mesh()  # e.g. a scene change seen before the service is matched
-    wait_until(executor, lambda: False, 0.3)
-    calls = []
-
+def serve_resend(fake, calls: list) -> None:
+    """virtual_env's resend_tooth_mesh on the fake node; the time of each request into
+    ``calls``."""
     def answer(request, response):
         calls.append(time.monotonic())
         response.success, response.message = True, 'every chunk follows'
         return response
 
     fake.create_service(Trigger, 'resend_tooth_mesh', answer)
+
+
+def test_a_request_made_before_the_service_exists_is_sent_when_it_does(graph):
+    bridge, fake, executor = graph
+    bridge._request_tooth_mesh()  # e.g. a scene change seen before the service is matched
+    wait_until(executor, lambda: False, 0.3)
+    calls = []
+    serve_resend(fake, calls)
     assert wait_until(executor, lambda: calls and not bridge._tooth_wanted, 10.0), calls
     wait_until(executor, lambda: False, 0.5)
     assert len(calls) == 1  # answered: not asked again
@@ -62,12 +67,7 @@ def test_an_unanswered_request_is_sent_again(graph, monkeypatch):
     stalled.add_node(fake)
     monkeypatch.setattr(bridge_node, 'TOOTH_REQUEST_TIMEOUT_S', 0.3)
     calls = []
-
-    def answer(request, response):
-        calls.append(time.monotonic())
-        return response
-
-    fake.create_service(Trigger, 'resend_tooth_mesh', answer)
+    serve_resend(fake, calls)
     assert wait_until(executor, lambda: bridge._resend_tooth.service_is_ready(), 10.0)
     bridge._request_tooth_mesh()
     wait_until(executor, lambda: False, 1.0)  # > TOOTH_REQUEST_TIMEOUT_S: asked again
@@ -84,12 +84,7 @@ def test_an_unanswered_request_is_sent_again(graph, monkeypatch):
 def test_a_newer_request_supersedes_the_one_in_flight(graph):
     bridge, fake, executor = graph
     calls = []
-
-    def answer(request, response):
-        calls.append(time.monotonic())
-        return response
-
-    fake.create_service(Trigger, 'resend_tooth_mesh', answer)
+    serve_resend(fake, calls)
     assert wait_until(executor, lambda: bridge._resend_tooth.service_is_ready(), 10.0)
     bridge._request_tooth_mesh()
     bridge._request_tooth_mesh()  # a second scene change before the first answer
