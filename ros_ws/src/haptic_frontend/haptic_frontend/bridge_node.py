@@ -271,9 +271,8 @@ class FrontendBridge(Node):
         self._reset_proxy = self.create_client(Trigger, f'{self._nodes["virtual_env"]}/'
                                                'reset_proxy')
         # tooth_mesh is volatile: after a start or a scene change the bridge asks for it all.
-        # virtual_env's drilling services are in the graph's namespace, like its topics
-        # (docs/interfaces.md); this client named <virtual_env node>/resend_tooth_mesh before
-        # and never reached it
+        # virtual_env's drilling services are in the graph's namespace, like its topics, not
+        # under the node as reset_proxy is (docs/interfaces.md)
         self._resend_tooth = self.create_client(Trigger, 'resend_tooth_mesh')
         self._drill_names = (p('drill_enabled_parameter'), p('burr_speed_parameter'))
 
@@ -759,15 +758,24 @@ class FrontendBridge(Node):
         or not answered left the view with the chunks meshed after the scene change only
         (79 of 148 in a CI run)."""
         self._tooth_wanted = True
-        self._tooth_call = None  # a newer scene or start: the answer to an older one is moot
+        self._forget_tooth_call()  # a newer scene or start: the answer to an older one is moot
         self._send_tooth_request()
+
+    def _forget_tooth_call(self) -> None:
+        """Drop the request in flight (its answer, if any, is ignored; rclpy's client no
+        longer keeps it pending)."""
+        if self._tooth_call is not None:
+            self._resend_tooth.remove_pending_request(self._tooth_call[1])
+            self._tooth_call = None
 
     def _send_tooth_request(self) -> None:
         if not self._tooth_wanted:
             return
         now = time.monotonic()
-        if self._tooth_call is not None and now - self._tooth_call[0] < TOOTH_REQUEST_TIMEOUT_S:
-            return  # in flight
+        if self._tooth_call is not None:
+            if now - self._tooth_call[0] < TOOTH_REQUEST_TIMEOUT_S:
+                return  # in flight
+            self._forget_tooth_call()  # unanswered: asked again
         if not self._resend_tooth.service_is_ready():
             return
         future = self._resend_tooth.call_async(Trigger.Request())
@@ -821,7 +829,8 @@ class FrontendBridge(Node):
     def _probe(self) -> None:
         """Read the parameters the view shows once a node's services appear (and again after
         it restarted); later changes come with /parameter_events. One request per group:
-        rclpy answers a request naming an undeclared parameter with no values at all."""
+        rclpy answers a request naming an undeclared parameter with no values at all.
+        Also repeats an unanswered request for virtual_env's whole tooth."""
         self._send_tooth_request()
         wanted = {'control': [['strategy']],
                   'virtual_env': [['scene', *TOOL_DEFAULTS], list(self._drill_names)]}
