@@ -573,13 +573,27 @@ def test_browser_view(sim, tmp_path):
         page = browser.new_page(viewport={'width': 1280, 'height': 760})
         page.on('request', lambda r: requests.append(r.url))
         page.on('websocket', lambda ws: requests.append(ws.url))
+        # an uncaught error in the page (its render loop, a handler) fails the test: the view
+        # would stop drawing while the hooks below still answer
+        errors = []
+        page.on('pageerror', lambda exc: errors.append(str(exc)))
         page.goto(url, wait_until='commit', timeout=60000)
         page.wait_for_function('() => window.hapticView && window.hapticView.connected '
                                '&& window.hapticView.sceneMeshes >= 2 '
                                '&& window.hapticView.poses > 10', timeout=120000)
         # the page has caught up with the stream (a loaded machine delays the first frames)
-        page.wait_for_function('() => Math.abs(window.hapticView.latencyMs) < 500',
-                               timeout=120000)
+        try:
+            page.wait_for_function('() => Math.abs(window.hapticView.latencyMs) < 500',
+                                   timeout=120000)
+        except Exception:
+            print('view:', page.evaluate('() => ({latency_ms: window.hapticView.latencyMs, '
+                                         'poses: window.hapticView.poses, '
+                                         'display_hz: window.hapticView.displayHz, '
+                                         'frames: window.hapticView.frames})'), errors)
+            raise
+        # the render loop runs: it draws a frame when something changed (the tool moves)
+        frames = page.evaluate('() => window.hapticView.frames || 0')
+        page.wait_for_function(f'() => window.hapticView.frames > {frames + 5}', timeout=30000)
         # the tooth is drawn: pixels inside the molar's projected box are not background
         box = page.evaluate("() => window.hapticView.box('molar')")
         assert box is not None
@@ -685,5 +699,6 @@ def test_browser_view(sim, tmp_path):
                  for c, d in zip(with_tooth, without, strict=True)]
         assert sum(moved) >= 6, (with_tooth, without, pixels)
         browser.close()
+    assert not errors, errors
     hosts = {r.split('/')[2].rsplit(':', 1)[0] for r in requests}
     assert hosts == {'127.0.0.1'}, sorted(set(requests))

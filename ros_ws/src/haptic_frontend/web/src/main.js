@@ -448,7 +448,6 @@ function frame() {
   poseTimes = poseTimes.filter((t) => t > now - 1000);
   view.displayHz = poseTimes.length;
   view.connected = conn.connected;
-  if (text === 'connected') { sceneSync.reset(); toothSync.reset(); }
   $('rate').textContent = conn.connected ? String(view.displayHz) : '–';
   const lat = view.latencyMs;
   $('latency').textContent = lat === null ? '–' : Math.abs(lat) > 60000 ? 'sim time' : `${lat.toFixed(0)} ms`;
