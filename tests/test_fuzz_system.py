@@ -893,6 +893,7 @@ def campaign(start_module_node, module_ros_domain_id, device, tmp_path_factory):
         end = result.fuzz_end
         # a late joiner of the (latched) engagement topic: only the driver publishes on it now
         peer.join_engagement()
+        result.timings['engagement_joined_s'] = time.time() - end
         # fresh diagnostics of every node (published after every fuzz message was taken), and
         # at the end of the recovery (a node that reports no more: None, the tests say so)
         nodes = (DRIVER, CONTROL, ENV)
@@ -905,6 +906,9 @@ def campaign(start_module_node, module_ros_domain_id, device, tmp_path_factory):
         peer.spin_to(time.monotonic() + since - time.time())
         peer.spin_until(lambda: all(_latest(peer, n, since) for n in nodes), 20.0)
         result.final = {n: _latest(peer, n, since) for n in nodes}
+        # the late joiner hears the latched state once discovery has matched it with the
+        # driver's writer: on a loaded machine that alone has taken more than RECOVERY_S
+        peer.spin_until(lambda: ENGAGED in (v for _t, v in peer.engagement_heard), 30.0)
         result.running = {name: proc.running() for name, proc in procs.items()}
     finally:
         peer.received.update(monitor.stop())
@@ -1110,8 +1114,10 @@ def test_nothing_latched_after_the_fuzzing(campaign):
     assert seen(DRIVER, 'engagement', ENGAGED), peer.status(DRIVER, end)[-3:]
     assert [v for v in seen(CONTROL, 'driver_engagement', ENGAGED)
             if v.get('integrator_held') == 'False'], peer.status(CONTROL, end)[-3:]
-    heard = [state for t, state in peer.engagement_heard if t <= end + RECOVERY_S]
-    assert ENGAGED in heard, heard
+    # what a late joiner hears (joined at the end of the fuzzing; when it first hears is
+    # discovery's business: more than RECOVERY_S on a loaded machine): the driver engaged
+    heard = [state for _t, state in peer.engagement_heard]
+    assert ENGAGED in heard, (heard, campaign.timings)
     driver, control, env = (_diagnostics(campaign, 'final', n) for n in (DRIVER, CONTROL, ENV))
     assert env['start_state'] == 'tracking', env
     # the nodes' own counts over the recovery (>= 1.5 s): they answer again (how fast is the
