@@ -591,9 +591,14 @@ def test_browser_view(sim, tmp_path):
                                          'display_hz: window.hapticView.displayHz, '
                                          'frames: window.hapticView.frames})'), errors)
             raise
-        # the render loop runs: it draws a frame when something changed (the tool moves)
+        # the render loop runs: it draws a frame when something changed (the tool moves),
+        # paced by the frames' cost (WebGL in software here: SwiftShader)
+        gl = page.evaluate('() => [window.hapticView.glRenderer, '
+                           'window.hapticView.softwareRendering]')
+        assert gl[1] is True, gl
         frames = page.evaluate('() => window.hapticView.frames || 0')
         page.wait_for_function(f'() => window.hapticView.frames > {frames + 5}', timeout=30000)
+        assert page.evaluate('() => window.hapticView.renderMs') > 0
         # the tooth is drawn: pixels inside the molar's projected box are not background
         box = page.evaluate("() => window.hapticView.box('molar')")
         assert box is not None

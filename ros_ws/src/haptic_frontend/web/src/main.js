@@ -43,9 +43,28 @@ view.box = (name) => {
 const container = $('viewport');
 // no MSAA: browsers without a GPU (software WebGL) pay for every sample
 const renderer = new THREE.WebGLRenderer({ antialias: false });
-renderer.setPixelRatio(window.devicePixelRatio);
 renderer.setClearColor(BACKGROUND);
 container.appendChild(renderer.domElement);
+// WebGL in software (SwiftShader, llvmpipe: no GPU, e.g. a headless browser on the machine of
+// the 1 kHz loop) draws on the CPU the loop shares: a frame of the tooth at 1280x760 took
+// 100-160 ms of it on 2 cores, and 10 frames/s took the driver down to 900 Hz in 1 s windows.
+// There the view draws at half resolution; everywhere it spends at most RENDER_SHARE of the
+// time drawing (the frame's measured cost sets the gap to the next) and draws at most
+// view.maxFps frames/s (30; '?fps=N' in the page's URL sets it).
+const glContext = renderer.getContext();
+const glInfo = glContext.getExtension('WEBGL_debug_renderer_info');
+view.glRenderer = String(glContext.getParameter(glInfo ? glInfo.UNMASKED_RENDERER_WEBGL
+  : glContext.RENDERER));
+view.softwareRendering = /swiftshader|llvmpipe|softpipe|software/i.test(view.glRenderer);
+renderer.setPixelRatio(window.devicePixelRatio * (view.softwareRendering ? 0.5 : 1));
+const requestedFps = Number(new URLSearchParams(location.search).get('fps'));
+view.maxFps = requestedFps > 0 ? Math.min(requestedFps, 60) : 30;
+const RENDER_SHARE = 0.2;
+view.renderMs = null;
+if (view.softwareRendering) {
+  say(`WebGL in software (${view.glRenderer}): half resolution, at most ${RENDER_SHARE * 100} %`
+    + ' of the time drawing', 'warn');
+}
 const scene = new THREE.Scene();
 const camera = new THREE.PerspectiveCamera(40, 1, 0.0005, 5);
 camera.up.set(0, 0, 1);  // ROS base frame: z up (REP 103)
@@ -435,10 +454,10 @@ window.addEventListener('keydown', (event) => {
 
 // -- render loop and rates --------------------------------------------------------------------
 // render only when something changed (software WebGL on a busy machine is the page's main
-// cost), at most every other animation frame
+// cost), paced by the last frame's cost (RENDER_SHARE, above)
 let dirty = true;
 let lastRender = 0;
-const MIN_RENDER_MS = 33;  // <= 30 frames/s
+let renderGapMs = 0;  // from the last frame's cost (above)
 for (const topic of ['/scene', '/tool', '/contacts', '/tooth_mesh']) conn.on(topic, () => { dirty = true; });
 orbit.addEventListener('change', () => { dirty = true; });
 window.addEventListener('resize', () => { dirty = true; });
@@ -451,8 +470,12 @@ function frame() {
   $('rate').textContent = conn.connected ? String(view.displayHz) : '–';
   const lat = view.latencyMs;
   $('latency').textContent = lat === null ? '–' : Math.abs(lat) > 60000 ? 'sim time' : `${lat.toFixed(0)} ms`;
-  if (dirty && now - lastRender >= MIN_RENDER_MS) {
+  if (dirty && now - lastRender >= renderGapMs) {
+    const begin = performance.now();
     renderer.render(scene, camera);
+    glContext.finish();  // the frame's whole cost, the GPU process's (in software: CPU) too
+    view.renderMs = performance.now() - begin;
+    renderGapMs = Math.max(1000 / view.maxFps, view.renderMs / RENDER_SHARE);
     dirty = false;
     lastRender = now;
     view.frames = (view.frames || 0) + 1;
