@@ -46,11 +46,11 @@ const renderer = new THREE.WebGLRenderer({ antialias: false });
 renderer.setClearColor(BACKGROUND);
 container.appendChild(renderer.domElement);
 // WebGL in software (SwiftShader, llvmpipe: no GPU, e.g. a headless browser on the machine of
-// the 1 kHz loop) draws on the CPU the loop shares: a frame of the tooth at 1280x760 took
-// 100-160 ms of it on 2 cores, and 10 frames/s took the driver down to 900 Hz in 1 s windows.
-// There the view draws at half resolution; everywhere it spends at most RENDER_SHARE of the
-// time drawing (the frame's measured cost sets the gap to the next) and draws at most
-// view.maxFps frames/s (30; '?fps=N' in the page's URL sets it).
+// the 1 kHz loop) draws on the CPU the loop shares: on 2 cores a frame of the tooth took
+// 1-37 ms (half resolution), the first 1.6 s, and the page took 0.4 cores drawing at up to
+// 30 frames/s. There the view draws at half resolution; everywhere it spends at most
+// RENDER_SHARE of the time drawing (the frame's measured cost sets the gap to the next) and
+// draws at most view.maxFps frames/s (30; '?fps=N' in the page's URL sets it).
 const glContext = renderer.getContext();
 const glInfo = glContext.getExtension('WEBGL_debug_renderer_info');
 view.glRenderer = String(glContext.getParameter(glInfo ? glInfo.UNMASKED_RENDERER_WEBGL
