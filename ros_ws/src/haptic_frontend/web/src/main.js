@@ -254,13 +254,26 @@ function onWrench(topic) {
     const f = msg.wrench.force;
     const magnitude = Math.hypot(f.x, f.y, f.z);
     series[topic].push([nowMs / 1000, magnitude]);
-    if (topic === '/servo_cf') {
-      const bar = $('gauge-bar');
-      bar.style.width = `${Math.min(100, (100 * magnitude) / MAX_GAUGE_N)}%`;
-      bar.style.background = magnitude > 0.8 * MAX_GAUGE_N ? '#e5533d' : magnitude > 0.4 * MAX_GAUGE_N ? '#f0c24b' : '#4caf50';
-      $('gauge-text').textContent = `${magnitude.toFixed(1)} N reference`;
-    }
+    if (topic === '/servo_cf') referenceN = magnitude;
   };
+}
+
+// The page's text and the gauge change with the plot (10 a second), and only when their
+// content does: every change of the page is a repaint and a composite of the whole page, which
+// without a GPU (SwiftShader) is CPU taken from the 1 kHz loop.
+let referenceN = null;
+function setText(el, text) { if (el.textContent !== text) el.textContent = text; }
+function setStyle(el, key, value) { if (el.style[key] !== value) el.style[key] = value; }
+function refreshStatus() {
+  setText($('rate'), conn.connected ? String(view.displayHz) : '–');
+  const lat = view.latencyMs;
+  setText($('latency'), lat === null ? '–' : Math.abs(lat) > 60000 ? 'sim time' : `${lat.toFixed(0)} ms`);
+  if (referenceN === null) return;
+  const bar = $('gauge-bar');
+  setStyle(bar, 'width', `${Math.min(100, (100 * referenceN) / MAX_GAUGE_N).toFixed(0)}%`);
+  setStyle(bar, 'background', referenceN > 0.8 * MAX_GAUGE_N ? '#e5533d'
+    : referenceN > 0.4 * MAX_GAUGE_N ? '#f0c24b' : '#4caf50');
+  setText($('gauge-text'), `${referenceN.toFixed(1)} N reference`);
 }
 
 function redrawPlot() {
@@ -282,6 +295,7 @@ const conn = new Connection(`ws://${location.hostname}:${config.ws_port}`, TOPIC
   { topic: 'sim/hand_grip', schemaName: 'std_msgs/msg/Float64' },
 ]);
 window.hapticConnection = conn;
+setInterval(refreshStatus, 100);  // with the plot (above)
 // a lost /scene or /tooth_mesh message (a slow page: the bridge's queue dropped it) is asked for
 // again; both restart with every new connection
 const sceneSync = new StreamSync({ resubscribe: () => conn.resubscribe('/scene') });
@@ -328,20 +342,21 @@ conn.on('/frontend/state', (s) => {
   $('drill').hidden = !s.drill.available;
   if (s.drill.available && document.activeElement !== $('drill-on')) $('drill-on').checked = !!s.drill.enabled;
   const rec = $('record');
-  rec.textContent = s.recording ? 'stop recording' : 'record';
+  setText(rec, s.recording ? 'stop recording' : 'record');
   rec.classList.toggle('active', !!s.recording);
   const safety = $('safety');
-  safety.textContent = `${s.safety.level}${s.safety.watchdog_state ? ` (watchdog ${s.safety.watchdog_state})` : ''}`;
-  safety.className = s.safety.level === 'ok' ? 'good' : s.safety.level === 'warn' ? 'warn' : 'bad';
+  setText(safety, `${s.safety.level}${s.safety.watchdog_state ? ` (watchdog ${s.safety.watchdog_state})` : ''}`);
+  const safetyClass = s.safety.level === 'ok' ? 'good' : s.safety.level === 'warn' ? 'warn' : 'bad';
+  if (safety.className !== safetyClass) safety.className = safetyClass;
   const r = s.rates, l = s.latency;
   const fmt = (v, d = 0) => (v === null || v === undefined ? '–' : Number(v).toFixed(d));
-  $('info').textContent = [
+  setText($('info'), [
     `scene ${s.scene.name ?? '?'} v${s.scene.version}   strategy ${s.strategy ?? '?'}`,
     `driver ${fmt(r.driver_hz, 1)} Hz  control ${fmt(r.control_hz, 1)} Hz  virtual_env ${fmt(r.virtual_env_hz)} /s`,
     `driver→control ${fmt(l.command_median_ms, 2)} ms median, ${fmt(l.command_p99_ms, 2)} ms p99`,
     `hand grip ${fmt(s.hand.grip, 2)}  clients ${s.clients}`,
     ...s.safety.messages,
-  ].join('\n');
+  ].join('\n'));
 });
 
 function ensureOption(select, value) {
@@ -467,9 +482,6 @@ function frame() {
   poseTimes = poseTimes.filter((t) => t > now - 1000);
   view.displayHz = poseTimes.length;
   view.connected = conn.connected;
-  $('rate').textContent = conn.connected ? String(view.displayHz) : '–';
-  const lat = view.latencyMs;
-  $('latency').textContent = lat === null ? '–' : Math.abs(lat) > 60000 ? 'sim time' : `${lat.toFixed(0)} ms`;
   if (dirty && now - lastRender >= renderGapMs) {
     const begin = performance.now();
     renderer.render(scene, camera);
