@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import asyncio
 import base64
+import contextlib
 import json
 import math
 import os
@@ -561,13 +562,15 @@ def test_tooth_mesh_follows_the_drill(sim):
     run(body())
 
 
-def test_browser_view(sim, tmp_path):
-    from playwright.sync_api import sync_playwright
+def _open_view(pw, url: str, requests: list, errors: list):
+    """(browser, page): the view in a fresh headless Chromium, connected, with the scene and
+    poses in. Chromium closing under the page before it connected (seen once in CI with no page
+    error; not reproduced in 15 launches here) gets one more browser; a second closure, a
+    page error or a timeout fails the test."""
+    from playwright.sync_api import Error
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
-    config, _, peer = sim
-    url = f'http://127.0.0.1:{config.http_port}/'
-    requests = []
-    with sync_playwright() as pw:
+    for attempt in (1, 2):
         browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS,
                                      headless=True)
         page = browser.new_page(viewport={'width': 1280, 'height': 760})
@@ -575,12 +578,34 @@ def test_browser_view(sim, tmp_path):
         page.on('websocket', lambda ws: requests.append(ws.url))
         # an uncaught error in the page (its render loop, a handler) fails the test: the view
         # would stop drawing while the hooks below still answer
-        errors = []
         page.on('pageerror', lambda exc: errors.append(str(exc)))
-        page.goto(url, wait_until='commit', timeout=60000)
-        page.wait_for_function('() => window.hapticView && window.hapticView.connected '
-                               '&& window.hapticView.sceneMeshes >= 2 '
-                               '&& window.hapticView.poses > 10', timeout=120000)
+        try:
+            page.goto(url, wait_until='commit', timeout=60000)
+            page.wait_for_function('() => window.hapticView && window.hapticView.connected '
+                                   '&& window.hapticView.sceneMeshes >= 2 '
+                                   '&& window.hapticView.poses > 10', timeout=120000)
+            return browser, page
+        except PlaywrightTimeout:
+            raise
+        except Error as exc:
+            if attempt == 2 or errors:
+                raise
+            print('Chromium closed before the page connected, a new browser:',
+                  str(exc).splitlines()[0])
+            with contextlib.suppress(Error):
+                browser.close()
+    raise AssertionError('unreachable')
+
+
+def test_browser_view(sim, tmp_path):
+    from playwright.sync_api import sync_playwright
+
+    config, _, peer = sim
+    url = f'http://127.0.0.1:{config.http_port}/'
+    requests = []
+    errors = []
+    with sync_playwright() as pw:
+        browser, page = _open_view(pw, url, requests, errors)
         # the page has caught up with the stream (a loaded machine delays the first frames)
         try:
             page.wait_for_function('() => Math.abs(window.hapticView.latencyMs) < 500',
