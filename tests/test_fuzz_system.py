@@ -1032,9 +1032,10 @@ def test_no_non_finite_value_on_any_output(campaign):
         bad = [(t, m) for t, m in messages if not all(map(math.isfinite, _floats(m)))]
         assert not bad, (topic, len(bad), bad[:3])
     print('graph messages checked:', checked, 'of them during the fuzzing and recovery:', during)
-    # the monitor really saw the streams (1 kHz each; best effort, it may miss some)
+    # the monitor really saw the streams (1 kHz each; best effort at nice 19, it may miss
+    # many: 27-29 % of them on a loaded CI machine)
     duration = window[1] - window[0]
-    assert all(n > 0.3 * 1000 * duration for n in during.values()), during
+    assert all(n > 0.1 * 1000 * duration for n in during.values()), (during, duration)
 
 
 def test_measured_currents_never_above_the_device_ceiling(campaign, device):
@@ -1107,13 +1108,19 @@ def test_nothing_latched_after_the_fuzzing(campaign):
     bound = end + RECOVERY_S + 1.0  # the diagnostics come once a second
     peer = campaign.peer
 
-    def seen(node, key, value):
-        return [v for t, v in peer.status(node, end + 0.5) if t <= bound
+    def seen(node, key, value, until=bound):
+        return [v for t, v in peer.status(node, end + 0.5) if t <= until
                 and v.get(key) == value]
 
-    assert seen(DRIVER, 'engagement', ENGAGED), peer.status(DRIVER, end)[-3:]
-    assert [v for v in seen(CONTROL, 'driver_engagement', ENGAGED)
-            if v.get('integrator_held') == 'False'], peer.status(CONTROL, end)[-3:]
+    def reports(node):
+        return [(round(t - end, 2), v.get('engagement', v.get('driver_engagement')),
+                 v.get('integrator_held')) for t, v in peer.status(node, end)]
+
+    assert seen(DRIVER, 'engagement', ENGAGED), reports(DRIVER)
+    # control hears the driver's state one hop later (the engagement topic) and reports once a
+    # second too: one report more (on a loaded CI machine its first 'engaged' came after bound)
+    assert [v for v in seen(CONTROL, 'driver_engagement', ENGAGED, bound + 1.0)
+            if v.get('integrator_held') == 'False'], reports(CONTROL)
     # what a late joiner hears (joined at the end of the fuzzing; when it first hears is
     # discovery's business: more than RECOVERY_S on a loaded machine): the driver engaged
     heard = [state for _t, state in peer.engagement_heard]

@@ -21,6 +21,7 @@ from typing import Any
 
 import rclpy
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
@@ -75,6 +76,18 @@ def start_participant() -> None:
         f'_startup_{os.getpid()}', use_global_arguments=False, enable_rosout=False,
         start_parameter_services=False,
         parameter_overrides=[Parameter('start_type_description_service', value=False)])
+
+
+def try_shutdown() -> None:
+    """``rclpy.try_shutdown()``, also when rclpy's own SIGINT handler shuts the default context
+    down between try_shutdown's check and its call (a Ctrl-C while a node that keeps rclpy's
+    signal handlers starts: ``RCLError: rcl_shutdown already called``, a traceback and exit 1).
+    """
+    try:
+        rclpy.try_shutdown()
+    except _rclpy.RCLError:
+        if rclpy.ok():
+            raise
 
 
 def stop_participant() -> None:

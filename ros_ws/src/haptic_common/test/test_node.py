@@ -194,3 +194,36 @@ def test_wait_until_spins_until_the_condition_or_the_timeout(ros_context):
     finally:
         executor.shutdown()
         node.destroy_node()
+
+
+def test_try_shutdown_survives_the_signal_handlers_shutdown(monkeypatch):
+    """rclpy's SIGINT handler shut the context down between try_shutdown's check and its call
+    (seen as a traceback when Ctrl-C came during frontend_bridge's start): no error; an
+    RCLError while the context is still up is not hidden."""
+    import rclpy
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+    from haptic_common.node import try_shutdown
+
+    rclpy.init()
+    real = rclpy.try_shutdown
+
+    def raced() -> None:
+        real()  # the signal handler's shutdown ...
+        raise _rclpy.RCLError('failed to shutdown: rcl_shutdown already called')  # ... then ours
+
+    monkeypatch.setattr(rclpy, 'try_shutdown', raced)
+    try_shutdown()
+    assert not rclpy.ok()
+
+    rclpy.init()
+
+    def failing() -> None:
+        raise _rclpy.RCLError('another failure')
+
+    monkeypatch.setattr(rclpy, 'try_shutdown', failing)
+    try:
+        with pytest.raises(_rclpy.RCLError):
+            try_shutdown()
+    finally:
+        real()

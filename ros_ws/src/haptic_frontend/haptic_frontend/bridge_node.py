@@ -70,6 +70,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from haptic_common import contract
 from haptic_common.cdr import CdrError, parse_pose_stamped, parse_wrench_stamped
 from haptic_common.marker_cdr import MarkerCdrError, read_marker_array
+from haptic_common.node import try_shutdown
 from haptic_common.qos import LATCHED_QOS
 
 from . import entities, state
@@ -1035,7 +1036,7 @@ def main(args: list[str] | None = None) -> int:
         if node is not None:
             node.close()
             node.destroy_node()
-        rclpy.try_shutdown()
+        try_shutdown()
         # Everything is closed: the interpreter's last full collection would only free memory
         # the process gives back anyway, and on a loaded machine it took seconds of the stop
         gc.freeze()
