@@ -213,6 +213,9 @@ def run_strategy(config: SessionConfig, strategy: str, monitor: _Monitor, domain
         graph.start('recorder', [
             str(executable('haptic_tools', 'recorder_node')), '--ros-args', *sim_time,
             '-p', f'output:={bag}', '-p', f'strategy:={strategy}',
+            # the report needs every sample: reliable in real time too (the recorder's auto
+            # is best effort there)
+            '-p', 'reliability:=reliable',
             # lockstep runs as fast as the graph answers, with the recorder outside that loop:
             # 5 s of every stream queued (1 s, the default, was lost silently, ~4 % of one
             # topic, with the machine shared by other jobs)

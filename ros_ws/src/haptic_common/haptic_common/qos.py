@@ -10,11 +10,10 @@ subscription matches reliable *and* best-effort publishers, so a client that pub
 is heard, and a late sample is worth less than the newest one anyway. Each of these
 subscriptions also takes ``QoSOverridingOptions`` (:data:`STREAM_INPUT_OVERRIDES`): a user may
 set ``qos_overrides.<topic>.subscription.reliability``/``depth`` at start. The recorder
-(:func:`recorder_qos`) is RELIABLE by default, with a deep history: it needs every sample.
-A reliable reader makes the real-time writers process its acknowledgements and re-send what
-it missed, on their SCHED_FIFO threads (README, issue 17), so it can be made BEST_EFFORT (its
-``reliability`` parameter); its drops are counted from the publication sequence numbers
-either way. The
+(:func:`recorder_qos`) has a deep history; it is RELIABLE with sim time and BEST_EFFORT in
+real time (its ``reliability`` parameter, ``auto``): a reliable reader makes the real-time
+writers process its acknowledgements and re-send what it missed, on their SCHED_FIFO threads
+(README, issue 17); its drops are counted from the publication sequence numbers either way. The
 reliable command inputs (``engagement``, ``sim/hand_target``, ``sim/hand_grip``) take a
 ``depth`` override (:data:`DEPTH_OVERRIDES`).
 """

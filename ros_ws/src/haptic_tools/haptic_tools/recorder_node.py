@@ -3,8 +3,9 @@
 `ros2 run haptic_tools recorder_node --ros-args -p output:=bags/open_loop -p strategy:=open_loop`
 
 Subscriptions are raw (serialised CDR bytes, no deserialisation), keep-last depth
-`queue_depth`, reliable unless `reliability` is `best_effort` (haptic_common.qos.recorder_qos:
-a reliable reader costs the real-time writers acknowledgements and re-sends); the callback
+`queue_depth`, reliable or best effort by `reliability` (:func:`resolve_reliability`; `auto`:
+reliable with sim time, best effort in real time, where a reliable reader that falls behind
+makes the real-time writers re-send, README: the whole graph in real time); the callback
 only stamps the receive time and queues the bytes; a writer thread writes them with rosbags
 into the bag. The bytes stored are the ones rmw delivered, as
 `ros2 bag record` stores them.
@@ -57,6 +58,28 @@ def message_class(msgtype: str):
     """'pkg/msg/Type' -> the rclpy message class."""
     pkg, sub, name = bag_io.to_ros2_type(msgtype).split('/')
     return getattr(importlib.import_module(f'{pkg}.{sub}'), name)
+
+
+RELIABILITY_CHOICES = ('auto', 'best_effort', 'reliable')
+
+
+def resolve_reliability(choice: str, use_sim_time: bool) -> str:
+    """The subscriptions' reliability, ``'reliable'`` or ``'best_effort'``, for the
+    ``reliability`` parameter's ``choice``.
+
+    ``auto`` is reliable with sim time: a lockstep graph advances only as fast as it answers,
+    so re-sends delay nobody's deadline, and its bag must hold every sample (the session's
+    report). In real time it is best effort: on a saturated 2-core machine a reliable recorder
+    that fell behind made the SCHED_FIFO writers of driver and control re-send to it, which
+    starved it further (a re-send storm: 6 of 7 runs of 20-60 s on one host, up to 107 watchdog
+    trips and 13.8 ms latency p99; with best effort 0 of 5, README). What a best-effort
+    recorder loses is still counted (``drops``).
+    """
+    if choice not in RELIABILITY_CHOICES:
+        raise ValueError(f'reliability must be one of {RELIABILITY_CHOICES}, not {choice!r}')
+    if choice == 'auto':
+        return 'reliable' if use_sim_time else 'best_effort'
+    return choice
 
 
 def stamp_gaps(stamps_ns) -> dict:
@@ -151,7 +174,9 @@ class RecorderNode(Node):
         self.output = Path(values['output'] or 'bags/session_' +
                            datetime.datetime.now().strftime('%Y%m%d_%H%M%S'))
         self.auto_discover = values['auto_discover']
-        self._qos = recorder_qos(values['queue_depth'], values['reliability'] == 'reliable')
+        self.reliability = resolve_reliability(values['reliability'],
+                                               bool(self.get_parameter('use_sim_time').value))
+        self._qos = recorder_qos(values['queue_depth'], self.reliability == 'reliable')
         self._gap_topics = {self.resolve_topic_name(t) for t in values['gap_topics']}
         custom = {'recorder': 'haptic_tools/recorder_node'}
         if values['strategy']:
@@ -181,7 +206,8 @@ class RecorderNode(Node):
         self._try_subscribe()
         self._timer = self.create_timer(values['discovery_period'], self._try_subscribe)
         self.context.on_shutdown(self._on_shutdown)
-        self.get_logger().info(f'recording to {self.output} ({values["storage"]})')
+        self.get_logger().info(f'recording to {self.output} ({values["storage"]}, '
+                               f'{self.reliability} subscriptions)')
 
     # --- subscriptions ------------------------------------------------------------------
 
@@ -319,6 +345,7 @@ class RecorderNode(Node):
             topics[name] = entry
         return {
             'bag': str(self.output),
+            'reliability': self.reliability,
             'wall_duration_s': round(time.monotonic() - self._t_start, 3),
             'messages_received': sum(s.received for s in self._stats.values()),
             'messages_written': sum(s.written for s in self._stats.values()),
@@ -359,7 +386,7 @@ class RecorderNode(Node):
     def _log_summary(self) -> None:
         s = self.summary
         lines = [f'bag {s["bag"]} closed: {s["messages_written"]} messages written, '
-                 f'{s["drops_total"]} dropped']
+                 f'{s["drops_total"]} dropped ({s["reliability"]} subscriptions)']
         for name, t in s['topics'].items():
             lines.append(f'  {name}: received {t["received"]} written {t["written"]} '
                          f'drops {t["drops"]} rate {t["rate_hz"]} Hz')

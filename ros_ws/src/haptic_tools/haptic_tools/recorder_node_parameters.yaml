@@ -55,15 +55,18 @@ recorder:
       bounds<>: [1, 100000]
   reliability:
     type: string
-    default_value: 'reliable'
+    default_value: 'auto'
     description: >-
       QoS reliability of the subscriptions. reliable: the publishers re-send what this reader
-      missed, and take its acknowledgements, on the real-time threads of driver and control;
-      best_effort: they only send (what is lost shows as drops, from the publication sequence
-      numbers; 0-2 % of the samples on a saturated 2-core machine)
+      missed, and take its acknowledgements, on the real-time threads of driver and control
+      (a reader that falls behind on a saturated machine can set off a re-send storm that
+      takes the haptic loop down with it); best_effort: they only send (what is lost shows as
+      drops, from the publication sequence numbers); auto: reliable with use_sim_time (a
+      lockstep graph waits for nobody's re-sends and its bag must be complete), best_effort
+      in real time (the loop before the bag)
     read_only: true
     validation:
-      one_of<>: [[best_effort, reliable]]
+      one_of<>: [[auto, best_effort, reliable]]
   gap_topics:
     type: string_array
     default_value: [leg_states]

@@ -23,7 +23,14 @@ import yaml
 
 from haptic_common.qos import STREAM_QOS
 from haptic_tools import bag_io
-from haptic_tools.recorder_node import RecorderNode, SequenceGaps, spin_draining, stamp_gaps
+from haptic_tools.recorder_node import (
+    RECORDER_PARAMETERS,
+    RecorderNode,
+    SequenceGaps,
+    resolve_reliability,
+    spin_draining,
+    stamp_gaps,
+)
 
 QOS = STREAM_QOS  # the graph's 1 kHz publishers
 LEGS = [f'leg_{i}' for i in range(1, 7)]
@@ -56,6 +63,8 @@ class _Session:
         overrides = [Parameter('output', value=str(self.out))]
         if topics is not None:
             overrides.append(Parameter('topics', value=topics))
+        # every sample expected in these tests: reliable (auto is best effort in real time)
+        params.setdefault('reliability', 'reliable')
         overrides += [Parameter(k, value=v) for k, v in params.items()]
         self.rec = RecorderNode(context=self.rctx, parameter_overrides=overrides)
         self.ex = SingleThreadedExecutor(context=self.rctx)
@@ -205,12 +214,14 @@ def test_drop_counting_stamp_gaps_and_empty_arrays(tmp_path, ros_domain_id):
         [0.1 * j for j in range(6)])
 
 
-def test_messages_lost_before_the_recorder_are_drops(tmp_path, ros_domain_id):
+@pytest.mark.parametrize('reliability', ['reliable', 'best_effort'])
+def test_messages_lost_before_the_recorder_are_drops(tmp_path, ros_domain_id, reliability):
     # A keep-last-1 subscription that is not taken from while 50 messages arrive keeps only
     # the newest: the 49 others were published and never reached the bag.
     ctx_rec, ctx_pub = _context(ros_domain_id), _context(ros_domain_id)
     rec = RecorderNode(context=ctx_rec, parameter_overrides=[
         Parameter('output', value=str(tmp_path / 'bag')),
+        Parameter('reliability', value=reliability),
         Parameter('topics', value=['leg_states']), Parameter('queue_depth', value=1)])
     node = Node('fake_graph', context=ctx_pub)
     try:
@@ -307,7 +318,7 @@ def test_signal_closes_bag(tmp_path, sig, ros_domain_id):
                                            os.environ.get('PYTHONPATH', '')]))
     proc = subprocess.Popen(
         [sys.executable, '-m', 'haptic_tools.recorder_node', '--ros-args',
-         '-p', f'output:={out}', '-p', 'topics:=[leg_states]'],
+         '-p', f'output:={out}', '-p', 'topics:=[leg_states]', '-p', 'reliability:=reliable'],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     ctx = _context(domain)
     try:
@@ -357,17 +368,35 @@ def test_parameters_are_described_and_read_only(tmp_path, ros_domain_id):
         rclpy.try_shutdown(context=ctx)
 
 
-@pytest.mark.parametrize('reliability', ['reliable', 'best_effort'])
-def test_reliability_parameter_sets_the_subscriptions_qos(tmp_path, ros_domain_id, reliability):
+@pytest.mark.parametrize(('reliability', 'use_sim_time', 'expected'), [
+    ('reliable', False, 'reliable'), ('best_effort', False, 'best_effort'),
+    ('reliable', True, 'reliable'), ('best_effort', True, 'best_effort'),
+    # the default: complete bags in lockstep, the loop first in real time
+    ('auto', True, 'reliable'), ('auto', False, 'best_effort')])
+def test_reliability_parameter_sets_the_subscriptions_qos(tmp_path, ros_domain_id, reliability,
+                                                          use_sim_time, expected):
     from rclpy.qos import ReliabilityPolicy
     ctx = _context(ros_domain_id)
     try:
         rec = RecorderNode(context=ctx, parameter_overrides=[
             Parameter('output', value=str(tmp_path / 'bag')),
+            Parameter('use_sim_time', value=use_sim_time),
             Parameter('reliability', value=reliability)])
         policies = {sub.qos_profile.reliability for sub in rec._subs}
+        summary = rec.close()
         rec.destroy_node()
     finally:
         rclpy.try_shutdown(context=ctx)
-    assert policies == {ReliabilityPolicy.RELIABLE if reliability == 'reliable'
+    assert policies == {ReliabilityPolicy.RELIABLE if expected == 'reliable'
                         else ReliabilityPolicy.BEST_EFFORT}
+    assert summary['reliability'] == expected
+
+
+def test_reliability_default_is_auto():
+    assert RECORDER_PARAMETERS['reliability'].default == 'auto'
+    assert RECORDER_PARAMETERS['reliability'].choices == ('auto', 'best_effort', 'reliable')
+
+
+def test_resolve_reliability_rejects_an_unknown_choice():
+    with pytest.raises(ValueError, match='reliability must be one of'):
+        resolve_reliability('sometimes', False)
