@@ -20,6 +20,19 @@ def _on_sigterm(*_: Any) -> None:
     raise KeyboardInterrupt  # what SIGINT raises: one way out of the import for both
 
 
+def _interrupted(exc: BaseException) -> bool:
+    """Ctrl-C (or SIGTERM), also when an extension module's initialisation turned it into
+    another error (rclpy's C extension raises ImportError "initialization failed" from the
+    KeyboardInterrupt that came during its import)."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
 def run(target: str, *, early_participant: bool = False) -> int:
     """Import ``'package.module:function'`` and return what the function returns.
 
@@ -40,7 +53,9 @@ def run(target: str, *, early_participant: bool = False) -> int:
             start_participant()
             started = True
         module = importlib.import_module(module_name)
-    except KeyboardInterrupt:
+    except BaseException as exc:  # noqa: B036 - Ctrl-C only, anything else is re-raised
+        if not _interrupted(exc):
+            raise
         if started:
             from .node import stop_participant
 

@@ -30,6 +30,15 @@ def test_ctrl_c_while_importing_is_a_quiet_exit(fake_module, capsys):
     assert 'stopped while starting' in capsys.readouterr().err
 
 
+def test_ctrl_c_turned_into_an_import_error_is_a_quiet_exit(fake_module, capsys):
+    # what rclpy's C extension does with a KeyboardInterrupt during its initialisation
+    name = fake_module('entry_probe_ext', 'try:\n    raise KeyboardInterrupt\n'
+                       'except KeyboardInterrupt as exc:\n'
+                       '    raise ImportError("initialization failed") from exc\n')
+    assert run(f'{name}:main') == 0
+    assert 'stopped while starting' in capsys.readouterr().err
+
+
 def test_sigterm_while_importing_is_a_quiet_exit(fake_module):
     name = fake_module('entry_probe_term',
                        'import os, signal\nos.kill(os.getpid(), signal.SIGTERM)\n'

@@ -340,6 +340,10 @@ class DeviceLoop:
                 break
             self._wait_command(remaining)
             received = gate.answer_received(stamp_s)
+        if received is not None and received - stamp_s > max(0.0, wait_s):
+            # it came after the cut-off, and this thread saw it only because it ran late
+            # itself (a starved loop): it applies from the next period, as any late answer
+            received = None
         update = None
         if received is None:
             self.counters['late_answers'] += 1
