@@ -60,7 +60,8 @@ def message_class(msgtype: str):
     return getattr(importlib.import_module(f'{pkg}.{sub}'), name)
 
 
-RELIABILITY_CHOICES = ('auto', 'best_effort', 'reliable')
+RELIABILITY_CHOICES = RECORDER_PARAMETERS['reliability'].choices
+"""auto, best_effort, reliable (the parameter file's one_of)."""
 
 
 def resolve_reliability(choice: str, use_sim_time: bool) -> str:
