@@ -73,7 +73,7 @@ def resolve_reliability(choice: str, use_sim_time: bool) -> str:
     report). In real time it is best effort: on a saturated 2-core machine a reliable recorder
     that fell behind made the SCHED_FIFO writers of driver and control re-send to it, which
     starved it further (a re-send storm: 6 of 7 runs of 20-60 s on one host, up to 107 watchdog
-    trips and 13.8 ms latency p99; with best effort 0 of 5, README). What a best-effort
+    trips and 13.8 ms latency p99; with best effort 0 of 6, README). What a best-effort
     recorder loses is still counted (``drops``).
     """
     if choice not in RELIABILITY_CHOICES:
