@@ -5,9 +5,10 @@ intends, e.g. from a browser (frontend_bridge). ``sim/hand_grip`` (std_msgs/Floa
 0 released .. 1 the firm grasp of the paper's identification. Both go to a
 :class:`haptic_model.user.FollowedTarget`, the hand's intended motion, which moves towards the
 newest target within its speed, acceleration and workspace limits; the device then follows
-the hand through the real graph. A bad message is refused with a throttled warning and
-counted by topic and reason (``/diagnostics``: ``hand_targets_rejected`` and
-``hand_targets_rejected_by_reason``, e.g. ``sim/hand_target.wrong_frame=1``): ``malformed``
+the hand through the real graph. A bad message is refused with a warning (one a second for
+each topic and reason) and counted by topic and reason (``/diagnostics``:
+``hand_targets_rejected`` and ``hand_targets_rejected_by_reason``, e.g.
+``sim/hand_target.wrong_frame=1``): ``malformed``
 (bytes that are no such message: both are taken raw and read here, so that they are counted
 rather than dropped by the middleware), ``wrong_frame``, ``non_finite`` (position, grip),
 ``bad_quaternion`` (not a finite non-zero quaternion; any other is normalised),
@@ -27,12 +28,15 @@ from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64
 
 from haptic_common import contract
+from haptic_common.log_throttle import ThrottledLog
 from haptic_common.qos import DEPTH_OVERRIDES, INPUT_QOS
 from haptic_common.validation import Rejections
 from haptic_model.user import FollowedTarget, HandTargetError
 
 TARGET_TOPIC = contract.SIM_HAND_TARGET
 GRIP_TOPIC = contract.SIM_HAND_GRIP
+WARNING_PERIOD_S = 1.0
+"""At most one warning a second for each topic and reason (all are counted)."""
 
 
 class HandTargetInput:
@@ -43,6 +47,9 @@ class HandTargetInput:
         self.follower = follower
         self._frame_id = frame_id
         self.rejections = Rejections()
+        # decided before rclpy's logger is called: its own throttle costs ~0.8 ms a call, and
+        # these callbacks run on the SCHED_FIFO executor thread (haptic_common.log_throttle)
+        self._warn = ThrottledLog(node.get_logger().warning, WARNING_PERIOD_S)
         self._subs = [
             # a copy each: rclpy writes a depth override into the profile it is given
             node.create_subscription(PoseStamped, TARGET_TOPIC, self._on_target,
@@ -61,7 +68,7 @@ class HandTargetInput:
 
     def _refuse(self, topic: str, reason: str, text: str) -> None:
         self.rejections.reject(topic, reason)
-        self._node.get_logger().warning(text, throttle_duration_sec=1.0)
+        self._warn(f'{topic}.{reason}', text)
 
     def _on_target(self, data: bytes) -> None:
         msg = self._read(data, PoseStamped, TARGET_TOPIC)

@@ -9,6 +9,7 @@ on a loaded 2-core machine; no test asserts tight timing.
 
 import math
 import threading
+import time
 
 from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -396,6 +397,32 @@ def test_sim_hand_follows_sim_hand_target(harness_factory):
         'sim/hand_grip.non_finite=1,sim/hand_target.bad_quaternion=1,'
         'sim/hand_target.malformed=1,sim/hand_target.wrong_frame=1')
 
+
+
+def test_a_flood_of_bad_hand_targets_is_counted_and_warned_once_a_second(harness_factory):
+    """Every bad message is counted; the warnings are throttled before rclpy's logger is
+    called (its own throttle inspects the caller on every call: ~0.8 ms, on the driver's
+    SCHED_FIFO executor thread)."""
+    pytest.importorskip('haptic_driver.sim_backend')
+    from geometry_msgs.msg import PoseStamped
+
+    from haptic_driver.hand_input import WARNING_PERIOD_S
+
+    h = harness_factory({'mode': 'lockstep', 'max_steps': 100000}, backend=None,
+                        autostart=False)
+    target_pub = h.peer.create_publisher(PoseStamped, 'sim/hand_target', 500)
+    assert h.node.start()
+    assert h.spin_until(lambda: target_pub.get_subscription_count() > 0)
+    hand = h.node._hand_input
+    t0 = time.monotonic()
+    for k in range(200):  # paced: the input keeps the newest 10 (its default depth)
+        target_pub.publish(b'\x00\x01\x00\x00\xff\xff\xff\x7f' if k % 2 else b'\x00')
+        assert h.spin_until(lambda k=k: hand.rejections.total == k + 1, timeout=10.0), \
+            hand.rejections.summary()
+    elapsed_s = time.monotonic() - t0
+    assert hand.rejections.summary() == 'sim/hand_target.malformed=200'
+    emitted = 200 - hand._warn.held_back
+    assert 1 <= emitted <= 1 + elapsed_s / WARNING_PERIOD_S, (emitted, elapsed_s)
 
 class PlantToyBackend(ToyBackend):
     """A ToyBackend that 'simulates' the coming period (like the simulator): the real-time

@@ -69,6 +69,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from haptic_common import contract
 from haptic_common.cdr import CdrError, parse_pose_stamped, parse_wrench_stamped
+from haptic_common.log_throttle import ThrottledLog
 from haptic_common.marker_cdr import MarkerCdrError, read_marker_array
 from haptic_common.node import try_shutdown
 from haptic_common.qos import LATCHED_QOS
@@ -229,6 +230,10 @@ class FrontendBridge(Node):
         p = self.param
         self.frame_id = p('frame_id')
         self._lock = threading.Lock()
+        # a client's flood of bad requests: one log line per kind and period, decided before
+        # rclpy's logger (whose own throttle costs ~0.8 ms a call; haptic_common.log_throttle)
+        self._warn = ThrottledLog(self.get_logger().warning, 2.0)
+        self._error = ThrottledLog(self.get_logger().error, 5.0)
         self._jobs: queue.SimpleQueue = queue.SimpleQueue()
         # SDK threads queue work for the ROS thread and trigger this guard condition
         self._wake = self.create_guard_condition(self._run_jobs)
@@ -473,7 +478,7 @@ class FrontendBridge(Node):
         self._wake.trigger()  # the pending target/grip: published by _run_jobs
 
     def _warn_clients(self, message: str, status_id: str) -> None:
-        self.get_logger().warning(message, throttle_duration_sec=2.0)
+        self._warn(status_id, message)
         try:
             self.server.publish_status(message, StatusLevel.Warning, id=status_id)
         except RuntimeError:
@@ -750,8 +755,7 @@ class FrontendBridge(Node):
             self.tooth.counters['refused'] += 1
             self.tooth.last_error = str(exc)
         if self.tooth.counters['refused'] > refused:
-            self.get_logger().error(f'tooth_mesh: {self.tooth.last_error}',
-                                    throttle_duration_sec=5.0)
+            self._error('tooth_mesh', f'tooth_mesh: {self.tooth.last_error}')
 
     def _request_tooth_mesh(self) -> None:
         """Ask virtual_env for every chunk of its tooth (tooth_mesh is volatile), and again

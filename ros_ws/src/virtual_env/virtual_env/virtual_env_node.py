@@ -41,6 +41,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from haptic_common import contract
 from haptic_common.cdr import CdrError, RawTemplate, parse_pose_stamped, parse_twist_stamped
 from haptic_common.gc_pauses import freeze_heap, process_gc_pauses
+from haptic_common.log_throttle import ThrottledLog
 from haptic_common.marker_cdr import ADD, DELETE, DELETEALL, MarkerData, marker_array_cdr
 from haptic_common.node import run_node, running
 from haptic_common.parameters import ParameterBinding
@@ -108,6 +109,7 @@ class VirtualEnvNode(Node):
         self._candidate: Renderer | None = None
         self.renderer: Renderer | None = None  # built below, from the start values
         self._input_priority = 0  # SCHED_FIFO of the input thread (raise_render_path)
+        self._mesh_error = ThrottledLog(self.get_logger().error, 5.0)  # the mesher's failures
         self.parameters = ParameterBinding(self, VIRTUAL_ENV_NODE_PARAMETERS,
                                            validate=self._validate_parameters,
                                            apply=self._apply_parameters)
@@ -646,8 +648,7 @@ class VirtualEnvNode(Node):
         self.pub_mesh.publish(marker_array_cdr(self._chunk_markers(mesher, meshes, ns='tooth')))
 
     def _on_mesh_error(self, exc: Exception) -> None:
-        self.get_logger().error(f'tooth mesh update failed: {type(exc).__name__}: {exc}',
-                                throttle_duration_sec=5.0)
+        self._mesh_error('tooth_mesh', f'tooth mesh update failed: {type(exc).__name__}: {exc}')
 
     def _chunk_markers(self, mesher: SurfaceMesher, meshes, ns: str) -> list[MarkerData]:
         """One TRIANGLE_LIST marker per chunk (id = the chunk's linear index), coloured per
