@@ -72,9 +72,9 @@ import yaml
 
 from haptic_common import contract
 from haptic_common.engagement import ENGAGED, FADING, STATES
-from haptic_common.node import wait_until
 from haptic_common.paths import package_file
 from haptic_common.qos import LATCHED_QOS, STREAM_QOS
+from haptic_common.raw_intake import RawIntake
 
 pytestmark = pytest.mark.system
 
@@ -582,10 +582,17 @@ class Peer:
         self.executor.add_node(self.node)
         self.sent: dict[str, set[bytes]] = defaultdict(set)
         self.received: dict[str, list[tuple[float, bytes]]] = defaultdict(list)  # the monitor's
-        self.diagnostics: list[tuple[float, DiagnosticArray]] = []
-        self.sample = (0, 0)  # stamp of the driver's newest leg_states
-        self.node.create_subscription(JointState, contract.LEG_STATES, self._on_sample,
-                                      QoSProfile(depth=1, reliability=BEST_EFFORT), raw=True)
+        # (received, status name, values), each report read once on arrival: the conditions
+        # the campaign waits on read them after every event it takes
+        self.statuses: list[tuple[float, str, dict[str, str]]] = []
+        # the stamp of the driver's newest leg_states, taken when a fuzz message needs it: as
+        # an executor subscription its 1000 events a second queued up in front of the reports
+        # (received 50-80 s late after a campaign the peer fell behind in)
+        self.sample = (0, 0)
+        self._samples = RawIntake(self.node, 'samples')
+        self._samples.subscribe(JointState, contract.LEG_STATES,
+                                QoSProfile(depth=1, reliability=BEST_EFFORT),
+                                lambda data, _received_s: self._on_sample(data))
         self.node.create_subscription(DiagnosticArray, contract.DIAGNOSTICS,
                                       self._on_diagnostics, QoSProfile(depth=100))
         # reliable writers (the nodes' inputs are reliable and deep here, _deep_inputs), as
@@ -606,7 +613,21 @@ class Peer:
             self.sample = struct.unpack_from('<iI', data, 4)
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
-        self.diagnostics.append((time.time(), msg))
+        now = time.time()
+        self.statuses.extend((now, st_.name, {kv.key: kv.value for kv in st_.values})
+                             for st_ in msg.status)
+
+    def newest_sample(self) -> tuple[int, int]:
+        """(sec, nanosec) of the driver's newest leg_states."""
+        if self._samples is not None:
+            self._samples.drain()
+        return self.sample
+
+    def stop_sampling(self) -> None:
+        """The fuzzing is over: no more leg_states here."""
+        if self._samples is not None:
+            self._samples.destroy()
+            self._samples = None
 
     def publish(self, topic: str, data: bytes) -> bool:
         self.sent[topic].update((data, data + bytes(-len(data) % 4)))
@@ -626,14 +647,8 @@ class Peer:
 
     def status(self, prefix: str, since: float = -math.inf) -> list[tuple[float, dict]]:
         """Every (received, values) of the diagnostic status named ``prefix...``."""
-        out = []
-        for t, array in list(self.diagnostics):
-            if t < since:
-                continue
-            for st_ in array.status:
-                if st_.name.startswith(prefix):
-                    out.append((t, {kv.key: kv.value for kv in st_.values}))
-        return out
+        return [(t, values) for t, name, values in self.statuses
+                if t >= since and name.startswith(prefix)]
 
     def join_engagement(self) -> None:
         """Subscribe to the engagement topic now, as a late joiner (``engagement_heard``)."""
@@ -642,8 +657,21 @@ class Peer:
                                       lambda m: heard.append((time.time(), m.data)),
                                       LATCHED_QOS)
 
-    def spin_until(self, condition, timeout: float) -> bool:
-        return wait_until(self.executor, condition, timeout, 0.005)
+    def spin_until(self, condition, timeout: float, check_period_s: float = 0.02) -> bool:
+        """Take events until ``condition()`` holds (asked at most every ``check_period_s``:
+        the conditions read every report so far, and asked after each of 1000 events a second
+        they held this thread up until the reports came seconds late) or ``timeout``."""
+        deadline = time.monotonic() + timeout
+        check_at = time.monotonic()
+        while True:
+            now = time.monotonic()
+            if now >= check_at:
+                if condition():
+                    return True
+                check_at = now + check_period_s
+            if now >= deadline:
+                return condition()
+            self.executor.spin_once(timeout_sec=min(0.005, deadline - now))
 
     def spin_to(self, deadline: float) -> None:
         """Take the messages until ``deadline`` (monotonic)."""
@@ -651,6 +679,7 @@ class Peer:
             self.executor.spin_once(timeout_sec=left)
 
     def close(self) -> None:
+        self.stop_sampling()
         self.executor.shutdown()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.ctx)
@@ -871,13 +900,14 @@ def campaign(start_module_node, module_ros_domain_id, device, tmp_path_factory):
             if behind > period:  # this process was held up: go on at the rate, no burst
                 late = max(late, behind)
                 next_t = time.monotonic()
-            data = fuzz.build(time.time(), peer.sample)
+            data = fuzz.build(time.time(), peer.newest_sample())
             if peer.publish(fuzz.topic, data):
                 result.sent[fuzz.topic] += 1
                 result.kinds[(fuzz.topic, fuzz.kind)] += 1
                 if fuzz.expect:
                     result.expected.setdefault(fuzz.topic, Counter())[fuzz.expect] += 1
         result.fuzz_end = time.time()
+        peer.stop_sampling()
         result.timings['fuzz_s'] = result.fuzz_end - result.fuzz_start
         result.timings['fuzz_most_late_s'] = late
 
