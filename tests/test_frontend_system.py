@@ -78,6 +78,7 @@ class FoxgloveClient:
         self._subs: dict[int, str] = {}
         self._call = 0
         self._kept: list[tuple[str, bytes]] = []  # data that arrived while waiting for a call
+        self.newest_log_time_ns = 0  # of the data messages received
 
     @classmethod
     async def connect(cls, port: int) -> FoxgloveClient:
@@ -112,7 +113,8 @@ class FoxgloveClient:
                 self.statuses.append(msg)
             return msg
         if raw[0] == 1:  # message data: sub id, log time, payload
-            sub_id, = struct.unpack_from('<I', raw, 1)
+            sub_id, log_time_ns = struct.unpack_from('<IQ', raw, 1)
+            self.newest_log_time_ns = max(self.newest_log_time_ns, log_time_ns)
             return ('data', self._subs.get(sub_id), raw[13:])
         if raw[0] == 3:  # service call response
             _, call_id, n = struct.unpack_from('<III', raw, 1)
@@ -331,6 +333,53 @@ def test_channels_schemas_and_display_rate(sim):
         assert abs(pose.pose.position.z - 0.2088) < 0.01  # near the home TCP
         q = pose.pose.orientation
         assert math.isclose(q.x**2 + q.y**2 + q.z**2 + q.w**2, 1.0, rel_tol=1e-6)
+        await client.ws.close()
+
+    run(body())
+
+
+def test_the_display_waits_for_a_client_that_is_behind(sim):
+    """A client that acknowledges on frontend/ack (as the browser view does) but is behind
+    holds the display channels back, counted; they flow again once it has caught up
+    (haptic_frontend.flow: else a slow page's delay grew in the socket buffers, to 76 s)."""
+    config, _, _ = sim
+
+    async def acknowledge(client, log_time_s, seconds: float):
+        """Acknowledge ``log_time_s()`` ten times a second for ``seconds``; the poses received
+        after the first 0.5 s (the ones on the way by then have come) and the last state."""
+        poses, state = 0, None
+        start = time.monotonic()
+        next_ack = start
+        while (now := time.monotonic()) < start + seconds:
+            if now >= next_ack:
+                await client.publish(7, {'log_time_s': log_time_s()})
+                next_ack = now + 0.1
+            try:
+                msg = await client.receive(0.05)
+            except asyncio.TimeoutError:
+                continue
+            if isinstance(msg, tuple) and msg[0] == 'data':
+                if msg[1] == '/measured_cp' and now > start + 0.5:
+                    poses += 1
+                elif msg[1] == '/frontend/state':
+                    state = client.decode('/frontend/state', msg[2])
+        return poses, state
+
+    async def body():
+        client = await FoxgloveClient.connect(config.port)
+        await client.subscribe('/measured_cp', '/frontend/state')
+        await client.next('/measured_cp', 60.0)
+        await client.advertise(7, 'frontend/ack', '')
+        behind_s = time.time() - 10.0  # as if it had handled nothing for 10 s
+        held, state = await acknowledge(client, lambda: behind_s, 2.5)
+        assert held == 0, held
+        assert state is not None and state['bridge']['acknowledging_clients'] == 1, state
+        assert state['bridge']['display_ticks_held'] > 0, state['bridge']
+        assert state['bridge']['display_behind_ms'] > 9000.0, state['bridge']
+        # caught up: it acknowledges the newest it has
+        flowing, state = await acknowledge(client, lambda: client.newest_log_time_ns / 1e9, 3.0)
+        assert flowing >= 10, (flowing, state and state['bridge'])
+        assert state['bridge']['display_behind_ms'] < 1000.0, state['bridge']
         await client.ws.close()
 
     run(body())
@@ -616,6 +665,8 @@ def test_browser_view(sim, tmp_path):
                                          'display_hz: window.hapticView.displayHz, '
                                          'frames: window.hapticView.frames})'), errors)
             raise
+        # the page acknowledges what it handled (flow control: haptic_frontend.flow)
+        page.wait_for_function('() => window.hapticConnection.acksSent > 3', timeout=30000)
         # the render loop runs: it draws a frame when something changed (the tool moves),
         # paced by the frames' cost (WebGL in software here: SwiftShader)
         gl = page.evaluate('() => [window.hapticView.glRenderer, '

@@ -12,7 +12,9 @@ most one update per display frame, every chunk to a client that subscribes),
 topics at ``display_rate_hz``, and ``/frontend/state`` (JSON, ``state_rate_hz``). Services:
 ``select_scene``, ``set_strategy``, ``reset``, ``recording``, ``drill``. Client publish:
 ``sim/hand_target`` (PoseStamped or PoseInFrame JSON) and ``sim/hand_grip`` (Float64 JSON),
-forwarded to the ROS topics of the same names.
+forwarded to the ROS topics of the same names, and ``frontend/ack`` (``{"log_time_s": t}``,
+not forwarded): the flow control of the display channels (:mod:`haptic_frontend.flow`), which
+are held back while a client that acknowledges is more than ``max_in_flight`` behind.
 
 Threads: the ROS executor (main thread) owns every ROS object and every channel log; the SDK
 calls the listener and the service handlers on its own threads, which only parse and
@@ -20,7 +22,7 @@ validate, then hand a job to the ROS side (a queue and a guard condition) and wa
 answer with a timeout. The 1 kHz subscriptions are best-effort, depth 1, raw and
 not spun (the display timer takes the newest sample), so neither a slow bridge nor a slow or
 vanished browser can hold up a publisher: the SDK drops the oldest data messages of a client
-whose queue is full.
+whose queue is full, and the display waits for an acknowledging client that is behind.
 """
 
 from __future__ import annotations
@@ -75,6 +77,7 @@ from haptic_common.node import try_shutdown
 from haptic_common.qos import LATCHED_QOS
 
 from . import entities, state
+from .flow import AckError, DisplayFlow, FlowLimits, parse_ack
 from .requests import (
     PARSERS,
     REQUEST_SCHEMAS,
@@ -99,7 +102,12 @@ SAMPLED = {  # ROS topic -> (message type, Foxglove channel topic)
     contract.MEASURED_CF: (WrenchStamped, '/measured_cf'),
     contract.SIM_INTERACTION_WRENCH: (WrenchStamped, '/sim/interaction_wrench'),
 }
+DISPLAY_CHANNELS = frozenset({channel for _type, channel in SAMPLED.values()}
+                             | {'/tool', '/contacts'})
+"""The channels of each display tick: held back for a client that is behind (flow)."""
 CLIENT_TOPICS = (contract.SIM_HAND_TARGET, contract.SIM_HAND_GRIP)
+ACK_TOPIC = 'frontend/ack'
+"""Client channel of the display's acknowledgements (haptic_frontend.flow; not forwarded)."""
 TOOL_DEFAULTS = {'burr_radius': 0.001, 'shaft_radius': 0.0005, 'shaft_length': 0.02}
 _NS = 1_000_000_000
 RECORDER_START_TIMEOUT_S = 30.0
@@ -140,10 +148,13 @@ PARAMETERS: dict[str, tuple[Any, str, Any, bool]] = {
     'service_timeout': (30.0, 'longest wait for a node to answer a service call [s] (a scene '
                         'change builds the new scene inside virtual_env first)',
                         _float_range(0.1, 60.0), False),
-    'message_backlog': (128, 'data messages queued per client before the oldest are dropped: '
-                        'a slow browser sees fresh data (~0.3 s of the display channels), '
-                        'never a growing delay', [IntegerRange(from_value=16, to_value=100000,
-                                                               step=1)], True),
+    'message_backlog': (128, 'data messages queued per client before the oldest are dropped '
+                        '(once its socket is full: a client that does not acknowledge, see '
+                        'max_in_flight, can fall behind by what the socket buffers hold)',
+                        [IntegerRange(from_value=16, to_value=100000, step=1)], True),
+    'max_in_flight': (0.25, 'most the display channels run ahead of the slowest client that '
+                      'acknowledges on frontend/ack (the browser view does) [s]; further '
+                      'display ticks are held and counted', _float_range(0.02, 10.0), True),
     'tooth_mesh_max_chunks': (4096, 'most display chunks of the carved tooth kept (and sent '
                               'to a client that joins); further chunks are refused and '
                               'counted', [IntegerRange(from_value=1, to_value=1000000, step=1)],
@@ -316,6 +327,8 @@ class FrontendBridge(Node):
         self._hand_target = (list(self._home[0]), list(self._home[1]), 1.0)
         self._recording: dict[str, Any] | None = None
 
+        self.flow = DisplayFlow(FlowLimits(max_in_flight_s=float(p('max_in_flight'))))
+
         # -- the servers -----------------------------------------------------------------
         self._fox = foxglove.Context()
         self._channels = self._make_channels()
@@ -439,17 +452,20 @@ class FrontendBridge(Node):
     def client_unsubscribed(self, client_id: int, topic: str) -> None:
         with self._lock:
             self._subscribers.get(topic, set()).discard(client_id)
+        if topic in DISPLAY_CHANNELS:
+            self.flow.forget(client_id)  # gone, or no more display: not waited for
 
     def client_advertised(self, client_id: int, channel_id: int, topic: str,
                           encoding: str) -> None:
         name = topic.lstrip('/')
         with self._lock:
-            if name in CLIENT_TOPICS and encoding == 'json':
+            if (name in CLIENT_TOPICS or name == ACK_TOPIC) and encoding == 'json':
                 self._client_channels[(client_id, channel_id)] = name
                 return
             self.counters['client_messages_rejected'] += 1
         self._warn_clients(f'client channel {topic!r} ({encoding}) ignored: the bridge takes '
-                           f'{", ".join(CLIENT_TOPICS)} in JSON', 'client_advertise')
+                           f'{", ".join(CLIENT_TOPICS + (ACK_TOPIC,))} in JSON',
+                           'client_advertise')
 
     def client_unadvertised(self, client_id: int, channel_id: int) -> None:
         with self._lock:
@@ -461,6 +477,15 @@ class FrontendBridge(Node):
         try:
             if topic is None:
                 raise RequestError(f'message on unknown client channel {channel_id}')
+            if topic == ACK_TOPIC:
+                try:
+                    self.flow.acknowledged(client_id, parse_ack(data), time.monotonic())
+                except AckError as exc:
+                    with self._lock:
+                        self.counters['client_messages_rejected'] += 1
+                        self._last_error = str(exc)
+                    self._warn_clients(str(exc), 'ack')
+                return
             if topic == 'sim/hand_target':
                 target = parse_hand_target(data, self.frame_id)
                 with self._lock:
@@ -882,10 +907,14 @@ class FrontendBridge(Node):
                  else self.tooth.take_update(now_ns, self.frame_id))
         if tooth is not None:
             self._channels['/tooth_mesh'].log(tooth, log_time=now_ns)
+        if not self.flow.may_send(time.monotonic()):
+            return  # a client is behind: the newest samples wait in their queues (depth 1)
+        sent = False
         for topic, (msg_type, channel) in SAMPLED.items():
             data = self._take_newest(topic)
             if data is None:
                 continue
+            sent = True
             # the fields straight from the CDR bytes: rclpy's conversion to message objects
             # was the largest cost of a display tick (4 messages, 60 Hz)
             try:
@@ -930,6 +959,9 @@ class FrontendBridge(Node):
                 points, normals, depths, getattr(self, '_servo_force', 0.0),
                 float(self.param('force_arrow_scale')), now_ns, self.frame_id),
                 log_time=now_ns)
+            sent = True
+        if sent:
+            self.flow.sent(now_ns / _NS)
 
     def _publish_state(self) -> None:
         self._probe()
@@ -965,7 +997,10 @@ class FrontendBridge(Node):
             'hand': {'position': target, 'orientation': orientation, 'grip': grip},
             'home': {'position': list(self._home[0]), 'orientation': list(self._home[1])},
             'clients': clients,
-            'bridge': {**counters, 'last_error': last_error},
+            'bridge': {**counters, 'last_error': last_error,
+                       'display_ticks_held': self.flow.ticks_held,
+                       'acknowledging_clients': self.flow.clients(now),
+                       'display_behind_ms': 1e3 * self.flow.behind_s(now)},
             **summary,
             'diagnostics': state.all_values(self._book),
         }

@@ -7,6 +7,8 @@ import { FileDescriptorSet } from 'protobufjs/ext/descriptor';
 
 const SUBPROTOCOL = 'foxglove.sdk.v1';
 const CALL_TIMEOUT_MS = 10000;
+const ACK_TOPIC = 'frontend/ack';   // client channel of the flow control (not forwarded to ROS)
+const ACK_PERIOD_MS = 100;
 
 function base64Bytes(text) {
   const raw = atob(text);
@@ -37,8 +39,24 @@ export class Connection {
     this.statusHandlers = [];
     this.connected = false;
     this.reconnects = 0;
+    this.newestLogTimeNs = 0n;              // log time of the newest message handled
+    this.acksSent = 0;
     this._retryMs = 500;
     this._open();
+    // Flow control (the bridge's haptic_frontend/flow.py): tell the bridge, ten times a
+    // second, the newest message handled (its log time: the bridge's own clock). It holds its
+    // display channels while this page is more than max_in_flight behind, so a page starved of
+    // CPU shows fresh poses instead of a queue that grew in the socket buffers.
+    setInterval(() => this._acknowledge(), ACK_PERIOD_MS);
+  }
+
+  _acknowledge() {
+    const id = this.clientChannels.get(ACK_TOPIC);
+    if (!this.connected || id === undefined || this.newestLogTimeNs === this._ackedNs) return;
+    this._ackedNs = this.newestLogTimeNs;
+    const message = { log_time_s: Number(this.newestLogTimeNs) / 1e9 };
+    this.client.sendMessage(id, new TextEncoder().encode(JSON.stringify(message)));
+    this.acksSent++;
   }
 
   on(topic, fn) {
@@ -67,6 +85,8 @@ export class Connection {
       for (const c of this.clientTopics) {
         this.clientChannels.set(c.topic, client.advertise({ topic: c.topic, encoding: 'json', schemaName: c.schemaName }));
       }
+      this._ackedNs = undefined;
+      this.clientChannels.set(ACK_TOPIC, client.advertise({ topic: ACK_TOPIC, encoding: 'json', schemaName: '' }));
     });
     client.on('advertise', (channels) => {
       for (const channel of channels) {
@@ -82,7 +102,8 @@ export class Connection {
     client.on('advertiseServices', (services) => {
       for (const s of services) this.services.set(s.name, s.id);
     });
-    client.on('message', ({ subscriptionId, data }) => {
+    client.on('message', ({ subscriptionId, timestamp, data }) => {
+      if (timestamp > this.newestLogTimeNs) this.newestLogTimeNs = timestamp;
       const sub = this.subscriptions.get(subscriptionId);
       if (!sub) return;
       const now = Date.now();
