@@ -72,6 +72,18 @@ def test_numba_only_in_kernel_modules_with_the_shared_options(package):
 
 
 @pytest.mark.parametrize('package', PACKAGES)
+def test_no_rclpy_log_throttle_in_node_code(package):
+    """rclpy's ``throttle_duration_sec`` inspects its caller on every call, printed or not
+    (~0.8 ms): a flood of bad input took a core of the driver's SCHED_FIFO thread so. Node
+    code throttles with haptic_common.log_throttle.ThrottledLog, which decides first."""
+    for path in _modules(package):
+        for node in ast.walk(ast.parse(path.read_text(encoding='utf-8'))):
+            if isinstance(node, ast.Call):
+                keys = {k.arg for k in node.keywords} & {'throttle_duration_sec', 'skip_first'}
+                assert not keys, f'{path}:{node.lineno}: {keys} (use haptic_common.log_throttle)'
+
+
+@pytest.mark.parametrize('package', PACKAGES)
 def test_no_private_imports_across_packages(package):
     for path in _modules(package, with_tests=True):
         for name, line in _imports(path):
