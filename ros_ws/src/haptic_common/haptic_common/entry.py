@@ -15,15 +15,26 @@ import signal
 import sys
 from typing import Any
 
+_SIGNALLED: list[int] = []
+"""The SIGINT/SIGTERM that came during the import (see :func:`_on_signal`)."""
 
-def _on_sigterm(*_: Any) -> None:
-    raise KeyboardInterrupt  # what SIGINT raises: one way out of the import for both
+
+def _on_signal(signum: int, _frame: Any) -> None:
+    # Raise what SIGINT raises by default (one way out of the import for both signals), and
+    # remember it: an extension module's initialisation may turn the KeyboardInterrupt into
+    # another error without chaining it (numba's _dispatcher printed the KeyboardInterrupt
+    # and raised a bare ImportError "numba._devicearray failed to import").
+    _SIGNALLED.append(signum)
+    raise KeyboardInterrupt
 
 
 def _interrupted(exc: BaseException) -> bool:
     """Ctrl-C (or SIGTERM), also when an extension module's initialisation turned it into
-    another error (rclpy's C extension raises ImportError "initialization failed" from the
-    KeyboardInterrupt that came during its import)."""
+    another error: chained (rclpy's C extension raises ImportError "initialization failed"
+    from the KeyboardInterrupt that came during its import) or not (numba; the signal was
+    seen by :func:`_on_signal`)."""
+    if _SIGNALLED:
+        return True
     seen = set()
     while exc is not None and id(exc) not in seen:
         if isinstance(exc, KeyboardInterrupt):
@@ -41,10 +52,13 @@ def run(target: str, *, early_participant: bool = False) -> int:
     (:func:`haptic_common.node.start_participant`), so that discovery overlaps it.
     """
     module_name, _, function = target.partition(':')
-    try:
-        previous = signal.signal(signal.SIGTERM, _on_sigterm)
-    except ValueError:  # not the main thread
-        previous = None
+    _SIGNALLED.clear()
+    previous = {}
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        try:
+            previous[signum] = signal.signal(signum, _on_signal)
+        except ValueError:  # not the main thread
+            break
     started = False
     try:
         if early_participant:
@@ -63,6 +77,6 @@ def run(target: str, *, early_participant: bool = False) -> int:
         print(f'{module_name}: stopped while starting', file=sys.stderr, flush=True)
         return 0
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
     return getattr(module, function)()

@@ -39,6 +39,24 @@ def test_ctrl_c_turned_into_an_import_error_is_a_quiet_exit(fake_module, capsys)
     assert 'stopped while starting' in capsys.readouterr().err
 
 
+def test_ctrl_c_turned_into_an_unchained_error_is_a_quiet_exit(fake_module, capsys):
+    # what numba's _dispatcher does: it prints the KeyboardInterrupt of its import and raises
+    # a bare ImportError "numba._devicearray failed to import" (no cause, no context)
+    name = fake_module('entry_probe_bare', 'import os, signal\ntry:\n'
+                       '    os.kill(os.getpid(), signal.SIGINT)\n'
+                       '    import time\n    time.sleep(5)\n'
+                       'except KeyboardInterrupt:\n    pass\n'
+                       'raise ImportError("numba._devicearray failed to import")\n')
+    previous = signal.getsignal(signal.SIGINT)
+    assert run(f'{name}:main') == 0
+    assert 'stopped while starting' in capsys.readouterr().err
+    assert signal.getsignal(signal.SIGINT) is previous
+    # the next run starts afresh: an error without a signal is raised
+    bad = fake_module('entry_probe_bare_after', 'raise ImportError("a real one")\n')
+    with pytest.raises(ImportError, match='a real one'):
+        run(f'{bad}:main')
+
+
 def test_sigterm_while_importing_is_a_quiet_exit(fake_module):
     name = fake_module('entry_probe_term',
                        'import os, signal\nos.kill(os.getpid(), signal.SIGTERM)\n'
