@@ -380,6 +380,11 @@ def test_the_display_waits_for_a_client_that_is_behind(sim):
         flowing, state = await acknowledge(client, lambda: client.newest_log_time_ns / 1e9, 3.0)
         assert flowing >= 10, (flowing, state and state['bridge'])
         assert state['bridge']['display_behind_ms'] < 1000.0, state['bridge']
+        # what is no acknowledgement is refused with its reason, counted, and changes nothing
+        before = state['bridge']['client_messages_rejected']
+        await client.publish(7, {'log_time_s': 'soon'})
+        state = await _state(client, lambda s: s['bridge']['client_messages_rejected'] > before)
+        assert 'frontend/ack' in state['bridge']['last_error'], state['bridge']
         await client.ws.close()
 
     run(body())

@@ -481,10 +481,7 @@ class FrontendBridge(Node):
                 try:
                     self.flow.acknowledged(client_id, parse_ack(data), time.monotonic())
                 except AckError as exc:
-                    with self._lock:
-                        self.counters['client_messages_rejected'] += 1
-                        self._last_error = str(exc)
-                    self._warn_clients(str(exc), 'ack')
+                    self._refuse_client('client_messages_rejected', str(exc), 'ack')
                 return
             if topic == 'sim/hand_target':
                 target = parse_hand_target(data, self.frame_id)
@@ -495,12 +492,16 @@ class FrontendBridge(Node):
                 with self._lock:
                     self._pending_grip = grip
         except RequestError as exc:
-            with self._lock:
-                self.counters['hand_targets_rejected'] += 1
-                self._last_error = str(exc)
-            self._warn_clients(str(exc), 'hand_target')
+            self._refuse_client('hand_targets_rejected', str(exc), 'hand_target')
             return
         self._wake.trigger()  # the pending target/grip: published by _run_jobs
+
+    def _refuse_client(self, counter: str, message: str, status_id: str) -> None:
+        """A client's message refused: counted, kept as the last error, told to the clients."""
+        with self._lock:
+            self.counters[counter] += 1
+            self._last_error = message
+        self._warn_clients(message, status_id)
 
     def _warn_clients(self, message: str, status_id: str) -> None:
         self._warn(status_id, message)
