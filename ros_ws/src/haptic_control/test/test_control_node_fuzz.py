@@ -72,13 +72,27 @@ def check_answered(node, data):
     return effort
 
 
+def settled_answer(node, tolerance_a: float = 0.05, most: int = 1000) -> np.ndarray:
+    """The answer to good samples once two in a row agree within ``tolerance_a``: a valid
+    fuzzed sample accepted earlier (a pose far from home) leaves the estimates a transient of
+    some samples, which an answer taken in it (-6 A, current-limited, in one CI run) would
+    carry into the comparison."""
+    previous = check_answered(node, good(node))
+    for _ in range(most):
+        answer = check_answered(node, good(node))
+        if np.allclose(answer, previous, atol=tolerance_a):
+            return answer
+        previous = answer
+    raise AssertionError(f'the answers to good samples never settled: {previous}')
+
+
 @settings(max_examples=400, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(positions=st.lists(values, min_size=0, max_size=8),
        efforts=st.lists(values, min_size=0, max_size=8), stamp=stamps,
        names=st.sampled_from(['legs', 'none', 'wrong']))
 def test_fuzzed_leg_states(node, positions, efforts, stamp, names):
-    reference = check_answered(node, good(node))
+    reference = settled_answer(node)
     msg = JointState()
     msg.name = {'legs': list(LEG_NAMES), 'none': [], 'wrong': ['x'] * len(positions)}[names]
     msg.position, msg.effort = positions, efforts
@@ -93,9 +107,13 @@ def test_fuzzed_leg_states(node, positions, efforts, stamp, names):
     if len(node.published) == n:  # not answered: rejected, counted with a reason
         assert node._rejected_legs == rejected + 1
         assert sum(node.controller.stats.rejected.values()) == count + 1
-    # the next good sample: answered as before (an accepted fuzzed sample moved time on)
-    after = check_answered(node, good(node))
-    assert np.allclose(after, reference, atol=0.5)
+        # a rejected sample changed nothing: the very next good sample is answered as before
+        after = check_answered(node, good(node))
+    else:
+        # an accepted one is a measurement (it moved time and the estimates on): the answers
+        # come back to the same once its transient has passed, nothing latched
+        after = settled_answer(node)
+    assert np.allclose(after, reference, atol=0.5), (after, reference)
 
 
 @settings(max_examples=200, deadline=None,
