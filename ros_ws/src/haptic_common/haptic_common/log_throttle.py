@@ -45,6 +45,7 @@ class ThrottledLog:
             return False
         self._last_s[key] = now
         held = self._held.pop(key, 0)
+        # held > 0 only after a first line: ``last`` is then a time
         self._emit(f'{text} (and {held} more like it in the last {now - last:.1f} s)'
-                   if held and last is not None else text)
+                   if held else text)
         return True

@@ -70,11 +70,9 @@ class DisplayFlow:
         self._last_sent_s: float | None = None
         self.ticks_held = 0
         """Display ticks skipped because a client was behind."""
-        self.acks = 0
 
     def acknowledged(self, client_id: int, log_time_s: float, now_s: float) -> None:
         with self._lock:
-            self.acks += 1
             previous = self._acked.get(client_id)
             if previous is not None and previous[0] > log_time_s:
                 log_time_s = previous[0]  # an older acknowledgement overtaken: keep the newer
