@@ -9,6 +9,7 @@ should change by at most 1 N from one device cycle to the next around each death
 from __future__ import annotations
 
 import signal
+import threading
 import time
 
 from geometry_msgs.msg import WrenchStamped
@@ -16,11 +17,14 @@ import numpy as np
 import pytest
 import rclpy
 from rclpy.experimental import EventsExecutor
+from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
+from haptic_common.cdr import parse_wrench_stamped
 from haptic_common.node import wait_until
 from haptic_common.qos import LATCHED_QOS, STREAM_QOS
+from haptic_common.raw_intake import RawIntake
 
 pytestmark = pytest.mark.system
 
@@ -39,39 +43,66 @@ intended_motion:
 
 
 class Watcher:
+    """The test's view of the graph. The three 1 kHz streams are taken raw by a thread of
+    their own (:class:`RawIntake`, a few µs a message): through an executor, one Python
+    callback a message, they cost this process about a core, which on 2 cores took CPU from
+    the graph under test (and from the restarted node's start) and made the watcher lag. The
+    executor keeps the latched ``engagement`` (and a subclass's diagnostics)."""
+
     def __init__(self, domain: int) -> None:
         self.ctx = rclpy.context.Context()
         rclpy.init(context=self.ctx, domain_id=domain)
         self.node = rclpy.create_node('restart_watcher', namespace=NS, context=self.ctx)
         self.executor = EventsExecutor(context=self.ctx)
         self.executor.add_node(self.node)
-        self.felt: dict[int, np.ndarray] = {}
+        self._lock = threading.Lock()
+        self.felt: dict[int, np.ndarray] = {}  # stamp [ns] -> felt force [N]
+        self.newest_felt_ns = 0
         self.commands = 0
         self.servo = 0
         self.engagement: list[str] = []
-        self.node.create_subscription(WrenchStamped, 'sim/interaction_wrench', self._felt,
-                                      STREAM_QOS)
-        self.node.create_subscription(JointState, 'current_command', self._command, STREAM_QOS)
-        self.node.create_subscription(WrenchStamped, 'servo_cf', self._servo, STREAM_QOS)
+        # deep histories: a reader that falls behind for a moment must not lose the ramp
+        deep = QoSProfile(depth=20000, reliability=STREAM_QOS.reliability)
+        self.streams = RawIntake(self.node, 'streams')
+        self.streams.subscribe(WrenchStamped, 'sim/interaction_wrench', deep, self._felt)
+        self.streams.subscribe(JointState, 'current_command', deep, self._command)
+        self.streams.subscribe(WrenchStamped, 'servo_cf', deep, self._servo)
         self.node.create_subscription(String, 'engagement',
                                       lambda m: self.engagement.append(m.data), LATCHED_QOS)
+        self._stop = threading.Event()
+        self._reader = threading.Thread(target=self._read_streams, name='streams', daemon=True)
+        self._reader.start()
 
-    def _felt(self, msg: WrenchStamped) -> None:
-        f = msg.wrench.force
-        self.felt[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = np.array(
-            [f.x, f.y, f.z])
+    def _read_streams(self) -> None:
+        while not self._stop.is_set():
+            self.streams.wait(0.05)
 
-    def _command(self, _msg: JointState) -> None:
+    def _felt(self, data: bytes, _received_s: float) -> None:
+        sec, nanosec, _frame, values = parse_wrench_stamped(data)
+        stamp_ns = sec * 1_000_000_000 + nanosec
+        with self._lock:
+            self.felt[stamp_ns] = np.array(values[:3])
+            self.newest_felt_ns = max(self.newest_felt_ns, stamp_ns)
+
+    def felt_after(self, stamp_ns: float) -> list[int]:
+        """Stamps [ns] of the felt samples after ``stamp_ns`` (taken under the reader's lock)."""
+        with self._lock:
+            return [k for k in self.felt if k > stamp_ns]
+
+    def _command(self, _data: bytes, _received_s: float) -> None:
         self.commands += 1
 
-    def _servo(self, _msg: WrenchStamped) -> None:
+    def _servo(self, _data: bytes, _received_s: float) -> None:
         self.servo += 1
 
     def spin_until(self, condition, timeout: float) -> bool:
         return wait_until(self.executor, condition, timeout, 0.005)
 
     def close(self) -> None:
+        self._stop.set()
+        self._reader.join(timeout=5.0)
         self.executor.shutdown()
+        self.streams.destroy()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.ctx)
 
@@ -123,7 +154,7 @@ def test_kill_and_restart_control_and_virtual_env_never_jolt(start_node, ros_dom
         windows: dict[str, tuple[int, int]] = {}  # felt stamps from the kill to re-engaged
 
         def restart(proc, package, name, *args, wait_for):
-            kills[name] = max(watcher.felt)
+            kills[name] = watcher.newest_felt_ns
             proc.proc.send_signal(signal.SIGKILL)
             proc.wait(timeout=10)
             watcher.spin_until(lambda: False, 0.5)  # the graph without it
@@ -134,7 +165,8 @@ def test_kill_and_restart_control_and_virtual_env_never_jolt(start_node, ros_dom
             restarts[f'{name} ({len(restarts)})'] = time.monotonic() - started
             assert watcher.spin_until(lambda: watcher.engagement[-1] == 'engaged', 30.0)
             watcher.spin_until(lambda: False, 1.5)  # fully ramped in again
-            windows[f'{name} ({len(windows)})'] = (kills[name] - 100_000_000, max(watcher.felt))
+            windows[f'{name} ({len(windows)})'] = (kills[name] - 100_000_000,
+                                                   watcher.newest_felt_ns)
             return new
 
         # free space: the controller dies and comes back
@@ -162,31 +194,20 @@ def test_kill_and_restart_control_and_virtual_env_never_jolt(start_node, ros_dom
 
 
 class ContactWatcher(Watcher):
-    """Also keeps servo_cf's force (by arrival) and virtual_env's renderer diagnostics."""
+    """Also keeps servo_cf's force (by stamp) and virtual_env's renderer diagnostics."""
 
     def __init__(self, domain: int) -> None:
-        super().__init__(domain)
-        from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.qos import QoSProfile
-
-        # a watcher that lags on a loaded machine must not lose the ramp: the two streams read
-        # again with 20 s of history, current_command not at all
-        for sub in list(self.node.subscriptions):
-            if sub.topic_name.endswith(('/sim/interaction_wrench', '/current_command',
-                                        '/servo_cf')):
-                self.node.destroy_subscription(sub)
-        deep = QoSProfile(depth=20000, reliability=STREAM_QOS.reliability)
-        self.node.create_subscription(WrenchStamped, 'sim/interaction_wrench', self._felt, deep)
-        self.node.create_subscription(WrenchStamped, 'servo_cf', self._servo, deep)
-
         self.servo_z: list[tuple[float, float]] = []  # (stamp [s], device = wall time; fz, N)
         self.renderer_status: list[dict[str, str]] = []
+        super().__init__(domain)
+        from diagnostic_msgs.msg import DiagnosticArray
+
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._diag, 10)
 
-    def _servo(self, msg: WrenchStamped) -> None:
-        super()._servo(msg)
-        st = msg.header.stamp
-        self.servo_z.append((st.sec + 1e-9 * st.nanosec, msg.wrench.force.z))
+    def _servo(self, data: bytes, received_s: float) -> None:
+        super()._servo(data, received_s)
+        sec, nanosec, _frame, values = parse_wrench_stamped(data)
+        self.servo_z.append((sec + 1e-9 * nanosec, values[2]))
 
     def _diag(self, msg) -> None:
         for st in msg.status:
@@ -222,7 +243,7 @@ def test_restart_virtual_env_while_pushing_on_the_wall_keeps_the_wall(start_node
         env.proc.send_signal(signal.SIGKILL)
         env.wait(timeout=10)
         watcher.spin_until(lambda: False, 0.5)  # the graph without it: the wall is gone
-        # stamps, not arrival: the watcher may lag behind three 1 kHz streams
+        # stamps, not arrival (the stamp is the device cycle's wall time)
         started = time.time()
         env = start_node('virtual_env', 'virtual_env_node', *env_args)
         assert watcher.spin_until(lambda: watcher.servo_z[-1][0] > started, 120.0), env.log
@@ -287,7 +308,7 @@ def test_kill_and_restart_the_driver_ramps_the_new_device_in(start_node, ros_dom
         commands, heard = watcher.commands, len(watcher.engagement)
         started = time.time()
         driver = start_node('haptic_driver', 'driver_node', '-p', f'user_script:={script}')
-        new_samples = lambda: [k for k in watcher.felt if k > started * 1e9]  # noqa: E731
+        new_samples = lambda: watcher.felt_after(started * 1e9)  # noqa: E731
         assert watcher.spin_until(lambda: len(new_samples()) > 10, 90.0), driver.log
         restart_s = min(new_samples()) * 1e-9 - started
         assert watcher.spin_until(lambda: watcher.engagement[-1] == 'engaged'
