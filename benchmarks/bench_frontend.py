@@ -7,7 +7,12 @@
 2. + a client that subscribes to every channel and drags the hand (publishes
    ``sim/hand_target`` at 60 Hz on a 5 mm circle) -- what the page does;
 3. + a stalled client: subscribes to every channel and never reads (its socket fills, then the
-   SDK drops its oldest messages), next to the dragging client.
+   SDK drops its oldest messages), next to the dragging client;
+4. with ``--browser``: the page itself in headless Chromium (Debian's ``chromium``, WebGL in
+   software: SwiftShader, as in the browser test), its hand-drag mode on and the mouse
+   dragging on a circle for the whole window -- issue 14's "a browser connected and
+   dragging". This row also gives the share of the driver's 1 s windows whose p99 is above
+   1 ms, and how many mouse moves the page took.
 
 For each: the driver's own 1 kHz rate and its leg_states stamp -> current_command received
 latency (median, p99 of its /diagnostics windows), the bridge's display rate. The numbers
@@ -23,16 +28,25 @@ import json
 import math
 from pathlib import Path
 import random
+import shutil
 import socket
 import statistics
 import struct
 import sys
 import tempfile
+import threading
 import time
 
 import websockets
 
 SUBPROTOCOL = 'foxglove.sdk.v1'
+CHROMIUM = shutil.which('chromium') or '/usr/bin/chromium'
+# the browser test's flags (tests/test_frontend_system.py): software WebGL, nothing online
+CHROMIUM_FLAGS = ['--use-angle=swiftshader', '--enable-unsafe-swiftshader', '--headless',
+                  '--no-sandbox', '--disable-gpu-sandbox', '--no-first-run', '--disable-quic',
+                  '--disable-background-networking', '--disable-component-update',
+                  '--disable-sync', '--disable-default-apps']
+P99_TARGET_MS = 1.0
 
 
 def free_port() -> int:
@@ -99,21 +113,71 @@ async def measure(port: int, seconds: float, drag: bool, stall: bool) -> dict:
     usable = [s for s in windows.values() if s['latency'].get('command_median_ms')]
     usable = usable[2:] or usable  # skip the windows before the clients were running
     pick = lambda f: [f(s) for s in usable if f(s) is not None]  # noqa: E731
+    p99s = pick(lambda s: s['latency']['command_p99_ms'])
     return {
         'driver_hz': statistics.median(pick(lambda s: s['rates']['driver_hz'])),
+        'driver_hz_lowest': min(pick(lambda s: s['rates']['driver_hz'])),
         'median_ms': statistics.median(pick(lambda s: s['latency']['command_median_ms'])),
-        'p99_ms': statistics.median(pick(lambda s: s['latency']['command_p99_ms'])),
-        'p99_worst_ms': max(pick(lambda s: s['latency']['command_p99_ms'])),
+        'p99_ms': statistics.median(p99s),
+        'p99_worst_ms': max(p99s),
+        'p99_over_target': sum(p > P99_TARGET_MS for p in p99s),
         'display_hz': statistics.median(pick(lambda s: s['rates']['bridge']
                                              .get('display_hz'))),
         'windows': len(usable),
     }
 
 
+def measure_with_browser(config, seconds: float) -> dict:
+    """Row 4: the page in headless Chromium drags the hand for ``seconds`` while this process
+    reads the state channel (as in row 1)."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS,
+                                     headless=True)
+        try:
+            page = browser.new_page(viewport={'width': 1280, 'height': 760})
+            page.goto(f'http://127.0.0.1:{config.http_port}/', wait_until='commit',
+                      timeout=60000)
+            page.wait_for_function('() => window.hapticView && window.hapticView.connected '
+                                   '&& window.hapticView.sceneMeshes >= 2 '
+                                   '&& window.hapticView.poses > 10', timeout=120000)
+            page.check('#drag')
+            box = page.locator('#viewport canvas').bounding_box()
+            cx, cy = box['x'] + box['width'] / 2, box['y'] + box['height'] / 2
+            page.mouse.move(cx, cy)
+            page.mouse.down()
+            result: dict = {}
+            reader = threading.Thread(target=lambda: result.update(
+                asyncio.run(measure(config.port, seconds, False, False))))
+            reader.start()
+            frames0 = page.evaluate('() => window.hapticView.frames || 0')
+            moves = 0
+            start = time.monotonic()
+            while reader.is_alive():
+                a = 2 * math.pi * 0.25 * (time.monotonic() - start)
+                page.mouse.move(cx + 40 * math.cos(a), cy + 40 * math.sin(a))
+                moves += 1
+                page.wait_for_timeout(50)
+            reader.join()
+            page.mouse.up()
+            elapsed = time.monotonic() - start
+            result['page_moves_per_s'] = moves / elapsed
+            result['page_frames_per_s'] = (
+                page.evaluate('() => window.hapticView.frames || 0') - frames0) / elapsed
+            return result
+        finally:
+            browser.close()
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--seconds', type=float, default=20.0)
+    parser.add_argument('--browser', action='store_true',
+                        help='add row 4: the page in headless Chromium, dragging')
     args = parser.parse_args(argv)
+    if args.browser and not Path(CHROMIUM).exists():
+        parser.error(f'--browser needs {CHROMIUM} (make browser installs it)')
     from haptic_bringup.sim import SimConfig, start
 
     config = SimConfig(scene='tooth', port=free_port(), http_port=free_port(),
@@ -128,14 +192,22 @@ def main(argv: list[str] | None = None) -> int:
                                    ('+ a stalled client', True, True)):
             result = asyncio.run(measure(config.port, args.seconds, drag, stall))
             rows.append((label, result))
+        if args.browser:
+            rows.append(('the page in headless Chromium, dragging',
+                         measure_with_browser(config, args.seconds)))
     finally:
         graph.stop()
-    print('| graph + bridge | driver rate [Hz] | driver->control latency median / p99 '
-          '(worst window) [ms] | display rate [Hz] |')
-    print('|---|---:|---:|---:|')
+    print('| graph + bridge | driver rate median (lowest window) [Hz] | driver->control latency '
+          'median / p99 (worst window) [ms] | windows with p99 > 1 ms | display rate [Hz] |')
+    print('|---|---:|---:|---:|---:|')
     for label, r in rows:
-        print(f"| {label} | {r['driver_hz']:.1f} | {r['median_ms']:.2f} / {r['p99_ms']:.2f} "
-              f"({r['p99_worst_ms']:.2f}) | {r['display_hz']:.1f} |")
+        print(f"| {label} | {r['driver_hz']:.1f} ({r['driver_hz_lowest']:.1f}) | "
+              f"{r['median_ms']:.2f} / {r['p99_ms']:.2f} ({r['p99_worst_ms']:.2f}) | "
+              f"{r['p99_over_target']} of {r['windows']} | {r['display_hz']:.1f} |")
+    for label, r in rows:
+        if 'page_moves_per_s' in r:
+            print(f"{label}: the page took {r['page_moves_per_s']:.1f} mouse moves/s and drew "
+                  f"{r['page_frames_per_s']:.1f} frames/s")
     return 0
 
 
