@@ -285,6 +285,53 @@ def test_restart_virtual_env_while_pushing_on_the_wall_keeps_the_wall(start_node
     assert 'reacquired_on_surface' in reasons, watcher.renderer_status[-3:]
 
 
+def test_kill_control_while_pushing_on_the_wall_fades_and_ramps_back_in(start_node,
+                                                                        ros_domain_id,
+                                                                        tmp_path):
+    """Issue 13, the controller in contact: the simulated hand presses on the wall (the burr
+    0.5 mm into it) and control_node is killed (SIGKILL) and started again. The driver fades
+    the last command out (the wall's force and gravity compensation with it), the new
+    controller is ramped in: the force the hand feels steps <= 1 N a cycle from 0.1 s before
+    the kill until 1.5 s after the graph is engaged again, and the wall is felt again."""
+    watcher = ContactWatcher(ros_domain_id)
+    env_args = ('-p', 'scene:=wall')
+    try:
+        control, env = _start_control_and_wall(start_node, watcher, env_args)
+        script = tmp_path / 'script.yaml'
+        text = SCRIPT % {'t_free': 1.0, 't_contact': 3.0}
+        script.write_text(text.replace('-0.012', '-0.0095'))
+        driver = start_node('haptic_driver', 'driver_node', '-p', f'user_script:={script}')
+        assert watcher.spin_until(lambda: watcher.servo_z and watcher.servo_z[-1][1] > 5.0,
+                                  90.0), (driver.log, control.log, env.log)
+        watcher.spin_until(lambda: False, 1.5)  # in contact and settled
+        felt_before = watcher.felt[watcher.newest_felt_ns].copy()
+        killed_ns = watcher.newest_felt_ns
+        control.proc.send_signal(signal.SIGKILL)
+        control.wait(timeout=10)
+        watcher.spin_until(lambda: False, 0.5)  # the driver fades the last command out
+        commands = watcher.commands
+        started = time.time()
+        control = start_node('haptic_control', 'control_node')
+        assert watcher.spin_until(lambda: watcher.commands > commands + 100, 90.0), control.log
+        restart_s = time.time() - started
+        heard = len(watcher.engagement)
+        assert watcher.spin_until(lambda: watcher.engagement[-1] == 'engaged', 30.0), (
+            watcher.engagement[heard - 3:], driver.log[-2000:])
+        watcher.spin_until(lambda: False, 1.5)  # fully ramped in again
+        felt_after = watcher.felt[watcher.newest_felt_ns].copy()
+        assert driver.running() and control.running() and env.running()
+    finally:
+        watcher.close()
+    step, at = largest_step({k: v for k, v in watcher.felt.items() if k >= killed_ns - 100e6})
+    print(f'control killed in contact: felt {felt_before.round(2)} N before, '
+          f'{felt_after.round(2)} N after; restart -> commands flowing {restart_s:.2f} s; '
+          f'largest felt step {step:.3f} N at {at:.2f} s into the window')
+    assert step <= MAX_STEP_N
+    # the wall is felt again (the hand still presses 0.5 mm past the first touch)
+    assert abs(felt_after[2] - felt_before[2]) < 0.3 * abs(felt_before[2]), (felt_before,
+                                                                            felt_after)
+
+
 def test_kill_and_restart_the_driver_ramps_the_new_device_in(start_node, ros_domain_id,
                                                              tmp_path):
     """Issue 13, the third node: the driver (with it the simulated device) is killed and

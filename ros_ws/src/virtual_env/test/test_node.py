@@ -197,3 +197,30 @@ def test_stamps_are_judged_against_the_ros_clock_with_and_without_sim_time(ros_c
             assert node.cycles == int(not future)
         finally:
             node.destroy_node()
+
+
+def test_the_drivers_engagement_tells_the_renderer_whether_its_output_is_applied(ros):
+    """engagement (latched String): not ``engaged`` = the device does not apply the output as
+    rendered, so the passivity observer is credited (Renderer.set_output_applied); a state
+    that is not one is refused and counted, and changes nothing."""
+    from std_msgs.msg import String
+
+    ctx, node, peer, ex = ros
+    assert node.renderer.output_applied and node.engagement == 'unknown'
+    pub = peer.create_publisher(String, 'engagement', LATCHED_QOS)
+    pub.publish(String(data='fading'))
+    assert spin_until(ex, lambda: node.engagement == 'fading')
+    assert not node.renderer.output_applied
+    pub.publish(String(data='sleeping'))
+    assert spin_until(ex, lambda: node.rejected == 1)
+    assert node.rejections.summary() == 'engagement.unknown_state=1'
+    assert node.engagement == 'fading' and not node.renderer.output_applied
+    pub.publish(String(data='engaged'))
+    assert spin_until(ex, lambda: node.engagement == 'engaged')
+    assert node.renderer.output_applied
+    # a scene change hands the state over to the new renderer
+    pub.publish(String(data='engaging'))
+    assert spin_until(ex, lambda: node.engagement == 'engaging')
+    old = node.renderer
+    node.set_parameters([Parameter('scene', value='tooth')])
+    assert node.renderer is not old and not node.renderer.output_applied

@@ -245,3 +245,51 @@ def test_bad_tool_rejected():
         Tool(burr_radius=0.001, shaft_radius=0.002)
     with pytest.raises(ValueError):
         Tool(burr_radius=float('nan'))
+
+
+def _push_out_after_an_unobserved_sink(scene, applied: bool) -> list[float]:
+    """The tool rests 0.1 mm in the wall; the controller dies (no poses) and the tool sinks
+    1 mm deeper meanwhile; poses come back and the tool is pushed out at 5 mm/s, with 3 mm/s
+    of lateral velocity noise. While ``not applied`` the renderer is told that the device does
+    not apply its output (the driver ramps back in), until 100 ms into the push. Returns the
+    passivity damping of each cycle of the push [N s/m]."""
+    r = Renderer(scene)
+    rng = np.random.default_rng(3)
+    x = np.array([0.0, 0.0, WALL_Z + r.tool.burr_radius - 1e-4])
+    for _ in range(200):
+        r.render(x, EYE, np.zeros(3), 1e-3)
+    assert r.in_contact and r.passivity_damping == 0.0
+    r.set_output_applied(applied)
+    x = x - np.array([0.0, 0.0, 1e-3])
+    damping = []
+    for k in range(300):
+        if k == 100:
+            r.set_output_applied(True)  # engaged again
+        x = x + np.array([0.0, 0.0, 5e-6])
+        v = np.array([rng.normal(0.0, 3e-3), rng.normal(0.0, 3e-3), 5e-3])
+        r.render(x, EYE, v, 1e-3)
+        damping.append(r.passivity_damping)
+    return damping
+
+
+def test_the_passivity_observer_is_credited_while_the_output_is_not_applied(wall):
+    # the old behaviour: the sink was not observed, so pushing the tool back out reads as
+    # energy the wall generated, and the controller damps the (noisy) motion at its cap
+    told_nothing = _push_out_after_an_unobserved_sink(wall, applied=True)
+    assert max(told_nothing) == pytest.approx(300.0)
+    # told (the driver not engaged): credited with what the spring holds, no damping while
+    # unobserved, nor after, when the observer goes on from that credit
+    told = _push_out_after_an_unobserved_sink(wall, applied=False)
+    assert max(told[:100]) == 0.0
+    assert max(told) < 1.0, max(told)
+
+
+def test_output_applied_survives_a_reset_and_a_hand_over(wall):
+    r = Renderer(wall)
+    assert r.output_applied
+    r.set_output_applied(False)
+    r.reset(keep_output=True)
+    assert not r.output_applied
+    new = Renderer(wall)
+    new.hand_over_from(r)
+    assert not new.output_applied

@@ -24,7 +24,8 @@ S_X_PREV = 3  # 3: TCP of the previous cycle, m
 S_F_PREV = 6  # 3: force output of the previous cycle, N
 S_ENERGY = 9  # J absorbed by the environment during the current contact
 S_INITIALISED = 10  # 1 once the proxy follows the TCP
-S_SPARE = 11  # unused (the safe start's state lives in renderer.Renderer)
+S_UNOBSERVED = 11  # 1 while the device does not apply the output as rendered
+# (the driver not engaged: renderer.Renderer.set_output_applied)
 S_HAVE_PREV = 12  # 1 when S_X_PREV / S_F_PREV hold the previous cycle
 S_BURR = 13  # 1 when the burr touched last cycle (warm-starts the solver's step)
 S_PASSIVITY_DAMPING = 14  # N s/m applied this cycle
@@ -262,10 +263,14 @@ def finish_cycle(
             + state[S_F_PREV + 2] * (xz - state[S_X_PREV + 2])
         )
     state[S_PASSIVITY_DAMPING] = 0.0
-    if state[S_ENGAGING] != 0.0 and state[S_ENERGY] < state[S_SPRING_ENERGY]:
+    if ((state[S_ENGAGING] != 0.0 or state[S_UNOBSERVED] != 0.0)
+            and state[S_ENERGY] < state[S_SPRING_ENERGY]):
         # engaging (safe start): the contact was found, not built up under observation, and
-        # its force is held below the spring's; the observer is credited with what the spring
-        # holds, so its release as the tool lifts off is not read as generated energy
+        # its force is held below the spring's; unobserved: the device does not apply the
+        # output (the driver fades, ramps in or is disengaged), so the force integrated above
+        # is not the one applied and the motion was not driven by it. Either way the observer
+        # is credited with what the spring holds, so its release as the tool lifts off is not
+        # read as generated energy
         state[S_ENERGY] = state[S_SPRING_ENERGY]
     if nc == 0:
         state[S_ENERGY] = 0.0

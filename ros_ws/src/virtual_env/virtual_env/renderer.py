@@ -156,6 +156,7 @@ class Renderer:
         self._released = False
         self.start_reason = ''
         self.start_events: dict[str, int] = {}
+        self._output_applied = True
         self.reset()
         self._warm_up()
 
@@ -350,6 +351,7 @@ class Renderer:
         f_prev = st[kern.S_F_PREV : kern.S_F_PREV + 3].copy()
         t_prev = st[kern.S_T_PREV : kern.S_T_PREV + 3].copy()
         st[:] = 0.0
+        st[kern.S_UNOBSERVED] = 0.0 if self._output_applied else 1.0
         self._features[:] = -1
         self.wrench[:] = 0.0
         self._placed = False
@@ -357,11 +359,30 @@ class Renderer:
         if keep_output:
             self._continue_from(f_prev, t_prev)
 
+    def set_output_applied(self, applied: bool) -> None:
+        """Whether the device applies this renderer's output as rendered: the driver's
+        engagement (:mod:`haptic_common.engagement`) is ``engaged``. While it is not (a
+        watchdog fade, a controller or driver restart, the ramp back in) the passivity
+        observer cannot see the port: the force it would integrate is not the one applied,
+        and the motion meanwhile (the tool sinking into the wall while the controller was
+        gone) was not driven by it. So it is credited with what the spring holds, as at a safe
+        start, and the spring's release is not read as generated energy. Measured without
+        this: a controller restart in contact saturated the passivity damping (300 N s/m) on
+        the ramp back in, and the hand felt ~1 N of lateral chatter a cycle."""
+        self._output_applied = bool(applied)
+        self._state[kern.S_UNOBSERVED] = 0.0 if applied else 1.0
+
+    @property
+    def output_applied(self) -> bool:
+        """The last :meth:`set_output_applied` (True until told otherwise)."""
+        return self._output_applied
+
     def hand_over_from(self, old: Renderer) -> None:
         """Take over the output of ``old`` (a scene, tool or settings change): the last wrench
         of ``old`` is added to this renderer's and fades out at the engage rate, instead of
         stepping to zero. The start events counted so far carry over."""
         st = old._state
+        self.set_output_applied(old.output_applied)
         self._continue_from(st[kern.S_F_PREV : kern.S_F_PREV + 3].copy(),
                             st[kern.S_T_PREV : kern.S_T_PREV + 3].copy())
         for reason, count in old.start_events.items():  # the node's counts go on

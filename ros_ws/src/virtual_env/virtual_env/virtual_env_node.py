@@ -22,6 +22,7 @@ the thread (:meth:`VirtualEnvNode.start_input_thread`) or takes the inputs with
 
 from __future__ import annotations
 
+import copy
 import math
 import sys
 import threading
@@ -33,12 +34,14 @@ import numpy as np
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import Header
+from std_msgs.msg import String as StringMsg
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
-from haptic_common import contract
+from haptic_common import contract, engagement
 from haptic_common.cdr import CdrError, RawTemplate, parse_pose_stamped, parse_twist_stamped
 from haptic_common.gc_pauses import freeze_heap, process_gc_pauses
 from haptic_common.log_throttle import ThrottledLog
@@ -46,6 +49,7 @@ from haptic_common.marker_cdr import ADD, DELETE, DELETEALL, MarkerData, marker_
 from haptic_common.node import run_node, running
 from haptic_common.parameters import ParameterBinding
 from haptic_common.qos import (
+    DEPTH_OVERRIDES,
     INPUT_QOS,
     LATCHED_QOS,
     STREAM_INPUT_OVERRIDES,
@@ -131,6 +135,12 @@ class VirtualEnvNode(Node):
         self._inputs_stop = threading.Event()
         self.input_failure: BaseException | None = None
         self._intake = RawIntake(self, 'intake', interleave=True)
+        # The driver's engagement (latched), first: taken before the poses queued with it.
+        # Until the driver says otherwise the output counts as applied (a driver that never
+        # publishes it keeps the passivity observer as it always was).
+        self.engagement = 'unknown'
+        self._intake.subscribe(StringMsg, contract.ENGAGEMENT, copy.copy(LATCHED_QOS),
+                               self._on_engagement, DEPTH_OVERRIDES)
         self._intake.subscribe(PoseStamped, contract.MEASURED_CP, stream_input_qos(),
                                self._on_pose, STREAM_INPUT_OVERRIDES)
         self._intake.subscribe(TwistStamped, contract.MEASURED_CV, stream_input_qos(),
@@ -250,6 +260,22 @@ class VirtualEnvNode(Node):
     def _reject(self, topic: str, reason: str) -> None:
         self.rejected += 1
         self.rejections.reject(topic, reason)
+
+    def _on_engagement(self, data: bytes, _received_s: float = 0.0) -> None:
+        """engagement (raw String): whether the device applies the output as rendered
+        (:meth:`Renderer.set_output_applied`: the passivity observer while it does not)."""
+        try:
+            state = deserialize_message(data, StringMsg).data
+        except Exception:  # noqa: BLE001 - rclpy raises several types for bad bytes
+            with self._lock:
+                self._reject('engagement', 'malformed')
+            return
+        with self._lock:
+            if state not in engagement.STATES:
+                self._reject('engagement', 'unknown_state')
+                return
+            self.engagement = state
+            self.renderer.set_output_applied(state == engagement.ENGAGED)
 
     def _on_twist(self, data: bytes, _received_s: float = 0.0) -> None:
         """measured_cv (raw TwistStamped); checked before any state changes
@@ -437,6 +463,8 @@ class VirtualEnvNode(Node):
             'rejected_inputs': str(self.rejected),
             'rejected_by_reason': self.rejections.summary(),
             'passivity_damping': f'{r.passivity_damping:.3g}',
+            'driver_engagement': self.engagement,
+            'passivity_observer': 'observing' if r.output_applied else 'credited',
             'start_state': start,
             'start_reason': r.start_reason or 'none',
             'start_events': ', '.join(f'{k}: {v}' for k, v in sorted(r.start_events.items()))
