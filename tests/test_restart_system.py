@@ -332,22 +332,41 @@ def test_kill_control_while_pushing_on_the_wall_fades_and_ramps_back_in(start_no
                                                                             felt_after)
 
 
+# the hand pressing on the wall from the device's first cycle on: the burr's surface 0.5 mm
+# past the first touch (a restarted driver's new simulated device is there again at once)
+PRESSING_SCRIPT = """\
+intended_motion:
+  reference: home
+  waypoints:
+    - {time: 0.0, position: [0.0, 0.0, -0.0095], grip: 1.0, active_force: [0.0, 0.0, 0.0]}
+    - {time: 1000.0, position: [0.0, 0.0, -0.0095]}
+"""
+
+
+@pytest.mark.parametrize('hand', ['free', 'pressing'])
 def test_kill_and_restart_the_driver_ramps_the_new_device_in(start_node, ros_domain_id,
-                                                             tmp_path):
+                                                             tmp_path, hand):
     """Issue 13, the third node: the driver (with it the simulated device) is killed and
-    started again while control_node and virtual_env_node run on. They survive it; the new
-    driver starts disengaged and ramps the controller's commands in (no wound-up integrator,
-    no latched state from the old driver): the force at the new device's hand steps <= 1 N a
-    cycle from its first sample on, and the graph is engaged again."""
-    watcher = Watcher(ros_domain_id)
+    started again while control_node and virtual_env_node run on, the hand holding the tool
+    in free space or pressing it on the wall. They survive it; the new driver starts
+    disengaged and ramps the controller's commands in (no wound-up integrator, no latched
+    state from the old driver): the force at the new device's hand steps <= 1 N a cycle from
+    its first sample on, the graph is engaged again, and a pressing hand feels the wall
+    again."""
+    watcher = ContactWatcher(ros_domain_id)
     try:
         control, env = _start_control_and_wall(start_node, watcher, ('-p', 'scene:=wall'))
         script = tmp_path / 'script.yaml'
-        script.write_text(SCRIPT % {'t_free': 1000.0, 't_contact': 1002.0})
+        script.write_text(PRESSING_SCRIPT if hand == 'pressing'
+                          else SCRIPT % {'t_free': 1000.0, 't_contact': 1002.0})
+        pressing = (lambda: watcher.servo_z and watcher.servo_z[-1][1] > 5.0) \
+            if hand == 'pressing' else (lambda: True)
         driver = start_node('haptic_driver', 'driver_node', '-p', f'user_script:={script}')
         assert watcher.spin_until(lambda: 'engaged' in watcher.engagement
-                                  and len(watcher.felt) > 100, 90.0), (
+                                  and len(watcher.felt) > 100 and pressing(), 90.0), (
             watcher.engagement, driver.log, control.log)
+        watcher.spin_until(lambda: False, 1.0)  # settled
+        felt_before = watcher.felt[watcher.newest_felt_ns].copy()
         driver.proc.send_signal(signal.SIGKILL)
         driver.wait(timeout=10)
         watcher.spin_until(lambda: False, 1.0)  # the graph without a device
@@ -362,6 +381,7 @@ def test_kill_and_restart_the_driver_ramps_the_new_device_in(start_node, ros_dom
                                   and watcher.commands > commands + 500, 30.0), (
             watcher.engagement[heard:], watcher.commands - commands, control.log)
         watcher.spin_until(lambda: False, 1.5)  # fully ramped in
+        felt_after = watcher.felt[watcher.newest_felt_ns].copy()
         assert driver.running() and control.running() and env.running()
     finally:
         watcher.close()
@@ -369,8 +389,9 @@ def test_kill_and_restart_the_driver_ramps_the_new_device_in(start_node, ros_dom
     new = {k: v for k, v in watcher.felt.items() if k > started * 1e9}
     # (the new simulated device starts at rest in the hand: SimBackend settles it first)
     step, at = largest_step(new)
-    print(f'driver restart -> first sample {restart_s:.2f} s; engagement after it {states}; '
-          f'largest felt step {step:.3f} N at {at:.2f} s')
+    print(f'driver restart ({hand}) -> first sample {restart_s:.2f} s; engagement after it '
+          f'{states}; largest felt step {step:.3f} N at {at:.2f} s; felt {felt_before.round(2)} '
+          f'N before, {felt_after.round(2)} N after')
     # the new driver begins disengaged and ramps in; no step at the new device's hand
     # ramped in, then engaged (once: a loaded machine's late command may trip it again later,
     # issue 17); the watcher's reader may match the new driver's latched writer after its
@@ -378,3 +399,6 @@ def test_kill_and_restart_the_driver_ramps_the_new_device_in(start_node, ros_dom
     assert 'engaging' in states, states
     assert 'engaged' in states[states.index('engaging'):], states
     assert step <= MAX_STEP_N
+    if hand == 'pressing':  # the wall is felt again, as before the kill
+        assert abs(felt_after[2] - felt_before[2]) < 0.3 * abs(felt_before[2]), (felt_before,
+                                                                                felt_after)
