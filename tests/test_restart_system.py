@@ -215,6 +215,21 @@ class ContactWatcher(Watcher):
                 self.renderer_status.append({kv.key: kv.value for kv in st.values})
 
 
+def _press_on_the_wall(start_node, watcher, env_args, tmp_path):
+    """control_node, virtual_env_node (the wall) and the driver, its simulated hand free for
+    1 s, then pushing 0.5 mm past the first touch (the burr's surface 0.5 mm into the wall);
+    returns once the wall's force is in and has been steady for 1.5 s."""
+    control, env = _start_control_and_wall(start_node, watcher, env_args)
+    script = tmp_path / 'script.yaml'
+    text = SCRIPT % {'t_free': 1.0, 't_contact': 3.0}
+    script.write_text(text.replace('-0.012', '-0.0095'))
+    driver = start_node('haptic_driver', 'driver_node', '-p', f'user_script:={script}')
+    assert watcher.spin_until(lambda: watcher.servo_z and watcher.servo_z[-1][1] > 5.0,
+                              90.0), (driver.log, control.log, env.log)
+    watcher.spin_until(lambda: False, 1.5)
+    return control, env, driver
+
+
 @pytest.mark.xfail(strict=False, reason=(
     'issue 13, not yet reliable: on the quiet machine 4 of 5 runs passed (largest felt step '
     '0.48-0.63 N); in one the restart took 9.4 s and a 1.85 N step came 1.2 s after the '
@@ -229,16 +244,7 @@ def test_restart_virtual_env_while_pushing_on_the_wall_keeps_the_wall(start_node
     watcher = ContactWatcher(ros_domain_id)
     env_args = ('-p', 'scene:=wall')
     try:
-        control, env = _start_control_and_wall(start_node, watcher, env_args)
-        script = tmp_path / 'script.yaml'
-        # then pushing 0.5 mm past the first touch (the burr's surface 0.5 mm into the wall)
-        text = SCRIPT % {'t_free': 1.0, 't_contact': 3.0}
-        script.write_text(text.replace('-0.012', '-0.0095'))
-        driver = start_node('haptic_driver', 'driver_node', '-p', f'user_script:={script}')
-        # in contact and settled: the wall's force steady for 1 s
-        assert watcher.spin_until(lambda: watcher.servo_z and watcher.servo_z[-1][1] > 5.0,
-                                  90.0), (driver.log, control.log, env.log)
-        watcher.spin_until(lambda: False, 1.5)
+        control, env, driver = _press_on_the_wall(start_node, watcher, env_args, tmp_path)
         before = float(np.median([f for _, f in watcher.servo_z[-200:]]))
         env.proc.send_signal(signal.SIGKILL)
         env.wait(timeout=10)
@@ -296,14 +302,7 @@ def test_kill_control_while_pushing_on_the_wall_fades_and_ramps_back_in(start_no
     watcher = ContactWatcher(ros_domain_id)
     env_args = ('-p', 'scene:=wall')
     try:
-        control, env = _start_control_and_wall(start_node, watcher, env_args)
-        script = tmp_path / 'script.yaml'
-        text = SCRIPT % {'t_free': 1.0, 't_contact': 3.0}
-        script.write_text(text.replace('-0.012', '-0.0095'))
-        driver = start_node('haptic_driver', 'driver_node', '-p', f'user_script:={script}')
-        assert watcher.spin_until(lambda: watcher.servo_z and watcher.servo_z[-1][1] > 5.0,
-                                  90.0), (driver.log, control.log, env.log)
-        watcher.spin_until(lambda: False, 1.5)  # in contact and settled
+        control, env, driver = _press_on_the_wall(start_node, watcher, env_args, tmp_path)
         felt_before = watcher.felt[watcher.newest_felt_ns].copy()
         killed_ns = watcher.newest_felt_ns
         control.proc.send_signal(signal.SIGKILL)
