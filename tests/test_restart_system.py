@@ -44,10 +44,11 @@ intended_motion:
 
 class Watcher:
     """The test's view of the graph. The three 1 kHz streams are taken raw by a thread of
-    their own (:class:`RawIntake`, a few µs a message): through an executor, one Python
-    callback a message, they cost this process about a core, which on 2 cores took CPU from
-    the graph under test (and from the restarted node's start) and made the watcher lag. The
-    executor keeps the latched ``engagement`` (and a subclass's diagnostics)."""
+    their own (:class:`RawIntake`), so that neither a condition check nor a diagnostics
+    callback of the executor holds them up (as it did the fuzz test's peer: reports read
+    50-80 s late); the executor keeps the latched ``engagement`` (and a subclass's
+    diagnostics). Measured: this process used 6.0 s of CPU over the file's 38 s, 7.6 s with
+    the streams taken by executor callbacks."""
 
     def __init__(self, domain: int) -> None:
         self.ctx = rclpy.context.Context()
