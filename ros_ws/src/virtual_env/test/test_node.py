@@ -5,6 +5,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, WrenchStamped
+import numpy as np
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -224,3 +225,42 @@ def test_the_drivers_engagement_tells_the_renderer_whether_its_output_is_applied
     old = node.renderer
     node.set_parameters([Parameter('scene', value='tooth')])
     assert node.renderer is not old and not node.renderer.output_applied
+
+
+def test_a_pose_is_rendered_with_the_previous_samples_twist_in_either_order(ros_context):
+    """The velocity a pose is rendered with does not depend on whether its own sample's twist
+    was taken before or after it (the middleware hands the two streams over separately): it
+    is the twist of the pose before. In contact with the wall's damping a different velocity
+    is a different force, so the rendered wrench of the second pose must be the same both
+    ways."""
+    from geometry_msgs.msg import TwistStamped
+    from rclpy.serialization import serialize_message
+
+    def twist(vz, nanosec):
+        m = TwistStamped()
+        m.header.frame_id = 'base'
+        m.header.stamp.sec, m.header.stamp.nanosec = 1, nanosec
+        m.twist.linear.z = vz
+        return serialize_message(m)
+
+    wrenches = []
+    for twist_first in (True, False):
+        node = VirtualEnvNode(context=ros_context)
+        try:
+            touch = WALL_Z + node.renderer.tool.burr_radius
+            # from 1 mm above the wall to 0.5 mm into it, a sample a millisecond; the twists
+            # alternate in sign, so that the sample a pose is paired with shows in the force
+            zs = np.linspace(touch + 0.001, touch - 0.0005, 30)
+            for k, z in enumerate(zs):
+                samples = [(node._on_twist, twist(0.05 * (-1) ** k, k * 1000000)),
+                           (node._on_pose, serialize_message(pose(z, nanosec=k * 1000000)))]
+                if k == len(zs) - 1 and not twist_first:
+                    samples.reverse()  # the last sample's pose taken before its twist
+                for handle, data in samples:
+                    handle(data)
+            assert node.cycles == len(zs) and node.rejected == 0
+            wrenches.append(node.renderer.wrench.copy())
+        finally:
+            node.destroy_node()
+    assert wrenches[0][2] > 1.0  # pressed: the wall pushes back
+    assert np.array_equal(wrenches[0], wrenches[1]), wrenches

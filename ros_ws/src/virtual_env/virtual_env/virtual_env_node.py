@@ -83,6 +83,7 @@ from .scene import (
 from .score import TISSUE_COLORS, drilling_score
 from .surface_mesh import BackgroundMesher, SurfaceMesher
 from .tissue import VolumeError, VolumeObject
+from .twist_history import TwistHistory
 
 MAX_DISTANCE_M = 1.0
 """A TCP position further than this from the base is no measurement of the device."""
@@ -141,10 +142,13 @@ class VirtualEnvNode(Node):
         self.engagement = 'unknown'
         self._intake.subscribe(StringMsg, contract.ENGAGEMENT, copy.copy(LATCHED_QOS),
                                self._on_engagement, DEPTH_OVERRIDES)
-        self._intake.subscribe(PoseStamped, contract.MEASURED_CP, stream_input_qos(),
-                               self._on_pose, STREAM_INPUT_OVERRIDES)
+        # the twist before the pose in each round of the drain: a sample's twist is then taken
+        # before the next sample's pose, which is rendered with it (twist_history)
         self._intake.subscribe(TwistStamped, contract.MEASURED_CV, stream_input_qos(),
                                self._on_twist, STREAM_INPUT_OVERRIDES)
+        self._intake.subscribe(PoseStamped, contract.MEASURED_CP, stream_input_qos(),
+                               self._on_pose, STREAM_INPUT_OVERRIDES)
+        self._twists = TwistHistory()
         self._velocity = np.zeros(3)
         self._twist_time = -math.inf
         self._last_pos = None
@@ -297,6 +301,7 @@ class VirtualEnvNode(Node):
                 self._reject('measured_cv', reason)
                 return
             self._velocity[0], self._velocity[1], self._velocity[2] = twist[0], twist[1], twist[2]
+            self._twists.add(sec + 1e-9 * nanosec, twist[0], twist[1], twist[2])
             self._twist_time = time.monotonic()
 
     def _pose_problem(self, sec: int, nanosec: int, frame: bytes,
@@ -332,7 +337,11 @@ class VirtualEnvNode(Node):
             if self._last_stamp is not None and 0.0 < stamp - self._last_stamp < 0.1:
                 dt = stamp - self._last_stamp
             if time.monotonic() - self._twist_time <= self.twist_timeout:
-                vel = self._velocity
+                # the twist of the pose before this one (twist_history: the same whichever
+                # stream was taken first), else the newest
+                paired = (self._twists.at(self._last_stamp) if self._last_stamp is not None
+                          else None)
+                vel = paired if paired is not None else self._velocity
             elif self._last_pos is not None:
                 vel = (pos - self._last_pos) / dt
             else:
