@@ -17,8 +17,6 @@ def test_a_twist_is_found_by_its_exact_stamp_until_it_is_overwritten():
     h.add(2.0, 9.0, 9.0, 9.0)  # the oldest goes
     assert h.at(1.0) is None
     assert np.array_equal(h.at(2.0), [9.0, 9.0, 9.0])
-    h.clear()
-    assert h.at(2.0) is None
 
 
 def test_nan_is_never_a_stamp():

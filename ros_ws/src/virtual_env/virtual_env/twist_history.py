@@ -43,6 +43,3 @@ class TwistHistory:
             if stamps[i] == stamp_s:
                 return self._velocities[i]
         return None
-
-    def clear(self) -> None:
-        self._stamps = [float('nan')] * HISTORY
