@@ -114,6 +114,9 @@ async def measure(port: int, seconds: float, drag: bool, stall: bool) -> dict:
     usable = usable[2:] or usable  # skip the windows before the clients were running
     pick = lambda f: [f(s) for s in usable if f(s) is not None]  # noqa: E731
     p99s = pick(lambda s: s['latency']['command_p99_ms'])
+    # The run's own p99 (not a window's): from each window's count of answers above 1 ms
+    answers = sum(pick(lambda s: s['latency'].get('command_samples')))
+    over = sum(pick(lambda s: s['latency'].get('command_over_1ms')))
     return {
         'driver_hz': statistics.median(pick(lambda s: s['rates']['driver_hz'])),
         'driver_hz_lowest': min(pick(lambda s: s['rates']['driver_hz'])),
@@ -121,6 +124,8 @@ async def measure(port: int, seconds: float, drag: bool, stall: bool) -> dict:
         'p99_ms': statistics.median(p99s),
         'p99_worst_ms': max(p99s),
         'p99_over_target': sum(p > P99_TARGET_MS for p in p99s),
+        'answers': answers,
+        'share_over_target': over / answers if answers else math.nan,
         'display_hz': statistics.median(pick(lambda s: s['rates']['bridge']
                                              .get('display_hz'))),
         'windows': len(usable),
@@ -198,12 +203,15 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         graph.stop()
     print('| graph + bridge | driver rate median (lowest window) [Hz] | driver->control latency '
-          'median / p99 (worst window) [ms] | windows with p99 > 1 ms | display rate [Hz] |')
-    print('|---|---:|---:|---:|---:|')
+          'median / p99 (worst window) [ms] | windows with p99 > 1 ms | answers > 1 ms over '
+          'the run (p99 <= 1 ms: <= 1 %) | display rate [Hz] |')
+    print('|---|---:|---:|---:|---:|---:|')
     for label, r in rows:
         print(f"| {label} | {r['driver_hz']:.1f} ({r['driver_hz_lowest']:.1f}) | "
               f"{r['median_ms']:.2f} / {r['p99_ms']:.2f} ({r['p99_worst_ms']:.2f}) | "
-              f"{r['p99_over_target']} of {r['windows']} | {r['display_hz']:.1f} |")
+              f"{r['p99_over_target']} of {r['windows']} | "
+              f"{100 * r['share_over_target']:.2f} % of {r['answers']} | "
+              f"{r['display_hz']:.1f} |")
     for label, r in rows:
         if 'page_moves_per_s' in r:
             print(f"{label}: the page took {r['page_moves_per_s']:.1f} mouse moves/s and drew "

@@ -309,6 +309,9 @@ def driver_figures(windows, t0: float, t1: float) -> dict:
     medians = np.array([_f(v, 'command_latency_median_s') for _, v in inside])
     p99s = np.array([_f(v, 'command_latency_p99_s') for _, v in inside])
     late_wakeups = [_f(v, 'period_p99_abs_jitter_s') for _, v in inside]
+    # each window's count of answers above 1 ms: the run's own p99 (<= 1 ms iff <= 1 %)
+    answers = np.nansum([_f(v, 'command_latency_samples') for _, v in inside])
+    over = np.nansum([_f(v, 'command_latency_over_1ms') for _, v in inside])
     out = {
         'counter_span_s': span,
         'cycles_per_s': delta('cycles') / span if span > 0 else math.nan,
@@ -324,6 +327,7 @@ def driver_figures(windows, t0: float, t1: float) -> dict:
         'latency_p99_worst_window_s': float(np.nanmax(p99s)),
         'latency_p99_median_window_s': float(np.nanmedian(p99s)),
         'latency_max_s': float(np.nanmax([_f(v, 'command_latency_max_s') for _, v in inside])),
+        'answers_over_1ms_share': float(over / answers) if answers > 0 else math.nan,
         'period_p99_abs_jitter_worst_window_s': float(np.nanmax(late_wakeups)),
         'windows': len(inside),
     }
@@ -591,6 +595,9 @@ def acceptance(r: dict) -> list[dict]:
         line('leg_states stamp gaps: late or skipped device cycles (information)',
              leg.get('stamp_gaps'), None,
              f'{leg.get("stamp_gaps")} gaps, {leg.get("stamp_gap_samples")} periods')
+    share = d.get('answers_over_1ms_share', math.nan)
+    line('answers above 1 ms over the window (information; p99 of the run <= 1 ms iff <= 1 %)',
+         share, None, f'{100 * share:.2f} %')
     line('late answers (information)', d.get('late_answers'), None,
          f'{d.get("late_answers", math.nan):.0f} of {d.get("cycles", math.nan):.0f} cycles')
     line('watchdog trips (information)', d.get('watchdog_trips'), None,

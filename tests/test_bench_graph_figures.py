@@ -80,3 +80,16 @@ def test_missing_counters_are_no_pass(bench):
 def test_bounded_share(bench, part, whole, expected):
     value = bench.bounded_share(part, whole)
     assert value == pytest.approx(expected, nan_ok=True)
+
+
+def test_the_runs_share_of_answers_above_1ms_is_summed_over_its_windows(bench):
+    windows = [diagnostics(float(t), cycles=1000 * t, command_latency_samples=1000,
+                           command_latency_over_1ms=over, command_latency_median_s=3e-4,
+                           command_latency_p99_s=8e-4, command_latency_max_s=2e-3,
+                           period_p99_abs_jitter_s=5e-5)
+               for t, over in enumerate([0, 4, 30, 2])]
+    driver = bench.driver_figures(windows, 0.5, 3.0)
+    # the windows inside (1 s .. 3 s): 4 + 30 + 2 of 3000 answers
+    assert driver['answers_over_1ms_share'] == pytest.approx(36 / 3000)
+    shown = line(bench.acceptance({'driver': driver}), 'answers above 1 ms')
+    assert shown['shown'] == '1.20 %' and shown['result'] == 'n/a'

@@ -12,10 +12,16 @@ import math
 import time
 from typing import Any
 
+import numpy as np
+
 from .device_loop import zero_counters
 from .driver_config import NS_PER_S, DriverConfig
 
 OK, WARN, ERROR = 'OK', 'WARN', 'ERROR'
+LATENCY_TARGET_S = 1e-3
+"""The answer latency the real-time graph is held to at its p99 (issue 17): each window
+reports how many answers took longer, so a run's p99 over many windows is known exactly
+(at most 1 % of the answers above it), not only each window's."""
 
 
 class DriverDiagnostics:
@@ -66,7 +72,10 @@ class DriverDiagnostics:
             latency = loop.command_latency
             values['command_latency_median_s'] = latency.percentile(50)
             values['command_latency_p99_s'] = latency.percentile(99)
-            values['command_latency_max_s'] = float(latency.values().max(initial=0.0))
+            kept = latency.values()
+            values['command_latency_max_s'] = float(kept.max(initial=0.0))
+            values['command_latency_samples'] = int(kept.size)
+            values['command_latency_over_1ms'] = int(np.count_nonzero(kept > LATENCY_TARGET_S))
             latency.clear()
         values.update(loop.gate.statistics())
         values.update(loop.guard.statistics())

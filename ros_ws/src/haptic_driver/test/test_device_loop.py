@@ -222,6 +222,19 @@ def test_an_unexpected_error_stops_the_loop_and_is_reported():
         'ERROR', loop.failure)
 
 
+def test_each_window_counts_the_answers_above_the_latency_target():
+    # A run's p99 over many windows is then exact: at most 1 % of all answers above 1 ms.
+    loop, _, _ = make()
+    for latency_s in [0.2e-3] * 95 + [1.5e-3] * 4 + [1e-3]:  # 1 ms itself is on target
+        loop.command_latency.add(latency_s)
+    values = DriverDiagnostics().values(loop.config, loop, 'active')
+    assert values['command_latency_samples'] == 100
+    assert values['command_latency_over_1ms'] == 4
+    assert values['command_latency_max_s'] == pytest.approx(1.5e-3)
+    again = DriverDiagnostics().values(loop.config, loop, 'active')  # a new window
+    assert again['command_latency_samples'] == 0 and again['command_latency_over_1ms'] == 0
+
+
 @pytest.mark.parametrize(('state', 'expected'), [('inactive', 'WARN'), ('active', 'OK')])
 def test_status_levels(state, expected):
     values = {'lifecycle_state': state, 'rate_hz': 1000.0, 'rate_hz_nominal': 1000.0,

@@ -93,6 +93,11 @@ def summary(book: DiagnosticsBook, now: float | None = None) -> dict:
                          ('command_latency_max_s', 'command_max_ms')):
             value = _float(driver.values, key)
             latency[out] = None if value is None else 1e3 * value
+        # counts of the window, so a run's p99 over many windows is exact (diagnostics.py)
+        for key, out in (('command_latency_samples', 'command_samples'),
+                         ('command_latency_over_1ms', 'command_over_1ms')):
+            value = _float(driver.values, key)
+            latency[out] = None if value is None else int(value)
     worst = 0
     messages = []
     for label, status in nodes.items():

@@ -164,6 +164,7 @@ def test_summary_of_diagnostics():
     book = state.DiagnosticsBook()
     book.update('/driver_node: device', 0, 'running', 'haptic_device (sim)', {
         'rate_hz': '999.8', 'command_latency_median_s': '0.00025', 'watchdog_state': 'ok',
+        'command_latency_samples': '1000', 'command_latency_over_1ms': '7',
         'motor_output_enabled': 'true', 'commands_rejected': '3', 'hand_targets_clamped': '2'},
         now=100.0)
     book.update('control_node: control loop', 1, 'inputs rejected', 'haptic_device',
@@ -172,6 +173,7 @@ def test_summary_of_diagnostics():
     assert s['rates'] == {'driver_hz': 999.8, 'control_hz': 1000.0}
     assert s['latency']['command_median_ms'] == pytest.approx(0.25)
     assert s['latency']['command_p99_ms'] is None
+    assert (s['latency']['command_samples'], s['latency']['command_over_1ms']) == (1000, 7)
     assert s['safety']['level'] == 'stale'  # virtual_env sends nothing
     assert 'virtual_env: no diagnostics' in s['safety']['messages']
     assert 'control: inputs rejected' in s['safety']['messages']
