@@ -15,7 +15,9 @@
    1 ms, and how many mouse moves the page took.
 
 For each: the driver's own 1 kHz rate and its leg_states stamp -> current_command received
-latency (median, p99 of its /diagnostics windows), the bridge's display rate. The numbers
+latency (median, p99 of its /diagnostics windows, and the share of the run's answers above
+1 ms from the windows' counts: the run's p99 is <= 1 ms iff that share is <= 1 %), the bridge's
+display rate. The numbers
 come from the graph's /diagnostics through the bridge's state channel, so the benchmark adds
 no 1 kHz subscriber. Not a pytest benchmark (it needs the whole graph); prints a table.
 """
