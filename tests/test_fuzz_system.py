@@ -89,6 +89,9 @@ RECOVERY_S = 3.0
 """Bound on the return to normal after the fuzzing stops [s]."""
 SETTLE_S = 1.5
 """After this, the recovery window's answers must be the graph's normal ones [s]."""
+MONITOR_SAMPLE_MIN = 20
+"""Answered samples the monitor must have seen in the recovery window to judge what the
+graph answers (finite, no force at home); how many answers there were the nodes count."""
 
 # The reasons each node reports (its /diagnostics), by topic, for a message with one defect.
 CONTROL_TOPICS = (contract.LEG_STATES, contract.SERVO_CF, contract.ENGAGEMENT)
@@ -1167,17 +1170,19 @@ def test_nothing_latched_after_the_fuzzing(campaign):
           f"rendered {rendered} poses, control ran at {control['loop_rate_hz']} Hz")
     assert accepted >= 100 and rendered >= 100, (accepted, rendered, span)
     assert float(control['loop_rate_hz']) >= 100, control['loop_rate_hz']
-    # and what they answer (as far as the best-effort monitor saw it)
+    # and what they answer, as far as the best-effort monitor (nice 19) saw it: the counts
+    # above are the nodes' own; this is a sample of the streams, whose size is the machine's
+    # business (a host 1.8x slower left the monitor 40 answered pairs of the 1.5 s window)
     window = (end + SETTLE_S, end + RECOVERY_S)
     legs = {_stamp_ns(m) for _t, m in _decoded(campaign, contract.LEG_STATES, *window)}
     commands = _decoded(campaign, contract.CURRENT_COMMAND, *window)
     answered = [m for _t, m in commands if _stamp_ns(m) in legs]
-    assert len(answered) >= 100, (len(answered), len(legs))
+    assert len(answered) >= MONITOR_SAMPLE_MIN, (len(answered), len(legs))
     assert all(len(m.effort) == 6 and all(map(math.isfinite, m.effort)) for m in answered)
     poses = {_stamp_ns(m) for _t, m in _decoded(campaign, contract.MEASURED_CP, *window)}
     wrenches = _decoded(campaign, contract.SERVO_CF, *window)
     answers = [m for _t, m in wrenches if _stamp_ns(m) in poses]
-    assert len(answers) >= 100, (len(answers), len(poses))
+    assert len(answers) >= MONITOR_SAMPLE_MIN, (len(answers), len(poses))
     force = max(math.hypot(*_floats(m)[:3]) for m in answers[-200:])
     assert force < 1.0, force  # free space at home: no proxy left behind in the wall
 
