@@ -4,7 +4,8 @@ A node's module imports numba, MuJoCo, trimesh or FCL: seconds before ``main`` r
 seconds on a loaded machine), during which Python's default SIGINT handler would end the
 process with a KeyboardInterrupt traceback. The console scripts therefore point at a small
 function of each package (``<package>/entry_points.py``) that imports the node's module here,
-where Ctrl-C (or SIGTERM) during the import ends the process with status 0 and one line. Once
+where Ctrl-C (or SIGTERM) during the import ends the process with status 0 and one line, also
+when the KeyboardInterrupt came inside a C callback that cannot pass it on. Once
 ``main`` runs, :func:`haptic_common.node.run_node` handles the signals.
 """
 
@@ -26,6 +27,17 @@ def _on_signal(signum: int, _frame: Any) -> None:
     # and raised a bare ImportError "numba._devicearray failed to import").
     _SIGNALLED.append(signum)
     raise KeyboardInterrupt
+
+
+def _quiet_unraisable(previous: Any) -> Any:
+    """An ``sys.unraisablehook`` that drops the KeyboardInterrupt :func:`_on_signal` raised
+    where it could not propagate (a ctypes callback: llvmlite's object cache while numba
+    compiles) -- :func:`run` stops for it all the same -- and passes anything else on."""
+    def hook(unraisable: Any) -> None:
+        if isinstance(unraisable.exc_value, KeyboardInterrupt) and _SIGNALLED:
+            return
+        previous(unraisable)
+    return hook
 
 
 def _interrupted(exc: BaseException) -> bool:
@@ -59,6 +71,8 @@ def run(target: str, *, early_participant: bool = False) -> int:
             previous[signum] = signal.signal(signum, _on_signal)
         except ValueError:  # not the main thread
             break
+    previous_unraisable = sys.unraisablehook
+    sys.unraisablehook = _quiet_unraisable(previous_unraisable)
     started = False
     try:
         if early_participant:
@@ -67,6 +81,8 @@ def run(target: str, *, early_participant: bool = False) -> int:
             start_participant()
             started = True
         module = importlib.import_module(module_name)
+        if _SIGNALLED:  # the KeyboardInterrupt was swallowed on its way (a C callback)
+            raise KeyboardInterrupt
     except BaseException as exc:  # noqa: B036 - Ctrl-C only, anything else is re-raised
         if not _interrupted(exc):
             raise
@@ -79,4 +95,5 @@ def run(target: str, *, early_participant: bool = False) -> int:
     finally:
         for signum, handler in previous.items():
             signal.signal(signum, handler)
+        sys.unraisablehook = previous_unraisable
     return getattr(module, function)()

@@ -57,6 +57,26 @@ def test_ctrl_c_turned_into_an_unchained_error_is_a_quiet_exit(fake_module, caps
         run(f'{bad}:main')
 
 
+def test_ctrl_c_swallowed_by_a_c_callback_is_a_quiet_exit(fake_module, capsys):
+    # what llvmlite's object-cache callback does while numba compiles during an import: the
+    # KeyboardInterrupt raised inside a ctypes callback cannot leave it; Python prints it as
+    # "Exception ignored on calling ctypes callback function" with a traceback, and the
+    # import goes on to the end (seen once in a CI run of frontend_bridge)
+    name = fake_module('entry_probe_callback', 'import ctypes, os, signal\n'
+                       'def notify():\n'
+                       '    os.kill(os.getpid(), signal.SIGINT)\n'
+                       '    sum(range(10))\n'
+                       'ctypes.CFUNCTYPE(None)(notify)()\n'
+                       'def main():\n'
+                       '    raise AssertionError("main ran after the Ctrl-C")\n')
+    previous = sys.unraisablehook
+    assert run(f'{name}:main') == 0
+    err = capsys.readouterr().err
+    assert 'stopped while starting' in err
+    assert 'Traceback' not in err and 'Exception ignored' not in err, err
+    assert sys.unraisablehook is previous  # restored
+
+
 def test_sigterm_while_importing_is_a_quiet_exit(fake_module):
     name = fake_module('entry_probe_term',
                        'import os, signal\nos.kill(os.getpid(), signal.SIGTERM)\n'
