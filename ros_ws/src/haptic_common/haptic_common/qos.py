@@ -1,7 +1,13 @@
 """QoS profiles of the topic contract (docs/interfaces.md): one definition each.
 
 Publishers are RELIABLE. The publishers of the 1 kHz streams keep the last second, so that a
-recorder that falls behind for a moment still receives every sample.
+recorder that falls behind for a moment still receives every sample; with sim time (lockstep:
+the graph steps as fast as it answers, ~650 steps a second here) they keep 10 000 samples
+(:func:`stream_qos`). A reliable writer's keep-last history drops its oldest sample whether
+or not a reader has it: a sample the recorder missed (its shared-memory port full while it
+was behind) can be re-sent only while the writer still holds it, and with 1000 the lockstep
+bags of ``make demo`` lost 16-388 samples a strategy in mid-stream, so the report's
+free-space figures moved in their third digit between two runs of one commit.
 
 The nodes' own subscriptions to a 1 kHz stream (``leg_states``, ``current_command``,
 ``servo_cf``, ``measured_cp``, ``measured_cv``) are BEST_EFFORT, keep-last 10: a best-effort
@@ -34,9 +40,23 @@ from rclpy.qos_overriding_options import QoSOverridingOptions
 STREAM_DEPTH = 1000
 """History of a 1 kHz stream's publisher: 1 s."""
 
+LOCKSTEP_STREAM_DEPTH = 10000
+"""History of a 1 kHz stream's publisher with sim time: ~15 s of a lockstep session."""
+
 STREAM_QOS = QoSProfile(depth=STREAM_DEPTH, history=HistoryPolicy.KEEP_LAST,
                         reliability=ReliabilityPolicy.RELIABLE)
-"""Publishers of leg_states, current_command, servo_cf, measured_cp/cv/cf and sim/*."""
+"""Publishers of leg_states, current_command, servo_cf, measured_cp/cv/cf and sim/* in real
+time (:func:`stream_qos`)."""
+
+
+def stream_qos(lockstep: bool) -> QoSProfile:
+    """The QoS of a 1 kHz stream's publisher: :data:`STREAM_QOS` in real time, a history of
+    :data:`LOCKSTEP_STREAM_DEPTH` with sim time (see the module). Never keep-all: a full
+    keep-all writer blocks its publish, then fails it."""
+    if not lockstep:
+        return STREAM_QOS
+    return QoSProfile(depth=LOCKSTEP_STREAM_DEPTH, history=HistoryPolicy.KEEP_LAST,
+                      reliability=ReliabilityPolicy.RELIABLE)
 
 STREAM_INPUT_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
                               reliability=ReliabilityPolicy.BEST_EFFORT)

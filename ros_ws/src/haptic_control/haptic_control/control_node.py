@@ -58,8 +58,8 @@ from haptic_common.qos import (
     INPUT_QOS,
     LATCHED_QOS,
     STREAM_INPUT_OVERRIDES,
-    STREAM_QOS,
     stream_input_qos,
+    stream_qos,
 )
 from haptic_common.raw_intake import RawIntake
 from haptic_common.realtime import (
@@ -125,10 +125,12 @@ class ControlNode(Node):
         self._position_range = (low - POSITION_MARGIN_M, high + POSITION_MARGIN_M)
         self._current_limit = CURRENT_LIMIT_FACTOR * self.device.amplifier.max_current
 
-        self._cmd_pub = self.create_publisher(JointState, contract.CURRENT_COMMAND, STREAM_QOS)
-        self._cp_pub = self.create_publisher(PoseStamped, contract.MEASURED_CP, STREAM_QOS)
-        self._cv_pub = self.create_publisher(TwistStamped, contract.MEASURED_CV, STREAM_QOS)
-        self._cf_pub = self.create_publisher(WrenchStamped, contract.MEASURED_CF, STREAM_QOS)
+        # with sim time a deeper history (haptic_common.qos: a lockstep recorder's repairs)
+        stream = stream_qos(bool(self.get_parameter('use_sim_time').value))
+        self._cmd_pub = self.create_publisher(JointState, contract.CURRENT_COMMAND, stream)
+        self._cp_pub = self.create_publisher(PoseStamped, contract.MEASURED_CP, stream)
+        self._cv_pub = self.create_publisher(TwistStamped, contract.MEASURED_CV, stream)
+        self._cf_pub = self.create_publisher(WrenchStamped, contract.MEASURED_CF, stream)
         self._diag_pub = self.create_publisher(DiagnosticArray, contract.DIAGNOSTICS, INPUT_QOS)
         # Raw (serialised) in and out: rclpy's message conversion costs more than the control
         # computation (see haptic_common.cdr and the README's benchmark section); taken by the

@@ -17,7 +17,7 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from haptic_common.contract import LEG_NAMES  # noqa: E402
 from haptic_common.domain import reserve_domain_id  # noqa: E402
 from haptic_common.node import make_executor  # noqa: E402
-from haptic_common.qos import INPUT_QOS  # noqa: E402
+from haptic_common.qos import INPUT_QOS, LOCKSTEP_STREAM_DEPTH, STREAM_DEPTH  # noqa: E402
 from haptic_control.control_node import ControlNode  # noqa: E402
 
 
@@ -104,6 +104,15 @@ def graph(device, request):
 
 def effort(cmd):
     return np.array(cmd.effort)
+
+
+@pytest.mark.parametrize(('graph', 'depth'), [({'use_sim_time': False}, STREAM_DEPTH),
+                                              ({'use_sim_time': True}, LOCKSTEP_STREAM_DEPTH)],
+                         indirect=['graph'])
+def test_the_streams_keep_a_deeper_history_with_sim_time(graph, depth):
+    # (haptic_common.qos: a lockstep recorder's missed samples are re-sent from it)
+    pubs = (graph.node._cmd_pub, graph.node._cp_pub, graph.node._cv_pub, graph.node._cf_pub)
+    assert [pub.qos_profile.depth for pub in pubs] == [depth] * 4
 
 
 @pytest.mark.parametrize('graph', [{'strategy': 'open_loop'}], indirect=True)

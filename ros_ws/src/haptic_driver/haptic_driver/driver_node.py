@@ -81,8 +81,8 @@ from haptic_common.qos import (
     INPUT_QOS,
     LATCHED_QOS,
     STREAM_INPUT_OVERRIDES,
-    STREAM_QOS,
     stream_input_qos,
+    stream_qos,
 )
 from haptic_common.raw_intake import RawIntake
 from haptic_common.realtime import (
@@ -238,8 +238,9 @@ class DriverNode(rclpy.lifecycle.Node):
         truth = GroundTruth(backend)
         self._ground_truth = truth if truth.available and config.publish_ground_truth else None
 
+        stream = stream_qos(config.lockstep)
         self._pubs['leg_states'] = self.create_publisher(JointState, contract.LEG_STATES,
-                                                         STREAM_QOS)
+                                                         stream)
         if self._ground_truth is not None:
             header = {'header': Header(frame_id=config.frame_id)}
             self._pose_raw = RawTemplate(
@@ -251,9 +252,9 @@ class DriverNode(rclpy.lifecycle.Node):
                 [f'wrench.force.{a}' for a in 'xyz'] + [f'wrench.torque.{a}' for a in 'xyz'],
             )
             self._pubs['wrench'] = self.create_publisher(
-                WrenchStamped, contract.SIM_INTERACTION_WRENCH, STREAM_QOS)
+                WrenchStamped, contract.SIM_INTERACTION_WRENCH, stream)
             self._pubs['pose'] = self.create_publisher(PoseStamped, contract.SIM_TRUE_POSE,
-                                                       STREAM_QOS)
+                                                       stream)
         if config.lockstep:
             self._pubs['clock'] = self.create_publisher(ClockMsg, contract.CLOCK, INPUT_QOS)
         follower = getattr(backend, 'followed_target', None)

@@ -53,8 +53,8 @@ from haptic_common.qos import (
     INPUT_QOS,
     LATCHED_QOS,
     STREAM_INPUT_OVERRIDES,
-    STREAM_QOS,
     stream_input_qos,
+    stream_qos,
 )
 from haptic_common.raw_intake import RawIntake
 from haptic_common.realtime import set_thread_name, try_fifo_priority
@@ -122,7 +122,10 @@ class VirtualEnvNode(Node):
         self.frame_id = values['frame_id']
         self.twist_timeout = values['twist_timeout']
         self.renderer = self._make_renderer(values['scene'], values)
-        self.pub_wrench = self.create_publisher(WrenchStamped, contract.SERVO_CF, STREAM_QOS)
+        # with sim time a deeper history (haptic_common.qos: a lockstep recorder's repairs)
+        self.pub_wrench = self.create_publisher(
+            WrenchStamped, contract.SERVO_CF,
+            stream_qos(bool(self.get_parameter('use_sim_time').value)))
         self.pub_scene = self.create_publisher(MarkerArray, contract.SCENE_MARKERS, LATCHED_QOS)
         self.pub_contacts = self.create_publisher(MarkerArray, contract.CONTACT_MARKERS,
                                                   INPUT_QOS)
