@@ -43,20 +43,22 @@ STREAM_DEPTH = 1000
 LOCKSTEP_STREAM_DEPTH = 10000
 """History of a 1 kHz stream's publisher with sim time: ~15 s of a lockstep session."""
 
-STREAM_QOS = QoSProfile(depth=STREAM_DEPTH, history=HistoryPolicy.KEEP_LAST,
-                        reliability=ReliabilityPolicy.RELIABLE)
+
+def _stream_writer_qos(depth: int) -> QoSProfile:
+    # keep-last, never keep-all: a full keep-all writer blocks its publish, then fails it
+    return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST,
+                      reliability=ReliabilityPolicy.RELIABLE)
+
+
+STREAM_QOS = _stream_writer_qos(STREAM_DEPTH)
 """Publishers of leg_states, current_command, servo_cf, measured_cp/cv/cf and sim/* in real
 time (:func:`stream_qos`)."""
 
 
 def stream_qos(lockstep: bool) -> QoSProfile:
     """The QoS of a 1 kHz stream's publisher: :data:`STREAM_QOS` in real time, a history of
-    :data:`LOCKSTEP_STREAM_DEPTH` with sim time (see the module). Never keep-all: a full
-    keep-all writer blocks its publish, then fails it."""
-    if not lockstep:
-        return STREAM_QOS
-    return QoSProfile(depth=LOCKSTEP_STREAM_DEPTH, history=HistoryPolicy.KEEP_LAST,
-                      reliability=ReliabilityPolicy.RELIABLE)
+    :data:`LOCKSTEP_STREAM_DEPTH` with sim time (see the module)."""
+    return _stream_writer_qos(LOCKSTEP_STREAM_DEPTH) if lockstep else STREAM_QOS
 
 STREAM_INPUT_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
                               reliability=ReliabilityPolicy.BEST_EFFORT)
