@@ -358,15 +358,14 @@ def run_study(draws: int, seed: int, workers: int, strategies: tuple[str, ...], 
     values)."""
     if calibration not in CALIBRATIONS:
         raise ValueError(f'calibration must be one of {CALIBRATIONS}, got {calibration!r}')
-    import yaml
-
+    from haptic_common import yaml_text
     from haptic_driver.plant import default_ranges_path
 
     if progress is None:
         def progress(line):
             print(line, flush=True)
     if duration_s is None:
-        data = yaml.safe_load(Path(script).read_text())
+        data = yaml_text.safe_load(Path(script).read_text())
         duration_s = float(data['intended_motion']['waypoints'][-1]['time'])
     configs = draw_configs(draws, seed, ranges)
     started = time.monotonic()

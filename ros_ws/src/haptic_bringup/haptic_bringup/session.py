@@ -105,9 +105,9 @@ def shipped_config(name: str) -> Path:
 
 def script_duration(path: Path) -> float:
     """Length [s] of the intended-motion script: the time of its last waypoint."""
-    import yaml
+    from haptic_common import yaml_text
 
-    data = yaml.safe_load(path.read_text())
+    data = yaml_text.safe_load(path.read_text())
     waypoints = data['intended_motion']['waypoints']
     return float(waypoints[-1]['time'])
 
@@ -191,6 +191,7 @@ def _overlay(path: Path, node: str, values: dict) -> Path:
     """A parameter file with this run's values; the nodes' declared defaults apply to the
     rest."""
     import yaml
+
 
     path.write_text(yaml.safe_dump({node: {'ros__parameters': values}}))
     return path

@@ -40,6 +40,8 @@ from typing import Any, TypeVar
 
 import yaml
 
+from . import yaml_text
+
 SCALAR_TYPES: dict[str, type] = {'bool': bool, 'int': int, 'double': float, 'string': str}
 TYPES = (*SCALAR_TYPES, *(f'{name}_array' for name in SCALAR_TYPES))
 VALIDATORS = ('bounds<>', 'gt<>', 'gt_eq<>', 'lt<>', 'lt_eq<>', 'one_of<>', 'not_empty<>',
@@ -159,7 +161,7 @@ class NodeParameters:
     @classmethod
     def from_text(cls, text: str, source: str = '<text>') -> NodeParameters:
         try:
-            data = yaml.safe_load(text)
+            data = yaml_text.safe_load(text)
         except yaml.YAMLError as exc:
             raise ParameterSpecError(f'{source}: not YAML: {exc}') from exc
         if not isinstance(data, dict) or len(data) != 1:

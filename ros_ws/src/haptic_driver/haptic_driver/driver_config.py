@@ -13,6 +13,7 @@ import math
 
 import yaml
 
+from haptic_common import yaml_text
 from haptic_common.parameter_spec import NodeParameters, spec_defaults
 from haptic_common.paths import package_file
 
@@ -116,7 +117,7 @@ def device_max_current(path: str) -> float:
     fallback = DRIVER_NODE_PARAMETERS['max_current'].default
     try:
         with open(path, encoding='utf-8') as stream:
-            value = float(yaml.safe_load(stream)['amplifier']['max_current'])
+            value = float(yaml_text.safe_load(stream)['amplifier']['max_current'])
     except (OSError, TypeError, KeyError, ValueError, yaml.YAMLError):
         return fallback
     return value if math.isfinite(value) and value > 0 else fallback

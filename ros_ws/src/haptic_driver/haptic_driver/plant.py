@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import yaml
 
+from haptic_common import yaml_text
 from haptic_model.device import LEG_COUNT, DeviceModel
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -377,7 +378,7 @@ class PlantRanges:
     @classmethod
     def from_yaml(cls, path: str | Path) -> PlantRanges:
         try:
-            data = yaml.safe_load(Path(path).read_text())
+            data = yaml_text.safe_load(Path(path).read_text())
         except (OSError, yaml.YAMLError) as err:
             raise PlantConfigError(f'{path}: {err}') from err
         try:

@@ -66,6 +66,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from haptic_common import yaml_text
 from haptic_driver import _sim_kernels as kern
 from haptic_driver.plant import PlantConfig, PlantConfigError, PlantParameters
 from haptic_model.device import DeviceModel
@@ -164,7 +165,7 @@ class SimConfig:
     @classmethod
     def from_yaml(cls, path: str | Path) -> SimConfig:
         try:
-            data = yaml.safe_load(Path(path).read_text())
+            data = yaml_text.safe_load(Path(path).read_text())
         except (OSError, yaml.YAMLError) as err:
             raise SimConfigError(f'{path}: {err}') from err
         if isinstance(data, Mapping):

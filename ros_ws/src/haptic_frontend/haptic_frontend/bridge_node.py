@@ -731,9 +731,9 @@ class FrontendBridge(Node):
                               'incomplete)') from None
         summary_file = Path(active['path']) / 'recording_summary.yaml'
         if summary_file.is_file():
-            import yaml
+            from haptic_common import yaml_text
 
-            return yaml.safe_load(summary_file.read_text()) or {}
+            return yaml_text.safe_load(summary_file.read_text()) or {}
         return {'returncode': handle.returncode}
 
     # -- ROS callbacks ---------------------------------------------------------------------

@@ -47,8 +47,8 @@ from typing import Any
 
 import numpy as np
 from scipy.linalg import expm
-import yaml
 
+from haptic_common import yaml_text
 from haptic_model.device import DeviceModel
 from haptic_model.dynamics import cartesian_terms
 from haptic_model.estimators import STATE_SIZE, EstimatorDesign, lowpass_alpha
@@ -121,7 +121,7 @@ def load_hands(path: str | Path | None = None) -> dict[str, LinearHand]:
     from haptic_model.user import HandParameters
 
     path = Path(path) if path is not None else default_config_path('hands.yaml')
-    data = yaml.safe_load(Path(path).read_text())
+    data = yaml_text.safe_load(Path(path).read_text())
     hands = data.get('hands') if isinstance(data, dict) else None
     if not isinstance(hands, dict) or not hands:
         raise ValueError(f'{path}: expected a mapping "hands:" of named hands')
@@ -264,7 +264,7 @@ def shipped_parameters(override_file: str | Path | None = None) -> dict[str, Any
     values = NodeParameters.from_package('haptic_control',
                                          'control_node_parameters.yaml').defaults()
     if override_file is not None:
-        data = yaml.safe_load(Path(override_file).read_text())
+        data = yaml_text.safe_load(Path(override_file).read_text())
         try:
             values.update(data['control_node']['ros__parameters'])
         except (KeyError, TypeError) as err:

@@ -36,6 +36,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import yaml
 
+from haptic_common import yaml_text
 from haptic_common.rotations import (
     matrix_from_quaternion,
     matrix_from_rotation_vector,
@@ -746,7 +747,7 @@ def _vector3(value: Any, index: int, key: str) -> np.ndarray:
 def _load_yaml(path: str | Path, error: type[UserModelError]) -> Any:
     try:
         with open(path, encoding='utf-8') as f:
-            return yaml.safe_load(f)
+            return yaml_text.safe_load(f)
     except OSError as exc:
         raise error(f'{path}: cannot read: {exc.strerror}') from exc
     except yaml.YAMLError as exc:

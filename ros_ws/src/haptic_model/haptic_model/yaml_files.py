@@ -7,6 +7,7 @@ from typing import Any
 
 import yaml
 
+from haptic_common import yaml_text
 from haptic_model.errors import ConfigError
 
 
@@ -14,7 +15,7 @@ def read_yaml(path: str | Path, what: str) -> Any:
     """The parsed content of ``path``; ConfigError names the file and ``what`` it should hold."""
     path = Path(path)
     try:
-        return yaml.safe_load(path.read_text())
+        return yaml_text.safe_load(path.read_text())
     except OSError as err:
         raise ConfigError(f'{path}: cannot read {what}: {err}') from err
     except yaml.YAMLError as err:

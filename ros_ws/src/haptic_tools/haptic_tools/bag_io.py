@@ -26,8 +26,8 @@ import numpy as np
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_typestore
-import yaml
 
+from haptic_common import yaml_text
 from haptic_common.contract import BASE_FRAME, RECORDED_TOPICS
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -251,7 +251,7 @@ def find_bags(paths: Iterable[str | Path]) -> list[Path]:
 
 def read_metadata(path: str | Path) -> dict:
     text = (Path(path) / 'metadata.yaml').read_text()
-    return yaml.safe_load(text)['rosbag2_bagfile_information']
+    return yaml_text.safe_load(text)['rosbag2_bagfile_information']
 
 
 def session_info(path: str | Path) -> dict[str, str]:
@@ -259,7 +259,8 @@ def session_info(path: str | Path) -> dict[str, str]:
     info: dict[str, str] = {}
     side = Path(path) / SESSION_FILE
     if side.is_file():
-        info.update({str(k): str(v) for k, v in (yaml.safe_load(side.read_text()) or {}).items()})
+        sidecar = yaml_text.safe_load(side.read_text()) or {}
+        info.update({str(k): str(v) for k, v in sidecar.items()})
     info.update(read_metadata(path).get('custom_data') or {})
     return info
 

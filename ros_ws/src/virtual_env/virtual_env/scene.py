@@ -47,6 +47,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from haptic_common import yaml_text
 from haptic_common.rotations import matrix_from_quaternion, matrix_from_rpy
 
 from .mesh_cache import load_cached
@@ -371,7 +372,7 @@ def load_scene_file(path: str | Path) -> Scene:
     if not path.is_file():
         raise SceneNotFoundError(f'{path}: scene file does not exist')
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml_text.safe_load(path.read_text())
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
         raise SceneFormatError(f'{path}: cannot read YAML: {exc}') from exc
     return parse_scene(data, str(path), path.parent, default_name=path.stem)
