@@ -6,7 +6,9 @@ process with a KeyboardInterrupt traceback. The console scripts therefore point 
 function of each package (``<package>/entry_points.py``) that imports the node's module here,
 where Ctrl-C (or SIGTERM) during the import ends the process with status 0 and one line, also
 when the KeyboardInterrupt came inside a C callback that cannot pass it on. Once
-``main`` runs, :func:`haptic_common.node.run_node` handles the signals.
+``main`` runs, :func:`haptic_common.node.run_node` handles the signals. The import also leaves
+out what :mod:`haptic_common.startup` lists (BLAS threads, numba's BLAS probe and coverage
+hook: ~0.4 s of CPU of a restart).
 """
 
 from __future__ import annotations
@@ -15,6 +17,8 @@ import importlib
 import signal
 import sys
 from typing import Any
+
+from .startup import lean_numba_import, limit_blas_threads
 
 _SIGNALLED: list[int] = []
 """The SIGINT/SIGTERM that came during the import (see :func:`_on_signal`)."""
@@ -64,6 +68,7 @@ def run(target: str, *, early_participant: bool = False) -> int:
     (:func:`haptic_common.node.start_participant`), so that discovery overlaps it.
     """
     module_name, _, function = target.partition(':')
+    limit_blas_threads()  # before numpy's import (haptic_common.startup)
     _SIGNALLED.clear()
     previous = {}
     for signum in (signal.SIGINT, signal.SIGTERM):
@@ -80,7 +85,8 @@ def run(target: str, *, early_participant: bool = False) -> int:
 
             start_participant()
             started = True
-        module = importlib.import_module(module_name)
+        with lean_numba_import():
+            module = importlib.import_module(module_name)
         if _SIGNALLED:  # the KeyboardInterrupt was swallowed on its way (a C callback)
             raise KeyboardInterrupt
     except BaseException as exc:  # noqa: B036 - Ctrl-C only, anything else is re-raised

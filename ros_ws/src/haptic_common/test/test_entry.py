@@ -101,3 +101,12 @@ def test_ctrl_c_while_importing_after_an_early_participant_shuts_it_down(fake_mo
                        'raise KeyboardInterrupt\n')
     assert run(f'{name}:main', early_participant=True) == 0
     assert node_module._EARLY_NODE is None and not rclpy.ok()
+
+
+def test_the_node_module_is_imported_with_one_blas_thread(fake_module, monkeypatch):
+    # haptic_common.startup: set before the node's module (and numpy) is imported
+    monkeypatch.delenv('OPENBLAS_NUM_THREADS', raising=False)
+    name = fake_module('entry_probe_blas', 'import os\n'
+                       "THREADS = os.environ.get('OPENBLAS_NUM_THREADS')\n"
+                       'def main():\n    return int(THREADS)\n')
+    assert run(f'{name}:main') == 1
