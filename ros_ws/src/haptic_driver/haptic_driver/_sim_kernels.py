@@ -7,6 +7,7 @@ is not MuJoCo is one compiled call per substep working on MuJoCo's own arrays (n
 import math
 
 import numba
+from numba import types
 import numpy as np
 
 from haptic_common.jit import JIT_OPTIONS as _JIT
@@ -421,49 +422,53 @@ def pack_intent(out, p0, v0, w0, f0, g0, R0, p1, v1, w1, f1, g1, R1):
     out[I_PHI + 2] = phi[2]
 
 
-_PERIOD_LOOP = None
+# MuJoCo's C ``mj_step(const mjModel*, mjData*)``, called by name: the compiled code refers to
+# the symbol, which :func:`native_period_loop` registers with the JIT linker at the address of
+# the libmujoco this process loaded, so that the loop is cached on disk like every kernel
+# (pointers passed as 64-bit integers: the same register as a pointer on the x86-64 and
+# AArch64 ABIs).
+_MJ_STEP = types.ExternalFunction('mj_step', types.void(types.uint64, types.uint64))
+_MJ_STEP_REGISTERED: bool | None = None
+"""None: not tried yet; False: no libmujoco to call (the Python loop is used)."""
+
+
+@numba.njit(**_JIT)
+def period_loop(model_address, data_address, qpos, qvel, ctrl, xfrc, work, index, n):
+    """One period of ``n`` substeps: set-points, kernel, ``mj_step``, with no Python between."""
+    for j in range(n):
+        work[W_FRACTION] = j / n
+        switch_setpoints(work, j)
+        substep(qpos, qvel, ctrl, xfrc, work, index)
+        _MJ_STEP(model_address, data_address)
 
 
 def native_period_loop():
-    """A compiled loop ``substep -> mj_step`` over a whole period, or None if unavailable.
+    """:func:`period_loop` (~40 us less per 1 ms period than a Python loop over the substeps),
+    or None when MuJoCo's C library cannot be found to call ``mj_step`` directly."""
+    global _MJ_STEP_REGISTERED
+    if _MJ_STEP_REGISTERED is None:
+        _MJ_STEP_REGISTERED = _register_mj_step()
+    return period_loop if _MJ_STEP_REGISTERED else None
 
-    Calls MuJoCo's C ``mj_step`` directly (ctypes on the libmujoco the Python bindings load),
-    so no Python runs between substeps: ~40 us less per 1 ms period than a Python loop.
-    Pointers are passed as 64-bit integers (same register as a pointer on the x86-64 and
-    AArch64 ABIs). Not cached on disk (it embeds the library's function address); compiled
-    once per process on first use (~1 s).
-    """
-    global _PERIOD_LOOP
-    if _PERIOD_LOOP is not None:
-        return _PERIOD_LOOP or None
+
+def _register_mj_step() -> bool:
+    """Make the symbol ``mj_step`` of the libmujoco that the Python bindings load known to the
+    JIT linker (before the first call links :func:`period_loop`); False if there is none."""
+    import ctypes
+    import glob
+    import os
+
+    import llvmlite.binding as llvm
+
     try:
-        import ctypes
-        import glob
-        import os
-
         import mujoco
 
         found = sorted(glob.glob(os.path.join(os.path.dirname(mujoco.__file__),
                                               'libmujoco.so*')))
         if not found or ctypes.sizeof(ctypes.c_void_p) != 8:
-            _PERIOD_LOOP = False
-            return None
-        library = ctypes.CDLL(found[0])
-        mj_step = library.mj_step
-        mj_step.argtypes = [ctypes.c_uint64, ctypes.c_uint64]
-        mj_step.restype = None
+            return False
+        mj_step = ctypes.CDLL(found[0]).mj_step
     except (ImportError, OSError, AttributeError):
-        _PERIOD_LOOP = False
-        return None
-
-    # not cached: it captures the address of MuJoCo's mj_step, which changes every process
-    @numba.njit(**{**_JIT, 'cache': False})
-    def period_loop(model_address, data_address, qpos, qvel, ctrl, xfrc, work, index, n):
-        for j in range(n):
-            work[W_FRACTION] = j / n
-            switch_setpoints(work, j)
-            substep(qpos, qvel, ctrl, xfrc, work, index)
-            mj_step(model_address, data_address)
-
-    _PERIOD_LOOP = period_loop
-    return period_loop
+        return False
+    llvm.add_symbol('mj_step', ctypes.cast(mj_step, ctypes.c_void_p).value)
+    return True

@@ -51,8 +51,9 @@ Determinism: MuJoCo is deterministic and the noise uses ``numpy.random.default_r
 the same seed and the same set-point sequence give bit-identical samples.
 
 Speed: with ``native_loop`` (default) the whole substep loop -- kernel, then MuJoCo's C
-``mj_step`` called through ctypes -- is one compiled function, so no Python runs between
-substeps (bit-identical to the Python loop, which remains as the fallback).
+``mj_step`` called by its symbol -- is one compiled function, cached on disk like every
+kernel, so no Python runs between substeps (bit-identical to the Python loop, which remains
+as the fallback).
 """
 
 from __future__ import annotations

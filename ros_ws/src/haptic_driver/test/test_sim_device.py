@@ -437,6 +437,44 @@ def test_same_seed_same_commands_bit_identical(device, plant):
     np.testing.assert_array_equal(a[-1].true_positions_m, other[-1].true_positions_m)
 
 
+_NATIVE_LOOP_PROCESS = """
+import json
+import numpy as np
+from haptic_driver import _sim_kernels as kern
+from haptic_driver.sim_device import SimConfig, SimulatedDevice
+from haptic_model import DeviceModel, default_config_path
+from haptic_model.user import HandParameters
+
+device = DeviceModel.from_yaml(default_config_path('device.yaml'))
+sim = SimulatedDevice(device, SimConfig(native_loop=True), HandParameters())
+sample = sim.step(np.zeros(6), 1e-3)
+stats = kern.period_loop.stats
+print(json.dumps({'native': kern.native_period_loop() is not None,
+                  'hits': sum(stats.cache_hits.values()),
+                  'misses': sum(stats.cache_misses.values()),
+                  'time_s': sample.time_s}))
+"""
+
+
+def test_the_native_period_loop_is_loaded_from_disk_by_a_later_process():
+    # it calls mj_step by name, not at an address of one process: cached like every kernel,
+    # so a (re)started driver does not compile it (~0.4 s of CPU before its first sample)
+    import json
+    import subprocess
+    import sys
+
+    def process():
+        out = subprocess.run([sys.executable, '-c', _NATIVE_LOOP_PROCESS], check=True,
+                             capture_output=True, text=True, timeout=600)
+        return json.loads(out.stdout.strip().splitlines()[-1])
+
+    process()  # compiles it if no earlier process did (a fresh build without the warm-up)
+    later = process()
+    assert later['native'] is True
+    assert later['time_s'] > 0.0
+    assert later['hits'] >= 1 and later['misses'] == 0
+
+
 def test_config_file_and_validation(device):
     config = SimConfig.from_yaml(CONFIG_DIR / 'driver.yaml')
     assert config.timestep_s == 1e-4 and config.encoder_resolution_m == 1e-5
