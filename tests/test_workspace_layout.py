@@ -58,10 +58,18 @@ def _dependencies(package: str) -> set[str]:
     return {e.text for tag in tags for e in root.iter(tag) if e.text in PACKAGES}
 
 
+NUMBA_IMPORT_SETUP = SRC / 'haptic_common' / 'haptic_common' / 'startup.py'
+"""The one module besides the kernels that imports numba: it sets up numba's import (what a
+node process leaves out of it), and compiles nothing."""
+
+
 @pytest.mark.parametrize('package', PACKAGES)
 def test_numba_only_in_kernel_modules_with_the_shared_options(package):
     for path in _modules(package):
         uses_numba = any(name.split('.')[0] == 'numba' for name, _ in _imports(path))
+        if path == NUMBA_IMPORT_SETUP:
+            assert 'njit' not in path.read_text(encoding='utf-8')
+            continue
         if not path.name.endswith('kernels.py'):
             assert not uses_numba, f'{path}: numba outside a _*kernels.py module'
             continue
