@@ -317,7 +317,8 @@ def measure(scenarios: list[str], starts: int, timeout: float = FIRST_OUTPUT_TIM
 
 
 def profile(scenario: str, lines: int) -> None:
-    """cProfile of the import and the construction of one node, in this process."""
+    """cProfile of the import and the construction of one node, in this process (with the
+    start-up settings of ``haptic_common.entry.run``)."""
     import cProfile
     import importlib
     import pstats
@@ -328,10 +329,14 @@ def profile(scenario: str, lines: int) -> None:
         'tooth': ('virtual_env.virtual_env_node', 'VirtualEnvNode'),
         'driver': ('haptic_driver.driver_node', 'DriverNode'),
     }[scenario]
+    from haptic_common.startup import lean_numba_import, limit_blas_threads
+
+    limit_blas_threads()  # as the console scripts' entry.run does
     profiler = cProfile.Profile()
     t0 = time.perf_counter()
     profiler.enable()
-    module = importlib.import_module(module_name)
+    with lean_numba_import():
+        module = importlib.import_module(module_name)
     t1 = time.perf_counter()
     import rclpy
 
