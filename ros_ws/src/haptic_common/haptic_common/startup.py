@@ -5,9 +5,9 @@ that the libraries do at import for features the graph's processes do not use, m
 restart of ``virtual_env_node`` (tooth scene; the README's restart-time figures):
 
 * **BLAS threads.** numpy's OpenBLAS starts a worker thread per core at import, and they spin
-  while they wait: 0.19 s of CPU during a node's start-up on this 2-core machine, and CPU taken
-  from the 1 kHz loop later. The graph's matrices are 6 x 6 or smaller, where threads gain
-  nothing, so ``OPENBLAS_NUM_THREADS`` is 1 unless the environment sets it.
+  while they wait: 0.19 s of CPU during a node's start-up on this 2-core machine. The graph's
+  matrices are 6 x 6 or smaller, where threads gain nothing, so ``OPENBLAS_NUM_THREADS`` is 1
+  unless the environment sets it.
 * **numba's BLAS probe.** The first kernel a process loads makes numba import
   ``numba.np.arraymath``, which imports ``scipy.linalg`` (0.16 s, 0.28 s of CPU) only to learn
   whether ``np.dot`` and ``np.linalg`` can be offered to kernels. The graph's kernels use
@@ -35,6 +35,8 @@ def limit_blas_threads() -> None:
 
 
 def _defer_numba_blas_probe() -> None:
+    if 'numba.np.arraymath' in sys.modules:  # probed already: nothing left to defer
+        return
     from numba.np import linalg
 
     if getattr(linalg.ensure_blas, 'deferred_probe', False):

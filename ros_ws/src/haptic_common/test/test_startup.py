@@ -97,3 +97,13 @@ def test_a_running_coverage_measurement_keeps_numbas_hook():
     pytest.importorskip('coverage')
     seen = _fresh('import coverage\n' + _LEAN)
     assert seen['coverage_in_numba'] is True
+
+
+def test_nothing_is_deferred_once_numba_has_probed():
+    # a process whose numba already probed keeps numba's own check for its BLAS users
+    seen = _fresh('import json\nimport numba.np.arraymath\nfrom numba.np import linalg\n'
+                  'own = linalg.ensure_blas\n'
+                  'from haptic_common.startup import lean_numba_import\n'
+                  'with lean_numba_import():\n    pass\n'
+                  "print(json.dumps({'own': linalg.ensure_blas is own}))")
+    assert seen['own'] is True
