@@ -10,6 +10,13 @@
   first announcements: a restarted node's subscriptions then waited 1.9-2.6 s for the
   driver's leg_states, 0.14-0.85 s with 0.5 s (README, issue 13: restart time). Costs each
   participant one ~1 kB datagram per known participant every 0.5 s.
+  heartbeatPeriod (default 3 s): how often a reliable writer tells its readers what it has,
+  which is when a reader that missed a sample (a full shared-memory port while it was busy)
+  asks for it again, and until then holds the later samples back. At the end of a lockstep
+  run the last ~0.6 s of two topics then never reached the recorder (580 of 7000 samples).
+  A reliable subscriber kept from its process for a moment and then let go had all 3000
+  samples back after 5.1-5.2 s with 3 s, 0.45-2.0 s with 0.1 s (2 runs each). Costs a small
+  datagram per reliable writer and matched reader every 0.1 s.
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <participant profile_name="haptic_graph_participant" is_default_profile="true">
@@ -24,4 +31,12 @@
       </builtin>
     </rtps>
   </participant>
+  <data_writer profile_name="haptic_graph_writer" is_default_profile="true">
+    <times>
+      <heartbeatPeriod>
+        <sec>0</sec>
+        <nanosec>100000000</nanosec>
+      </heartbeatPeriod>
+    </times>
+  </data_writer>
 </profiles>

@@ -12,7 +12,7 @@ shuts the context down at once instead, under a running callback, whose next pub
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 import os
 import signal
 import threading
@@ -20,10 +20,13 @@ import time
 from typing import Any
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
+from rclpy.qos import ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 from .dds_profile import use_shipped_profile
@@ -31,6 +34,10 @@ from .gc_pauses import freeze_heap, process_gc_pauses
 
 EXECUTORS = ('events', 'single_threaded')
 """Executors a node may be spun on (``make_executor``)."""
+
+DELIVER_ON_STOP_S = 1.0
+"""s: the longest a stopping node waits for its reliable subscribers to have all it published
+(:func:`deliver_published`)."""
 
 
 def make_executor(kind: str = 'events', context: rclpy.context.Context | None = None
@@ -136,6 +143,31 @@ def wait_until(executor: Executor, condition: Callable[[], bool], timeout_s: flo
     return condition()
 
 
+def deliver_published(publishers: Iterable[Publisher], timeout_s: float,
+                      logger: Any = None) -> list[str]:
+    """Wait, at most ``timeout_s`` in all, until every reliable subscriber of these publishers
+    has acknowledged every sample; the topics still waiting then (a warning names them).
+
+    A reliable subscriber that missed a sample holds the later ones back until the writer
+    repairs it, which it does at its next heartbeat. So a node that destroys its publishers
+    at once when it stops can take the last samples of a run with it: a lockstep recorder's
+    bag once lacked the last 580 of 7000 ``measured_cp`` and ``measured_cv``, with no sequence
+    gap to count them by. Best-effort publishers (and subscribers) have nothing to wait for.
+    """
+    deadline = time.monotonic() + timeout_s
+    waiting = []
+    for publisher in publishers:
+        if publisher.qos_profile.reliability != ReliabilityPolicy.RELIABLE:
+            continue
+        remaining_ns = max(0, int((deadline - time.monotonic()) * 1e9))
+        if not publisher.wait_for_all_acked(Duration(nanoseconds=remaining_ns)):
+            waiting.append(publisher.topic_name)
+    if waiting and logger is not None:
+        logger.warning(f'stopping: not acknowledged by every reliable subscriber within '
+                       f'{timeout_s:g} s: {", ".join(waiting)}')
+    return waiting
+
+
 def _default_spin(node: Node, executor: Executor) -> int:
     spin_until(executor, context=node.context)
     return 0
@@ -149,6 +181,7 @@ def run_node(
     spin: Callable[[Node, Executor], int | None] = _default_spin,
     startup_errors: Mapping[type[BaseException], int] | None = None,
     name: str = 'node',
+    deliver_s: float = DELIVER_ON_STOP_S,
 ) -> int:
     """Run one node to the end; returns the exit status.
 
@@ -158,9 +191,12 @@ def run_node(
     return a status (None = 0). Ctrl-C and an external shutdown end the run with 0; any other
     error while the context is up is logged and gives 1 (once the context is down, an error
     of a callback cut short by the shutdown is not a failure). The heap of the built node is
-    frozen (:func:`~haptic_common.gc_pauses.freeze_heap`) before it spins. The participant is
-    the one :func:`start_participant` made (``args`` None), else a new one; either uses the
-    shipped Fast DDS profile unless the user chose one (:mod:`haptic_common.dds_profile`).
+    frozen (:func:`~haptic_common.gc_pauses.freeze_heap`) before it spins. When it stops, its
+    reliable subscribers get up to ``deliver_s`` to have what it published
+    (:func:`deliver_published`; 0: destroy at once) before the node is destroyed. The
+    participant is the one :func:`start_participant` made (``args`` None), else a new one;
+    either uses the shipped Fast DDS profile unless the user chose one
+    (:mod:`haptic_common.dds_profile`).
     """
     global _EARLY_NODE
     _STOP.clear()
@@ -209,6 +245,8 @@ def run_node(
         try:
             if spinner is not None:
                 spinner.shutdown()
+            if node is not None and deliver_s > 0.0 and node.context.ok():
+                deliver_published(node.publishers, deliver_s, node.get_logger())
             if node is not None:
                 node.destroy_node()
             if early is not None:

@@ -55,6 +55,19 @@ def test_the_profile_sets_the_announcement_period_and_is_the_default():
                              'nanosec')]
 
 
+def test_the_profile_sets_the_writers_heartbeat_period_and_is_their_default():
+    # a reliable reader that missed a sample gets it again at the writer's next heartbeat
+    root = ET.parse(package_file('haptic_common', 'config', 'fastdds_profiles.xml')).getroot()
+    (writer,) = root.findall(f'{NS}data_writer')
+    assert writer.get('is_default_profile') == 'true'
+    period = writer.find(f'{NS}times/{NS}heartbeatPeriod')
+    seconds = int(period.find(f'{NS}sec').text) + 1e-9 * int(period.find(f'{NS}nanosec').text)
+    assert seconds == pytest.approx(0.1)
+    assert [e.tag for e in writer.iter()][1:] == [
+        f'{NS}{t}' for t in ('times', 'heartbeatPeriod', 'sec', 'nanosec')]
+    assert {e.tag for e in root} == {f'{NS}participant', f'{NS}data_writer'}
+
+
 def test_fast_dds_accepts_the_profile(tmp_path, ros_domain_id):
     """A process with the profile creates its participant without an XML error (Fast DDS
     logs and falls back to its defaults on a bad file)."""
@@ -71,4 +84,5 @@ def test_fast_dds_accepts_the_profile(tmp_path, ros_domain_id):
                          timeout=60, cwd=tmp_path)
     assert out.returncode == 0 and 'ok' in out.stdout, out.stderr
     assert 'XMLPARSER' not in out.stderr and 'Error' not in out.stderr, out.stderr
-    assert Path(path).read_text().count('is_default_profile') == 1
+    # one default per kind of entity (participant, data writer)
+    assert Path(path).read_text().count('is_default_profile') == 2

@@ -8,6 +8,7 @@ import sys
 import pytest
 import rclpy
 from rclpy.node import Node
+from std_msgs.msg import UInt32
 
 from haptic_common.node import make_executor, run_node
 
@@ -85,6 +86,7 @@ _PUBLISHING_NODE = """
 import sys, time
 import rclpy
 from rclpy.node import Node
+from std_msgs.msg import UInt32
 from std_msgs.msg import Float64
 from haptic_common.node import run_node
 
@@ -227,3 +229,28 @@ def test_try_shutdown_survives_the_signal_handlers_shutdown(monkeypatch):
             try_shutdown()
     finally:
         real()
+
+
+def test_a_stopping_node_lets_its_reliable_subscribers_have_its_samples_first(monkeypatch):
+    import haptic_common.node as node_module
+
+    calls = []
+
+    def deliver(publishers, timeout_s, logger=None):
+        calls.append(([p.topic_name for p in publishers], timeout_s, _Probe.destroyed))
+        return []
+
+    class Publishing(_Probe):
+        def __init__(self):
+            super().__init__()
+            self.create_publisher(UInt32, 'run_node_probe_out', 10)
+
+    monkeypatch.setattr(node_module, 'deliver_published', deliver)
+    assert run_node(Publishing, args=[], spin=lambda node, ex: 0) == 0
+    # before the node was destroyed, with the node's publishers and the default bound
+    ((topics, timeout_s, destroyed),) = calls
+    assert '/run_node_probe_out' in topics
+    assert timeout_s == node_module.DELIVER_ON_STOP_S and destroyed == 0
+    calls.clear()
+    assert run_node(Publishing, args=[], spin=lambda node, ex: 0, deliver_s=0.0) == 0
+    assert calls == []  # the driver's way: it delivers itself, once the device is safe

@@ -74,7 +74,13 @@ from haptic_common import contract
 from haptic_common.cdr import JS_OK, JointStateReader, RawTemplate
 from haptic_common.contract import LEG_NAMES
 from haptic_common.gc_pauses import freeze_heap, process_gc_pauses
-from haptic_common.node import make_executor, run_node, spin_until
+from haptic_common.node import (
+    DELIVER_ON_STOP_S,
+    deliver_published,
+    make_executor,
+    run_node,
+    spin_until,
+)
 from haptic_common.parameter_spec import InvalidParameterError, config_from
 from haptic_common.parameters import ParameterBinding
 from haptic_common.qos import (
@@ -311,6 +317,10 @@ class DriverNode(rclpy.lifecycle.Node):
                 loop.backend.close()
             except BackendError as exc:
                 self.get_logger().error(f'closing the backend: {exc}')
+        # the device is safe now: only then let reliable subscribers (a lockstep recorder) have
+        # the last samples before the endpoints go (run_node is told not to wait: main)
+        if self._pubs and self.context.ok():
+            deliver_published(self._pubs.values(), DELIVER_ON_STOP_S, self.get_logger())
         for pub in self._pubs.values():
             self.destroy_publisher(pub)
         self._pubs = {}
@@ -444,7 +454,7 @@ def _spin(node: DriverNode, executor: Any) -> int:
 def main(args: list[str] | None = None) -> int:
     # The executor thread must get the GIL quickly from the device loop (default 5 ms).
     sys.setswitchinterval(0.0005)
-    return run_node(DriverNode, args=args, spin=_spin, name='driver_node',
+    return run_node(DriverNode, args=args, spin=_spin, name='driver_node', deliver_s=0.0,
                     executor=lambda node: make_executor(node.param('executor')),
                     startup_errors={ParameterException: 2, InvalidParameterError: 2})
 

@@ -525,3 +525,26 @@ def test_the_hand_inputs_take_a_depth_override(harness_factory):
     depths = {sub.topic_name: sub.qos_profile.depth for sub in h.node._hand_input._subs}
     assert depths == {'/sim/hand_target': INPUT_QOS.depth, '/sim/hand_grip': 500}
     assert INPUT_QOS.depth == 10
+
+
+def test_on_stop_the_last_samples_are_delivered_once_the_device_is_safe(harness_factory,
+                                                                         monkeypatch):
+    # reliable subscribers (a lockstep recorder) get what was published before the publishers
+    # go, but only after the loop stopped and the backend closed: waiting on a slow
+    # subscriber never keeps the motors running
+    import haptic_driver.driver_node as driver_node
+
+    h = harness_factory({'mode': 'lockstep', 'max_steps': 5, 'diagnostics_period': 0.2})
+    _answer_every_state(h, [0.0] * 6)
+    assert h.spin_until(h.node.finished.is_set, timeout=20.0)
+    seen = []
+
+    def deliver(publishers, timeout_s, logger=None):
+        seen.append((sorted(p.topic_name for p in publishers), timeout_s, h.backend.closed))
+        return []
+
+    monkeypatch.setattr(driver_node, 'deliver_published', deliver)
+    h.node.destroy_node()
+    ((topics, timeout_s, closed),) = seen
+    assert '/leg_states' in topics and timeout_s == driver_node.DELIVER_ON_STOP_S
+    assert closed
