@@ -42,13 +42,24 @@ def test_a_profile_in_the_working_directory_is_left_alone(tmp_path, monkeypatch)
     assert dds_profile.use_shipped_profile(env) is None and env == {}
 
 
+def _shipped_profiles() -> ET.Element:
+    return ET.parse(package_file('haptic_common', 'config', 'fastdds_profiles.xml')).getroot()
+
+
+def _default_profile(root: ET.Element, kind: str) -> ET.Element:
+    (profile,) = root.findall(f'{NS}{kind}')
+    assert profile.get('is_default_profile') == 'true'
+    return profile
+
+
+def _duration_s(element: ET.Element) -> float:
+    return int(element.find(f'{NS}sec').text) + 1e-9 * int(element.find(f'{NS}nanosec').text)
+
+
 def test_the_profile_sets_the_announcement_period_and_is_the_default():
-    root = ET.parse(package_file('haptic_common', 'config', 'fastdds_profiles.xml')).getroot()
-    (participant,) = root.findall(f'{NS}participant')
-    assert participant.get('is_default_profile') == 'true'
-    period = participant.find(f'{NS}rtps/{NS}builtin/{NS}discovery_config/{NS}leaseAnnouncement')
-    seconds = int(period.find(f'{NS}sec').text) + 1e-9 * int(period.find(f'{NS}nanosec').text)
-    assert seconds == 0.5
+    participant = _default_profile(_shipped_profiles(), 'participant')
+    assert _duration_s(participant.find(
+        f'{NS}rtps/{NS}builtin/{NS}discovery_config/{NS}leaseAnnouncement')) == 0.5
     # nothing else changed from Fast DDS's defaults
     assert [e.tag for e in participant.iter()][1:] == [
         f'{NS}{t}' for t in ('rtps', 'builtin', 'discovery_config', 'leaseAnnouncement', 'sec',
@@ -57,12 +68,9 @@ def test_the_profile_sets_the_announcement_period_and_is_the_default():
 
 def test_the_profile_sets_the_writers_heartbeat_period_and_is_their_default():
     # a reliable reader that missed a sample gets it again at the writer's next heartbeat
-    root = ET.parse(package_file('haptic_common', 'config', 'fastdds_profiles.xml')).getroot()
-    (writer,) = root.findall(f'{NS}data_writer')
-    assert writer.get('is_default_profile') == 'true'
-    period = writer.find(f'{NS}times/{NS}heartbeatPeriod')
-    seconds = int(period.find(f'{NS}sec').text) + 1e-9 * int(period.find(f'{NS}nanosec').text)
-    assert seconds == pytest.approx(0.1)
+    root = _shipped_profiles()
+    writer = _default_profile(root, 'data_writer')
+    assert _duration_s(writer.find(f'{NS}times/{NS}heartbeatPeriod')) == pytest.approx(0.1)
     assert [e.tag for e in writer.iter()][1:] == [
         f'{NS}{t}' for t in ('times', 'heartbeatPeriod', 'sec', 'nanosec')]
     assert {e.tag for e in root} == {f'{NS}participant', f'{NS}data_writer'}
