@@ -192,7 +192,6 @@ def _overlay(path: Path, node: str, values: dict) -> Path:
     rest."""
     import yaml
 
-
     path.write_text(yaml.safe_dump({node: {'ros__parameters': values}}))
     return path
 
